@@ -1,0 +1,105 @@
+"""``ccrl-bench``: speed measurements, each printing one JSON object as its last line.
+
+``ccrl-bench sim`` steps the batched env (state transforms included unless
+``--no-transforms``) with uniformly random actions, resets included, and times the same
+workload on a baseline backend in the same process, so the speed-up is a ratio of two
+numbers taken side by side rather than of absolute times on a shared machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import torch
+
+
+def _time_env(env, steps: int, warmup: int = 10) -> float:
+    """Seconds per batch step of ``env`` under random actions (auto-resetting)."""
+    td = env.reset()
+    for _ in range(warmup):
+        td["action"] = env.action_spec.rand()
+        _, td = env.step_and_maybe_reset(td)
+    start = time.perf_counter()
+    for _ in range(steps):
+        td["action"] = env.action_spec.rand()
+        _, td = env.step_and_maybe_reset(td)
+    return (time.perf_counter() - start) / steps
+
+
+def _make(args, backend: str):
+    if args.no_transforms:
+        from ccrl.simulator import ExplorationEnv
+
+        return ExplorationEnv(args.map, args.num_envs, backend=backend, seed=args.seed)
+    from ccrl.envs import make_env
+
+    return make_env(args.map, args.num_envs, backend=backend, seed=args.seed)
+
+
+def bench_sim(args) -> dict:
+    torch.manual_seed(args.seed)
+    seconds = _time_env(_make(args, args.backend), args.steps)
+    result = {
+        "map": args.map,
+        "num_envs": args.num_envs,
+        "steps": args.steps,
+        "backend": args.backend,
+        "transforms": not args.no_transforms,
+        "torch_threads": torch.get_num_threads(),
+        "env_steps_per_s": args.num_envs / seconds,
+        "ms_per_batch_step": seconds * 1e3,
+    }
+    if args.baseline != "none":
+        baseline_steps = max(args.steps // 10, 5)
+        baseline = _time_env(_make(args, args.baseline), baseline_steps, warmup=2)
+        result.update(
+            baseline_backend=args.baseline,
+            baseline_env_steps_per_s=args.num_envs / baseline,
+            speedup_vs_baseline=baseline / seconds,
+        )
+    return result
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="ccrl-bench", description=__doc__.splitlines()[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    sim = commands.add_parser("sim", help="simulator (+ state transforms) throughput")
+    sim.add_argument("--map", default="train/l5_combination", help="bundled name or path")
+    sim.add_argument("--num-envs", type=int, default=256)
+    sim.add_argument("--steps", type=int, default=1000)
+    sim.add_argument("--backend", default="auto", choices=["auto", "numba", "torch"])
+    sim.add_argument("--baseline", default="torch", choices=["torch", "numba", "none"],
+                     help="backend timed in the same process for the speed-up ratio")
+    sim.add_argument("--no-transforms", action="store_true", help="raw simulator only")
+    sim.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
+    sim.add_argument("--seed", type=int, default=0)
+
+    learner = commands.add_parser("learner", help="PPO + DrAC update throughput")
+    try:
+        from ccrl.learner_bench import add_learner_args, run_learner_bench
+    except ImportError:  # training extras not built yet
+        run_learner_bench = None
+    else:
+        add_learner_args(learner)
+
+    args = parser.parse_args(argv)
+    if getattr(args, "threads", None):
+        torch.set_num_threads(args.threads)
+    if args.command == "sim":
+        for name in ("num_envs", "steps"):
+            if getattr(args, name) < 1:
+                parser.error(f"--{name.replace('_', '-')} must be >= 1")
+        result = bench_sim(args)
+    else:
+        if run_learner_bench is None:
+            parser.error("the learner benchmark is not available in this installation")
+        result = run_learner_bench(args)
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

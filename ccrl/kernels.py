@@ -1,0 +1,182 @@
+"""Compiled CPU kernels (numba) for the simulator's hot path.
+
+They implement exactly the dynamics of the torch code in :mod:`ccrl.simulator` and
+:func:`ccrl.lidar.scan_torch` — the tests run both and compare bit for bit — but touch
+each copy once per step instead of launching dozens of small tensor operations, which is
+what bounds the torch path on a CPU. All arrays are numpy views of the env's tensors and
+are updated in place.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ccrl.lidar import NO_STOP
+from ccrl.maps import FREE, UNKNOWN
+
+FORWARD = 1
+OCCUPIED = 255
+# (d_row, d_col) for orientations 0..3: +col, +row, -col, -row.
+_HEADING_ROW = np.array([0, 1, 0, -1], dtype=np.int64)
+_HEADING_COL = np.array([1, 0, -1, 0], dtype=np.int64)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _scan_copy(n, ground_truth, known, position, orientation, rays, readings, known_cells, box):
+    offsets, groups, lengths, distances, free_distance, max_range = rays
+    row0, col0, o = position[n, 0], position[n, 1], orientation[n]
+    new_cells = 0
+    top, left, bottom, right = box[n, 0], box[n, 1], box[n, 2], box[n, 3]
+    for b in range(offsets.shape[1]):
+        stop = NO_STOP
+        reading = free_distance[o, b]
+        for k in range(lengths[o, b]):
+            group = groups[o, b, k]
+            if group > stop:
+                break
+            r = row0 + offsets[o, b, k, 0]
+            c = col0 + offsets[o, b, k, 1]
+            truth = ground_truth[n, r, c]
+            if known[n, r, c] == UNKNOWN and truth != UNKNOWN:
+                known[n, r, c] = truth
+                new_cells += 1
+                top, bottom = min(top, r), max(bottom, r)
+                left, right = min(left, c), max(right, c)
+            if truth != FREE:
+                if stop == NO_STOP:
+                    stop = group
+                    reading = distances[o, b, k]
+                else:
+                    reading = min(reading, distances[o, b, k])
+        readings[n, b] = min(reading / max_range, 1.0)
+    known_cells[n] += new_cells
+    box[n, 0], box[n, 1], box[n, 2], box[n, 3] = top, left, bottom, right
+
+
+@numba.njit(cache=True, nogil=True, parallel=False)
+def scan_copies(copies, ground_truth, known, position, orientation, rays, readings, known_cells,
+                box):
+    """Scan from each copy listed in ``copies`` (fresh episodes)."""
+    for i in range(copies.shape[0]):
+        _scan_copy(copies[i], ground_truth, known, position, orientation, rays, readings,
+                   known_cells, box)
+
+
+@numba.njit(cache=True, nogil=True, parallel=False)
+def advance(actions, ground_truth, known, position, orientation, step_count, trail, rays,
+            readings, known_cells, box, collision):
+    """One step of every copy: turn or move (a move into a non-free cell is a collision
+    and leaves the agent in place), record the trail, then scan."""
+    max_steps = trail.shape[1] - 1
+    for n in range(actions.shape[0]):
+        o = orientation[n]
+        a = actions[n]
+        hit = False
+        if a == FORWARD:
+            r = position[n, 0] + _HEADING_ROW[o]
+            c = position[n, 1] + _HEADING_COL[o]
+            hit = ground_truth[n, r, c] != FREE
+            if not hit:
+                position[n, 0] = r
+                position[n, 1] = c
+        else:
+            orientation[n] = (o + a + 3) % 4  # action 0 -> o-1 (left), 2 -> o+1 (right)
+        collision[n] = hit
+        step_count[n] += 1
+        t = min(step_count[n], max_steps)
+        trail[n, t, 0] = position[n, 0]
+        trail[n, t, 1] = position[n, 1]
+        _scan_copy(n, ground_truth, known, position, orientation, rays, readings, known_cells,
+                   box)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _argmax_allowed(priority, allowed):
+    best, best_value = 0, -2.0
+    for i in range(priority.shape[0]):
+        value = priority[i] if allowed[i] else -1.0
+        if value > best_value:
+            best, best_value = i, value
+    return best
+
+
+@numba.njit(cache=True, nogil=True, parallel=False)
+def start_episodes(copies, base_grid, obstacle_cells, free_cells, obstacle_priority,
+                   start_priority, new_orientation, num_obstacles, ground_truth, known,
+                   position, orientation, step_count, trail, known_cells, box):
+    """Fresh episodes for ``copies``: obstacles at the highest-priority candidates whose
+    3x3 neighbourhood is still free, then the agent at the highest-priority free cell.
+    The caller scans afterwards."""
+    for i in range(copies.shape[0]):
+        n = copies[i]
+        ground_truth[n] = base_grid
+        known[n] = UNKNOWN
+        allowed = np.ones(obstacle_cells.shape[0], dtype=np.bool_)
+        for _ in range(num_obstacles):
+            chosen = _argmax_allowed(obstacle_priority[i], allowed)
+            r, c = obstacle_cells[chosen, 0], obstacle_cells[chosen, 1]
+            ground_truth[n, r, c] = OCCUPIED
+            for m in range(obstacle_cells.shape[0]):
+                if abs(obstacle_cells[m, 0] - r) <= 1 and abs(obstacle_cells[m, 1] - c) <= 1:
+                    allowed[m] = False
+        still_free = np.empty(free_cells.shape[0], dtype=np.bool_)
+        for m in range(free_cells.shape[0]):
+            still_free[m] = ground_truth[n, free_cells[m, 0], free_cells[m, 1]] == FREE
+        start = _argmax_allowed(start_priority[i], still_free)
+        r, c = free_cells[start, 0], free_cells[start, 1]
+        position[n, 0], position[n, 1] = r, c
+        orientation[n] = new_orientation[i]
+        known_cells[n] = 0
+        box[n, 0], box[n, 1], box[n, 2], box[n, 3] = r, c, r, c
+        step_count[n] = 0
+        trail[n, 0, 0], trail[n, 0, 1] = r, c
+
+
+# -- the size-adaptive state (see ccrl.transforms for the definitions and the torch path) --
+@numba.njit(cache=True, inline="always")
+def _resize_index(i, extent, size, centred):
+    if not centred:
+        return i * extent // size
+    nearer = min(i, size - 1 - i)
+    near = ((2 * nearer + 1) * extent) // (2 * size)
+    return near if 2 * i <= size - 1 else extent - 1 - near
+
+
+@numba.njit(cache=True, inline="always")
+def _scaled_index(offset, extent, size):
+    doubled = 2 * offset + 1
+    if doubled < extent:
+        index = (doubled * size) // (2 * extent)
+    else:
+        index = size - 1 - ((2 * extent - doubled) * size) // (2 * extent)
+    return max(0, min(size - 1, index))
+
+
+@numba.njit(cache=True, nogil=True, parallel=False)
+def size_adaptive_state(known, position, box, mark, centred, out):
+    """``out`` uint8 [N, 2, H, W] <- GEM (channel 0) and LEM (channel 1) of every copy."""
+    height, width = out.shape[2], out.shape[3]
+    map_h, map_w = known.shape[1], known.shape[2]
+    for n in range(known.shape[0]):
+        row0, col0 = position[n, 0], position[n, 1]
+        top, left = box[n, 0], box[n, 1]
+        box_h, box_w = box[n, 2] - top + 1, box[n, 3] - left + 1
+        agent_r = _scaled_index(row0 - top, box_h, height) - mark // 2
+        agent_c = _scaled_index(col0 - left, box_w, width) - mark // 2
+        gem_cols = np.empty(width, dtype=np.int64)
+        for j in range(width):
+            gem_cols[j] = left + _resize_index(j, box_w, width, centred)
+        for i in range(height):
+            src_r = top + _resize_index(i, box_h, height, centred)
+            for j in range(width):
+                explored = known[n, src_r, gem_cols[j]] != UNKNOWN
+                out[n, 0, i, j] = 255 if explored else 0
+            lem_r = row0 - height // 2 + i
+            for j in range(width):
+                lem_c = col0 - width // 2 + j
+                inside = 0 <= lem_r < map_h and 0 <= lem_c < map_w
+                out[n, 1, i, j] = known[n, lem_r, lem_c] if inside else UNKNOWN
+        for i in range(max(agent_r, 0), min(agent_r + mark, height)):
+            for j in range(max(agent_c, 0), min(agent_c + mark, width)):
+                out[n, 0, i, j] = 128

@@ -1,0 +1,529 @@
+"""Ground-truth occupancy maps: the one in-memory map type, loaders and validation.
+
+Cell values follow the paper: free 0, unknown 128 (outside the building), occupied 255.
+Arrays are indexed ``[row, column]``; row grows downwards.
+
+A map is given either as a bundled name (``"train/l1_loop"``, see :func:`bundled_map_names`)
+or as a file; the loader is chosen by suffix:
+
+``.txt``
+    ``#`` wall, ``.`` free, space or ``?`` outside; one row per line. Lines starting with
+    ``;`` are comments. Blank lines at the end are ignored. A row shorter than the longest one
+    is completed with outside cells, because editors drop trailing spaces; that is only an
+    error ("ragged rows") when it leaves a free cell open to the outside.
+``.png`` / ``.pgm``
+    Read as 8-bit grayscale. With a ROS map_server ``.yaml`` (same stem beside the image, or
+    given explicitly) the pixels are classified by its ``negate``, ``occupied_thresh`` and
+    ``free_thresh``; without one, the pixels must be exactly 0, 128 or 255 (the paper's cell
+    values).
+``.yaml`` / ``.yml``
+    A ROS map_server description; loads the ``image`` it names (relative to the yaml).
+``.npy``
+    A 2-D integer array already holding 0/128/255.
+
+Every loaded map is validated, then cropped to the building and padded with
+:data:`DEFAULT_PADDING` unknown cells on every side (callers never pad by hand). A bad map
+raises :class:`MapError` with a one-line message naming the file and, where it applies, the
+1-based row and column (for ``.txt`` files the row is the line of the file). The checks:
+the file is readable and of a supported kind; every cell is 0/128/255 (every character or
+pixel known); there is a free cell; no free cell touches an unknown cell or the array edge
+through its 4 neighbours (the robot could leave the building); the free cells form one
+4-connected area (otherwise part of the map can never be explored); there is room for the
+random obstacles and the agent (:func:`check_room`).
+
+Wall cells with no free cell among their 8 neighbours (the inside of walls thicker than one
+cell) become unknown on load: a lidar beam stops at the first wall it meets, so such cells can
+never be seen, and counting them would keep the exploration rate below 1 forever.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import os
+from collections import deque
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import yaml
+from PIL import Image, UnidentifiedImageError
+
+FREE = 0
+UNKNOWN = 128
+OCCUPIED = 255
+
+#: Unknown cells added on every side on load, so that a 24x24 crop centred on any free
+#: cell stays inside the array (half of the largest default crop).
+DEFAULT_PADDING = 12
+
+_CELL_VALUES = (FREE, UNKNOWN, OCCUPIED)
+_TEXT_CELLS = {"#": OCCUPIED, ".": FREE, " ": UNKNOWN, "?": UNKNOWN}
+_TEXT_COMMENT = ";"
+_IMAGE_SUFFIXES = (".png", ".pgm")
+_YAML_SUFFIXES = (".yaml", ".yml")
+#: Suffixes that hold a map by themselves; a yaml is a description of an image.
+_MAP_SUFFIXES = (".txt", *_IMAGE_SUFFIXES, ".npy")
+_SUPPORTED_SUFFIXES = (*_MAP_SUFFIXES, *_YAML_SUFFIXES)
+
+
+class MapError(ValueError):
+    """A map file or array that cannot be used; the message is one line naming the file."""
+
+
+@dataclass(frozen=True)
+class GridMap:
+    """A padded ground-truth grid (uint8, values 0/128/255), its name and where it came from."""
+
+    grid: np.ndarray
+    name: str
+    source: str
+    padding: int = DEFAULT_PADDING
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.grid.shape
+
+    @property
+    def num_cells(self) -> int:
+        """Free plus occupied cells: the denominator of the exploration rate."""
+        return int(np.count_nonzero(self.grid != UNKNOWN))
+
+
+# --------------------------------------------------------------------------------------------
+# Public entry points
+
+
+def load_map(
+    spec: str | os.PathLike[str] | GridMap,
+    *,
+    yaml_path: str | os.PathLike[str] | None = None,
+    padding: int = DEFAULT_PADDING,
+    num_obstacles: int = 4,
+) -> GridMap:
+    """Load, validate and pad one map.
+
+    ``spec`` is a bundled name (``"train/l1_loop"``), a file path, or a :class:`GridMap`
+    (returned unchanged). ``yaml_path`` gives the ROS map_server description of an image
+    explicitly; without it a ``.yaml`` with the image's stem beside it is used if present.
+    ``num_obstacles`` is the number of random single-cell obstacles the map must have room
+    for (see :func:`check_room`).
+    """
+    if isinstance(spec, GridMap):
+        return spec
+    path, name = _resolve(spec)
+    suffix = path.suffix.lower()
+    if yaml_path is not None and suffix not in _IMAGE_SUFFIXES:
+        raise MapError(f"{path}: a yaml description applies only to {'/'.join(_IMAGE_SUFFIXES)} images")
+    if suffix not in _SUPPORTED_SUFFIXES:
+        raise MapError(
+            f"{path}: unsupported map file suffix {repr(suffix) if suffix else '(none)'}; "
+            f"supported: {', '.join(_SUPPORTED_SUFFIXES)}"
+        )
+    if not path.is_file():
+        raise MapError(f"{path}: no such map file")
+
+    cells, row_numbers = _read_cells(path, yaml_path)
+    return _build_map(cells, name, str(path), padding, num_obstacles, row_numbers)
+
+
+def load_maps(
+    specs: Iterable[str | os.PathLike[str] | GridMap],
+    *,
+    padding: int = DEFAULT_PADDING,
+    num_obstacles: int = 4,
+) -> list[GridMap]:
+    """:func:`load_map` for each spec, in order."""
+    if isinstance(specs, (str, os.PathLike, GridMap)):
+        # A lone string would otherwise be loaded character by character.
+        raise TypeError(f"load_maps takes a list of map specs, got a single spec {specs!r}; use load_map")
+    return [load_map(spec, padding=padding, num_obstacles=num_obstacles) for spec in specs]
+
+
+def bundled_map_names() -> list[str]:
+    """Names of the maps shipped with the package, sorted (``"test/t1_small_office"``, ...)."""
+    return sorted(_bundled_paths())
+
+
+def map_from_array(
+    array: np.ndarray,
+    name: str = "array",
+    source: str = "<array>",
+    padding: int = DEFAULT_PADDING,
+    num_obstacles: int = 4,
+) -> GridMap:
+    """Validate, crop and pad an in-memory ``[row, column]`` array of 0/128/255 cells.
+
+    The same checks as for files apply; messages give 1-based rows and columns of ``array``.
+    """
+    return _build_map(array, name, source, padding, num_obstacles, row_numbers=None)
+
+
+def obstacle_candidates(grid: np.ndarray) -> np.ndarray:
+    """Bool ``[H, W]`` mask of free cells whose whole 3x3 neighbourhood is free.
+
+    These are the cells where a random single-cell obstacle may go. Cells on the array edge
+    are never candidates (their neighbourhood leaves the array), so padding does not change
+    the result.
+    """
+    free = np.pad(np.asarray(grid) == FREE, 1, constant_values=False)
+    windows = np.lib.stride_tricks.sliding_window_view(free, (3, 3))
+    return windows.all(axis=(-2, -1))
+
+
+def check_room(grid: np.ndarray, num_obstacles: int, source: str) -> None:
+    """Raise :class:`MapError` unless ``num_obstacles`` random obstacles and the agent fit.
+
+    An obstacle needs an all-free 3x3 neighbourhood and, once placed, rules out at most the 9
+    candidates within Chebyshev distance 1 of it; so ``9 * (num_obstacles - 1) + 1``
+    candidates guarantee room for the last one. The agent then needs one free cell left.
+    """
+    if num_obstacles < 0:
+        raise ValueError(f"num_obstacles must be >= 0, got {num_obstacles}")
+    grid = np.asarray(grid)
+    free_cells = int(np.count_nonzero(grid == FREE))
+    if free_cells - num_obstacles < 1:
+        raise MapError(
+            f"{source}: too small: {free_cells} free cells leave no room for the agent "
+            f"after {num_obstacles} obstacles"
+        )
+    if num_obstacles == 0:
+        return
+    candidates = int(np.count_nonzero(obstacle_candidates(grid)))
+    needed = 9 * (num_obstacles - 1) + 1
+    if candidates < needed:
+        raise MapError(
+            f"{source}: too small for {num_obstacles} random obstacles: {candidates} free cells "
+            f"with an all-free 3x3 neighbourhood, need {needed} (widen a room or use fewer obstacles)"
+        )
+
+
+def inner_shape(grid: np.ndarray) -> tuple[int, int]:
+    """(rows, columns) of the bounding box of the free cells: the map's size "inside" its walls."""
+    rows, cols = _bounding_box(np.asarray(grid) == FREE)
+    return int(rows.stop - rows.start), int(cols.stop - cols.start)
+
+
+def map_to_text(grid: np.ndarray) -> str:
+    """The building (unknown border cropped) in the ``.txt`` format, without trailing spaces.
+
+    Loading the result gives the same map back.
+    """
+    grid = np.asarray(grid)
+    rows, cols = _bounding_box(grid != UNKNOWN)
+    # Reversed so that the first spelling of a value wins: a space, not '?', for outside.
+    to_char = {value: char for char, value in reversed(_TEXT_CELLS.items())}
+    lines = ["".join(to_char[int(v)] for v in row).rstrip() for row in grid[rows, cols]]
+    return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------------------------
+# Finding map files
+
+
+@lru_cache(maxsize=1)
+def _bundled_dir() -> Path:
+    try:
+        root = importlib.resources.files("ccrl.bundled_maps")
+    except ModuleNotFoundError:
+        root = None
+    # Only a real directory can be globbed and handed to Pillow; zipped installs fall through.
+    if isinstance(root, Path) and root.is_dir():
+        return root
+    return Path(__file__).resolve().parent.parent / "maps"
+
+
+@lru_cache(maxsize=1)
+def _bundled_paths() -> dict[str, Path]:
+    root = _bundled_dir()
+    paths = {}
+    for path in sorted(root.rglob("*")):
+        if path.is_file() and path.suffix.lower() in _MAP_SUFFIXES:
+            paths[path.relative_to(root).with_suffix("").as_posix()] = path
+    return paths
+
+
+def _resolve(spec: str | os.PathLike[str]) -> tuple[Path, str]:
+    """(file, map name): bundled names win for suffix-less strings, as no map file lacks a suffix."""
+    if isinstance(spec, str) and spec in _bundled_paths():
+        return _bundled_paths()[spec], spec
+    try:
+        path = Path(spec)
+    except TypeError:
+        raise TypeError(f"a map spec is a bundled name, a path or a GridMap, got {spec!r}") from None
+    if isinstance(spec, str) and not path.suffix and not path.exists():
+        raise MapError(f"{spec}: no such map file or bundled map (bundled: {', '.join(bundled_map_names())})")
+    return path, path.stem
+
+
+def _sidecar_yaml(image_path: Path) -> Path | None:
+    for suffix in _YAML_SUFFIXES:
+        candidate = image_path.with_suffix(suffix)
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+# --------------------------------------------------------------------------------------------
+# File readers: each returns the raw cell array (before validation)
+
+
+def _read_cells(path: Path, yaml_path: str | os.PathLike[str] | None) -> tuple[np.ndarray, list[int] | None]:
+    """The raw cell array of a map file and, for text, the file line of each cell row."""
+    suffix = path.suffix.lower()
+    if suffix == ".txt":
+        return _read_text(path)
+    if suffix == ".npy":
+        return _read_npy(path), None
+    if suffix in _YAML_SUFFIXES:
+        description = _read_ros_yaml(path)
+        if "image" not in description:
+            raise MapError(f"{path}: the yaml names no 'image'")
+        return _read_ros_image(_image_named_by(description, path), description, path), None
+    yaml_path = _sidecar_yaml(path) if yaml_path is None else Path(yaml_path)
+    if yaml_path is None:
+        return _read_plain_image(path), None
+    description = _read_ros_yaml(yaml_path)
+    if "image" in description and _image_named_by(description, yaml_path).resolve() != path.resolve():
+        raise MapError(f"{yaml_path}: names image {description['image']!r}, not {path.name!r} that it came with")
+    return _read_ros_image(path, description, yaml_path), None
+
+
+def _read_text(path: Path) -> tuple[np.ndarray, list[int]]:
+    """Cells and, for each cell row, its 1-based line in the file (comments are skipped)."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise MapError(f"{path}: cannot read: {_one_line(error)}") from None
+    lines = [line.rstrip("\r") for line in text.split("\n")]
+    rows, row_numbers = [], []
+    for line_number, line in enumerate(lines, start=1):
+        if line.startswith(_TEXT_COMMENT):
+            continue
+        for column, char in enumerate(line, start=1):
+            if char not in _TEXT_CELLS:
+                raise MapError(
+                    f"{path}: unknown character {char!r} at row {line_number}, column {column} (1-based); "
+                    f"use '#' wall, '.' free, ' ' or '?' outside"
+                )
+        rows.append(line)
+        row_numbers.append(line_number)
+    while rows and not rows[-1]:
+        rows.pop()
+        row_numbers.pop()
+    if not rows:
+        raise MapError(f"{path}: no map rows")
+
+    width = max(len(row) for row in rows)
+    cells = np.full((len(rows), width), UNKNOWN, dtype=np.uint8)
+    filled_in = np.ones_like(cells, dtype=bool)
+    for index, row in enumerate(rows):
+        cells[index, : len(row)] = [_TEXT_CELLS[char] for char in row]
+        filled_in[index, : len(row)] = False
+    _check_ragged_rows(cells, filled_in, [len(row) for row in rows], row_numbers, path)
+    return cells, row_numbers
+
+
+def _check_ragged_rows(
+    cells: np.ndarray, filled_in: np.ndarray, lengths: list[int], row_numbers: list[int], path: Path
+) -> None:
+    """Fail if a cell added to complete a short row touches a free cell."""
+    exposed = (cells == FREE) & _touches(filled_in)
+    if not exposed.any():
+        return
+    row, col = np.argwhere(exposed)[0]
+    height, width = cells.shape
+    short = next(
+        r for r, c in ((row, col + 1), (row - 1, col), (row + 1, col)) if 0 <= r < height and c < width and filled_in[r, c]
+    )
+    raise MapError(
+        f"{path}: ragged rows: row {row_numbers[short]} has {lengths[short]} characters, fewer than the "
+        f"longest row ({cells.shape[1]}), which leaves the free cell at row {row_numbers[row]}, "
+        f"column {col + 1} (1-based) open to the outside"
+    )
+
+
+def _read_npy(path: Path) -> np.ndarray:
+    try:
+        return np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as error:
+        raise MapError(f"{path}: cannot read as .npy: {_one_line(error)}") from None
+
+
+def _read_gray_image(path: Path) -> np.ndarray:
+    try:
+        with Image.open(path) as image:
+            if image.mode.startswith(("I", "F")):
+                raise MapError(f"{path}: {image.mode} images are not supported; save it as 8-bit grayscale")
+            return np.asarray(image.convert("L"))
+    except (OSError, UnidentifiedImageError) as error:
+        raise MapError(f"{path}: cannot read image: {_one_line(error)}") from None
+
+
+def _read_plain_image(path: Path) -> np.ndarray:
+    pixels = _read_gray_image(path)
+    bad = ~np.isin(pixels, _CELL_VALUES)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise MapError(
+            f"{path}: pixel value {pixels[row, col]} at row {row + 1}, column {col + 1} (1-based); "
+            f"without a ROS .yaml beside it an image must use only 0 free, 128 unknown, 255 occupied"
+        )
+    return pixels
+
+
+def _read_ros_yaml(path: Path) -> dict:
+    try:
+        description = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
+        raise MapError(f"{path}: cannot read yaml: {_one_line(error)}") from None
+    if not isinstance(description, dict):
+        raise MapError(f"{path}: not a ROS map_server yaml (expected a mapping)")
+    missing = [key for key in ("negate", "occupied_thresh", "free_thresh") if key not in description]
+    if missing:
+        raise MapError(f"{path}: missing {', '.join(missing)}")
+    if description["negate"] not in (0, 1):
+        raise MapError(f"{path}: negate must be 0 or 1, got {description['negate']!r}")
+    for key in ("occupied_thresh", "free_thresh"):
+        value = description[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
+            raise MapError(f"{path}: {key} must be a number in [0, 1], got {value!r}")
+    if description["free_thresh"] > description["occupied_thresh"]:
+        raise MapError(f"{path}: free_thresh exceeds occupied_thresh")
+    if description.get("mode", "trinary") not in ("trinary", "scale"):
+        raise MapError(f"{path}: mode {description['mode']!r} is not supported (use trinary)")
+    return description
+
+
+def _image_named_by(description: dict, yaml_path: Path) -> Path:
+    image = Path(str(description["image"]))
+    return image if image.is_absolute() else yaml_path.parent / image
+
+
+def _read_ros_image(image_path: Path, description: dict, yaml_path: Path) -> np.ndarray:
+    """Classify pixels as ROS map_server does in trinary mode (``scale`` shades become unknown)."""
+    if not image_path.is_file():
+        raise MapError(f"{yaml_path}: image {str(image_path)!r} not found")
+    pixels = _read_gray_image(image_path).astype(np.float64)
+    occupancy = pixels / 255.0 if description["negate"] else (255.0 - pixels) / 255.0
+    cells = np.full(pixels.shape, UNKNOWN, dtype=np.uint8)
+    cells[occupancy > description["occupied_thresh"]] = OCCUPIED
+    cells[occupancy < description["free_thresh"]] = FREE
+    return cells
+
+
+# --------------------------------------------------------------------------------------------
+# Validation, normalisation and padding
+
+
+def _build_map(
+    array: np.ndarray,
+    name: str,
+    source: str,
+    padding: int,
+    num_obstacles: int,
+    row_numbers: Sequence[int] | None,
+) -> GridMap:
+    if padding < 0:
+        raise ValueError(f"padding must be >= 0, got {padding}")
+
+    def where(row: int, col: int) -> str:
+        row_label = row_numbers[row] if row_numbers is not None else row + 1
+        return f"row {row_label}, column {col + 1} (1-based)"
+
+    cells = _as_cells(array, source, where)
+    free = cells == FREE
+    if not free.any():
+        raise MapError(f"{source}: no free cell")
+
+    # The padding stands for what lies beyond the array edge: outside too.
+    leaks = free & _touches(np.pad(cells == UNKNOWN, 1, constant_values=True), padded=True)
+    if leaks.any():
+        row, col = np.argwhere(leaks)[0]
+        height, width = cells.shape
+        for r, c in ((row - 1, col), (row, col - 1), (row, col + 1), (row + 1, col)):
+            if not (0 <= r < height and 0 <= c < width):
+                outside = "the map edge"
+                break
+            if cells[r, c] == UNKNOWN:
+                outside = f"the outside cell at {where(r, c)}"
+                break
+        raise MapError(
+            f"{source}: the free cell at {where(row, col)} touches {outside}, so the robot could leave "
+            f"the building; close it with walls ({np.count_nonzero(leaks)} such free cells)"
+        )
+
+    unreachable = free & ~_reachable(free, tuple(np.argwhere(free)[0]))
+    if unreachable.any():
+        start, lost = np.argwhere(free)[0], np.argwhere(unreachable)[0]
+        raise MapError(
+            f"{source}: the free cell at {where(*lost)} cannot be reached from the one at {where(*start)}; "
+            f"free cells must form one 4-connected area so that the whole map can be explored"
+        )
+
+    seen_walls = (cells == OCCUPIED) & _touches(free, diagonal=True)
+    cells = np.where((cells == OCCUPIED) & ~seen_walls, UNKNOWN, cells).astype(np.uint8)
+
+    check_room(cells, num_obstacles, source)
+
+    rows, cols = _bounding_box(cells != UNKNOWN)
+    grid = np.pad(cells[rows, cols], padding, constant_values=UNKNOWN)
+    grid = np.ascontiguousarray(grid, dtype=np.uint8)
+    grid.flags.writeable = False
+    return GridMap(grid=grid, name=name, source=source, padding=padding)
+
+
+def _as_cells(array: np.ndarray, source: str, where) -> np.ndarray:
+    """A fresh uint8 copy of ``array`` after checking its shape, dtype and values."""
+    array = np.asarray(array)
+    if array.ndim != 2 or array.size == 0:
+        raise MapError(f"{source}: a map must be a non-empty 2-D array, got shape {array.shape}")
+    if array.dtype.kind not in "ui":
+        raise MapError(f"{source}: a map must hold integers 0/128/255, got dtype {array.dtype}")
+    bad = ~np.isin(array, _CELL_VALUES)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise MapError(
+            f"{source}: value {array[row, col]} at {where(row, col)}; cells must be "
+            f"0 free, 128 unknown or 255 occupied"
+        )
+    return array.astype(np.uint8)
+
+
+def _touches(mask: np.ndarray, *, padded: bool = False, diagonal: bool = False) -> np.ndarray:
+    """Cells with a 4-neighbour (8 with ``diagonal``) in ``mask``.
+
+    With ``padded`` the mask already carries a one-cell border (what lies beyond the edge).
+    """
+    if not padded:
+        mask = np.pad(mask, 1, constant_values=False)
+    windows = np.lib.stride_tricks.sliding_window_view(mask, (3, 3))
+    neighbourhood = np.ones((3, 3), bool) if diagonal else np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], bool)
+    neighbourhood[1, 1] = False
+    return (windows & neighbourhood).any(axis=(-2, -1))
+
+
+def _reachable(free: np.ndarray, start: tuple[int, int]) -> np.ndarray:
+    """Free cells 4-connected to ``start`` (breadth-first; maps are a few thousand cells)."""
+    height, width = free.shape
+    reached = np.zeros_like(free)
+    reached[start] = True
+    queue = deque([start])
+    while queue:
+        row, col = queue.popleft()
+        for r, c in ((row - 1, col), (row + 1, col), (row, col - 1), (row, col + 1)):
+            if 0 <= r < height and 0 <= c < width and free[r, c] and not reached[r, c]:
+                reached[r, c] = True
+                queue.append((r, c))
+    return reached
+
+
+def _bounding_box(mask: np.ndarray) -> tuple[slice, slice]:
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    return slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1)
+
+
+def _one_line(error: BaseException) -> str:
+    return " ".join(str(error).split())

@@ -1,0 +1,63 @@
+"""RGB pictures of maps and exploration episodes (numpy only, no plotting library)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ccrl.maps import FREE, OCCUPIED, UNKNOWN
+
+# The paper's display convention: obstacles black, unknown gray, free white.
+KNOWN_COLOURS = {FREE: (255, 255, 255), OCCUPIED: (0, 0, 0), UNKNOWN: (128, 128, 128)}
+# Cells the agent has not seen yet: pale versions, so the unexplored part stays readable.
+UNSEEN_COLOURS = {FREE: (225, 225, 235), OCCUPIED: (150, 150, 160), UNKNOWN: (128, 128, 128)}
+OBSTACLE_COLOUR = (40, 90, 220)
+TRAIL_COLOUR = (230, 60, 60)
+AGENT_COLOUR = (140, 0, 0)
+
+
+def map_to_rgb(grid: np.ndarray, colours=KNOWN_COLOURS) -> np.ndarray:
+    """uint8 [H, W, 3] picture of a 0/128/255 grid, one pixel per cell."""
+    rgb = np.empty(grid.shape + (3,), dtype=np.uint8)
+    for value, colour in colours.items():
+        rgb[grid == value] = colour
+    return rgb
+
+
+def upscale(rgb: np.ndarray, scale: int) -> np.ndarray:
+    return np.repeat(np.repeat(rgb, scale, axis=0), scale, axis=1)
+
+
+def render_exploration(
+    base_grid: np.ndarray,
+    ground_truth: np.ndarray,
+    known: np.ndarray,
+    trail: np.ndarray,
+    orientation: int,
+    scale: int = 8,
+) -> np.ndarray:
+    """Picture of one copy: ground truth, known map, random obstacles, trail and agent.
+
+    ``trail`` is long [T, 2] (row, col), the agent's cells from the episode start to now.
+    """
+    seen = known != UNKNOWN
+    rgb = np.where(seen[..., None], map_to_rgb(known), map_to_rgb(ground_truth, UNSEEN_COLOURS))
+    obstacles = (ground_truth == OCCUPIED) & (base_grid != OCCUPIED)
+    rgb[obstacles] = OBSTACLE_COLOUR
+    rgb[trail[:, 0], trail[:, 1]] = TRAIL_COLOUR
+    image = upscale(rgb, scale)
+
+    # Agent: a filled square with a tick pointing along the heading.
+    row, col = trail[-1]
+    top, left = row * scale, col * scale
+    margin = max(scale // 5, 0)
+    image[top + margin : top + scale - margin, left + margin : left + scale - margin] = AGENT_COLOUR
+    d_row, d_col = ((0, 1), (1, 0), (0, -1), (-1, 0))[orientation]
+    centre_r, centre_c = top + scale // 2, left + scale // 2
+    for t in range(scale // 2 + 1):
+        r = np.clip(centre_r + d_row * t, 0, image.shape[0] - 1)
+        c = np.clip(centre_c + d_col * t, 0, image.shape[1] - 1)
+        image[r, c] = (255, 220, 0)
+    # Show the building with a one-cell margin, not the padding added on load.
+    rows, cols = np.nonzero(base_grid != UNKNOWN)
+    top, left = max(rows.min() - 1, 0) * scale, max(cols.min() - 1, 0) * scale
+    return image[top : (rows.max() + 2) * scale, left : (cols.max() + 2) * scale]

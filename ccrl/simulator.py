@@ -1,0 +1,359 @@
+"""The batched grid-world exploration simulator, a TorchRL ``EnvBase``.
+
+One :class:`ExplorationEnv` steps ``N`` independent copies of one map at once. The robot is
+one cell with a 2-D lidar (:mod:`ccrl.lidar`); the known map grows as it scans.
+
+Conventions (``FACTS.md``): cells free 0 / unknown 128 / occupied 255; positions are
+``(row, col)``; orientation 0 = +col (right), 1 = +row (down), 2 = -col, 3 = -row;
+actions 0 = turn left ``(o+3)%4``, 1 = one cell forward, 2 = turn right ``(o+1)%4``.
+
+Example:
+    >>> from ccrl.simulator import ExplorationEnv
+    >>> env = ExplorationEnv("train/l1_loop", num_envs=4, seed=0)
+    >>> td = env.rollout(50, break_when_any_done=False)
+    >>> td["next", "explore_rate"].shape
+    torch.Size([4, 50])
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from ccrl.lidar import LidarConfig, RayTable, scan_torch
+from ccrl.maps import FREE, OCCUPIED, UNKNOWN, GridMap, check_room, load_map, obstacle_candidates
+
+TURN_LEFT, FORWARD, TURN_RIGHT = 0, 1, 2
+#: Unit step (d_row, d_col) for each orientation.
+HEADINGS = ((0, 1), (1, 0), (0, -1), (-1, 0))
+
+
+def _numba_available() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _bounding_box(mask: torch.Tensor) -> torch.Tensor:
+    """(top, left, bottom, right) of the True cells of each [H, W] mask; long [N, 4]."""
+    rows, cols = mask.any(-1).byte(), mask.any(-2).byte()
+    height, width = mask.shape[-2:]
+    return torch.stack(
+        [rows.argmax(-1), cols.argmax(-1), height - 1 - rows.flip(-1).argmax(-1),
+         width - 1 - cols.flip(-1).argmax(-1)],
+        dim=-1,
+    )
+
+
+class ExplorationEnv(EnvBase):
+    """N copies of one map; each episode places random obstacles and a random start pose.
+
+    Args:
+        map: a :class:`~ccrl.maps.GridMap`, a bundled map name or a map file path.
+        num_envs: copies simulated in one batch (``batch_size=[num_envs]``).
+        success_threshold: exploration rate that ends an episode with success (+1 reward);
+            0.99 for training, 1.0 for evaluation.
+        max_steps: step limit; reaching it truncates (``truncated``), it does not terminate.
+        num_obstacles: single-cell obstacles per episode, each on a free cell whose 3x3
+            neighbourhood is free.
+        lidar: beam count, spacing and range (:class:`~ccrl.lidar.LidarConfig`).
+        backend: ``"numba"`` (compiled CPU kernel), ``"torch"`` (any device) or ``"auto"``
+            (numba on CPU when installed, otherwise torch).
+
+    Output keys: ``known_map`` uint8 [N, H, W], ``position`` long [N, 2], ``orientation``
+    long [N], ``lidar`` float32 [N, B] in [0, 1], ``explored_box`` long [N, 4] (top, left,
+    bottom, right of the known cells, inclusive), ``explore_rate`` float32 [N],
+    ``collision`` bool [N, 1], plus ``reward``, ``done``, ``terminated``, ``truncated``.
+    """
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        map: GridMap | str,
+        num_envs: int = 1,
+        *,
+        success_threshold: float = 0.99,
+        max_steps: int = 300,
+        num_obstacles: int = 4,
+        lidar: LidarConfig = LidarConfig(),
+        backend: str = "auto",
+        device: torch.device | str = "cpu",
+        seed: int | None = None,
+    ):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if not 0.0 < success_threshold <= 1.0:
+            raise ValueError(f"success_threshold must be in (0, 1], got {success_threshold}")
+        if max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        if backend not in ("auto", "numba", "torch"):
+            raise ValueError(f"backend must be 'auto', 'numba' or 'torch', got {backend!r}")
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.grid_map = map if isinstance(map, GridMap) else load_map(map)
+        check_room(self.grid_map.grid, num_obstacles, self.grid_map.source)
+        if backend == "auto":
+            backend = "numba" if self.device.type == "cpu" and _numba_available() else "torch"
+        if backend == "numba" and self.device.type != "cpu":
+            raise ValueError(f"backend 'numba' runs on the CPU only, got device {self.device}")
+        self.backend = backend
+        self.num_envs = num_envs
+        self.success_threshold = success_threshold
+        self.max_steps = max_steps
+        self.num_obstacles = num_obstacles
+        self.rays = RayTable(lidar, self.device)
+        self._numba_rays = (
+            self.rays.offsets, self.rays.groups, self.rays.lengths, self.rays.distances,
+            self.rays.free_distance, np.float32(lidar.max_range),
+        )
+        self._init_map_tensors()
+        self._init_state()
+        self._make_spec()
+        self.set_seed(0 if seed is None else seed)
+
+    # -- set-up -----------------------------------------------------------------------
+    def _init_map_tensors(self):
+        grid = self.grid_map.grid
+        device = self.device
+        self.base_grid = torch.as_tensor(np.array(grid), device=device)
+        self.num_cells = self.grid_map.num_cells
+        free_cells = np.argwhere(grid == FREE)
+        self.free_cells = torch.as_tensor(free_cells, dtype=torch.long, device=device)
+        candidates = np.argwhere(obstacle_candidates(grid))
+        self.obstacle_cells = torch.as_tensor(candidates, dtype=torch.long, device=device)
+        self.headings = torch.tensor(HEADINGS, dtype=torch.long, device=device)
+
+    def _init_state(self):
+        n, (height, width) = self.num_envs, self.grid_map.shape
+        device = self.device
+        self.ground_truth = self.base_grid.expand(n, height, width).clone()
+        self.known = torch.full((n, height, width), UNKNOWN, dtype=torch.uint8, device=device)
+        self.position = torch.zeros(n, 2, dtype=torch.long, device=device)
+        self.orientation = torch.zeros(n, dtype=torch.long, device=device)
+        self.readings = torch.zeros(n, self.rays.config.num_beams, device=device)
+        self.known_cells = torch.zeros(n, dtype=torch.long, device=device)
+        self.step_count = torch.zeros(n, dtype=torch.long, device=device)
+        # Bounding box of known cells (top, left, bottom, right; inclusive): the GEM's crop.
+        self.explored_box = torch.zeros(n, 4, dtype=torch.long, device=device)
+        # Positions of the current episode, for render() and mapping figures.
+        self.trail = torch.zeros(n, self.max_steps + 1, 2, dtype=torch.long, device=device)
+
+    def _make_spec(self):
+        n, (height, width) = self.num_envs, self.grid_map.shape
+        shape, device = self.batch_size, self.device
+        self.observation_spec = Composite(
+            known_map=Bounded(0, 255, shape=(n, height, width), dtype=torch.uint8, device=device),
+            position=Bounded(
+                torch.zeros(n, 2, dtype=torch.long),
+                torch.tensor([height - 1, width - 1]).expand(n, 2),
+                shape=(n, 2),
+                dtype=torch.long,
+                device=device,
+            ),
+            orientation=Bounded(0, 3, shape=shape, dtype=torch.long, device=device),
+            explored_box=Bounded(
+                torch.zeros(n, 4, dtype=torch.long),
+                torch.tensor([height - 1, width - 1] * 2).expand(n, 4),
+                shape=(n, 4),
+                dtype=torch.long,
+                device=device,
+            ),
+            lidar=Bounded(0.0, 1.0, shape=(n, self.rays.config.num_beams), device=device),
+            explore_rate=Bounded(0.0, 1.0, shape=shape, device=device),
+            collision=Categorical(2, shape=(n, 1), dtype=torch.bool, device=device),
+            shape=shape,
+            device=device,
+        )
+        self.action_spec = Categorical(3, shape=shape, device=device)
+        self.reward_spec = Unbounded(shape=(n, 1), device=device)
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(n, 1), dtype=torch.bool, device=device),
+            terminated=Categorical(2, shape=(n, 1), dtype=torch.bool, device=device),
+            truncated=Categorical(2, shape=(n, 1), dtype=torch.bool, device=device),
+            shape=shape,
+            device=device,
+        )
+
+    def _set_seed(self, seed: int | None):
+        self.rng = torch.Generator(device=self.device)
+        self.rng.manual_seed(int(seed) if seed is not None else 0)
+
+    # -- dynamics ---------------------------------------------------------------------
+    def _scan(self, copies: torch.Tensor):
+        """Scan from the listed copies, updating known map, readings and known-cell counts."""
+        if self.backend == "numba":
+            from ccrl import kernels
+
+            kernels.scan_copies(copies.numpy(), *self._numba_state(), self._numba_rays,
+                                self.readings.numpy(), self.known_cells.numpy(),
+                                self.explored_box.numpy())
+            return
+        known = self.known[copies]
+        self.readings[copies] = scan_torch(
+            self.rays, self.ground_truth[copies], known, self.position[copies],
+            self.orientation[copies],
+        )
+        self.known[copies] = known
+        explored = known != UNKNOWN
+        self.known_cells[copies] = explored.flatten(1).sum(-1)
+        self.explored_box[copies] = _bounding_box(explored)
+
+    def _numba_state(self):
+        return (self.ground_truth.numpy(), self.known.numpy(), self.position.numpy(),
+                self.orientation.numpy())
+
+    def _advance(self, action: torch.Tensor) -> torch.Tensor:
+        """Turn or move every copy, then scan; returns the collision flags (bool [N])."""
+        if self.backend == "numba":
+            from ccrl import kernels
+
+            collision = torch.empty(self.num_envs, dtype=torch.bool)
+            ground_truth, known, position, orientation = self._numba_state()
+            kernels.advance(
+                action.numpy(), ground_truth, known, position, orientation,
+                self.step_count.numpy(), self.trail.numpy(), self._numba_rays,
+                self.readings.numpy(), self.known_cells.numpy(), self.explored_box.numpy(),
+                collision.numpy(),
+            )
+            return collision
+        forward = action == FORWARD
+        target = self.position + self.headings[self.orientation] * forward.unsqueeze(-1)
+        copy = torch.arange(self.num_envs, device=self.device)
+        collision = forward & (self.ground_truth[copy, target[:, 0], target[:, 1]] != FREE)
+        self.position = torch.where(collision.unsqueeze(-1), self.position, target)
+        turn = (action == TURN_RIGHT).long() - (action == TURN_LEFT).long()
+        self.orientation = (self.orientation + turn) % 4
+        self.step_count += 1
+        self.trail[copy, self.step_count.clamp(max=self.max_steps)] = self.position
+        self._scan(copy)
+        return collision
+
+    def _explore_rate(self) -> torch.Tensor:
+        return self.known_cells.double() / self.num_cells
+
+    def _observation(self, collision: torch.Tensor, rate: torch.Tensor) -> dict:
+        return {
+            "known_map": self.known.clone(),
+            "position": self.position.clone(),
+            "orientation": self.orientation.clone(),
+            "lidar": self.readings.clone(),
+            "explored_box": self.explored_box.clone(),
+            "explore_rate": rate.float(),
+            "collision": collision,
+        }
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        if reset is None:
+            copies = torch.arange(self.num_envs, device=self.device)
+        else:
+            copies = reset.reshape(self.num_envs).nonzero().squeeze(-1)
+        if copies.numel():
+            self._start_episodes(copies)
+        no = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
+        return TensorDict(
+            {**self._observation(no, self._explore_rate()), "done": no, "terminated": no,
+             "truncated": no.clone()},
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    def _start_episodes(self, copies: torch.Tensor):
+        """New episodes for the listed copies: random obstacles, then a random start pose.
+
+        Each choice is the argmax of uniform random priorities over the allowed cells, so
+        one draw per copy decides it without a Python loop over copies, and both backends
+        consume the generator identically.
+        """
+        count = copies.numel()
+        rng, device = self.rng, self.device
+        obstacle_priority = torch.rand(count, len(self.obstacle_cells), generator=rng,
+                                       device=device)
+        start_priority = torch.rand(count, len(self.free_cells), generator=rng, device=device)
+        orientation = torch.randint(0, 4, (count,), generator=rng, device=device)
+        if self.backend == "numba":
+            from ccrl import kernels
+
+            kernels.start_episodes(
+                copies.numpy(), self.grid_map.grid, self.obstacle_cells.numpy(),
+                self.free_cells.numpy(), obstacle_priority.numpy(), start_priority.numpy(),
+                orientation.numpy(), self.num_obstacles, *self._numba_state(),
+                self.step_count.numpy(), self.trail.numpy(), self.known_cells.numpy(),
+                self.explored_box.numpy(),
+            )
+        else:
+            truth = self.base_grid.expand(count, *self.base_grid.shape).clone()
+            self._place_obstacles(truth, obstacle_priority)
+            free = self.free_cells
+            still_free = truth[:, free[:, 0], free[:, 1]] == FREE
+            start = free[torch.where(still_free, start_priority, -1.0).argmax(-1)]
+            self.ground_truth[copies] = truth
+            self.position[copies] = start
+            self.orientation[copies] = orientation
+            self.known[copies] = UNKNOWN
+            self.known_cells[copies] = 0
+            self.explored_box[copies] = start.repeat(1, 2)
+            self.step_count[copies] = 0
+            self.trail[copies, 0] = start
+        self._scan(copies)
+
+    def _place_obstacles(self, truth: torch.Tensor, priority: torch.Tensor):
+        cells = self.obstacle_cells
+        rows = torch.arange(len(truth), device=self.device)
+        for _ in range(self.num_obstacles):
+            chosen = cells[priority.argmax(-1)]  # [count, 2]
+            truth[rows, chosen[:, 0], chosen[:, 1]] = OCCUPIED
+            # A later obstacle needs a free 3x3 neighbourhood: drop candidates next to this one.
+            near = (cells[None] - chosen[:, None]).abs().amax(-1) <= 1
+            priority = priority.masked_fill(near, -1.0)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action").reshape(self.num_envs)
+        previous_rate = self._explore_rate()
+
+        collision = self._advance(action)
+
+        rate = self._explore_rate()
+        gain = (10.0 * (rate.square() - previous_rate.square())).clamp(0.0, 1.0)
+        reward = torch.where(rate > previous_rate, gain, torch.full_like(gain, -0.005))
+        success = ~collision & (rate >= self.success_threshold)
+        reward = torch.where(collision, -1.0, reward) + success.double()
+        terminated = collision | success
+        truncated = ~terminated & (self.step_count >= self.max_steps)
+        collision = collision.unsqueeze(-1)
+        return TensorDict(
+            {
+                **self._observation(collision, rate),
+                "reward": reward.float().unsqueeze(-1),
+                "done": (terminated | truncated).unsqueeze(-1),
+                "terminated": terminated.unsqueeze(-1),
+                "truncated": truncated.unsqueeze(-1),
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    # -- pictures ---------------------------------------------------------------------
+    def render(self, index: int = 0, scale: int = 8) -> np.ndarray:
+        """RGB picture (uint8 [H*scale, W*scale, 3]) of copy ``index``.
+
+        Known free cells white, known occupied black, cells still unknown to the agent in
+        pale versions of their true colour, random obstacles blue, the trajectory of the
+        current episode red and the agent dark red with a tick towards its heading.
+        """
+        from ccrl.rendering import render_exploration
+
+        steps = int(self.step_count[index].clamp(max=self.max_steps))
+        return render_exploration(
+            base_grid=self.grid_map.grid,
+            ground_truth=self.ground_truth[index].cpu().numpy(),
+            known=self.known[index].cpu().numpy(),
+            trail=self.trail[index, : steps + 1].cpu().numpy(),
+            orientation=int(self.orientation[index]),
+            scale=scale,
+        )

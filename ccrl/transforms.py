@@ -1,0 +1,323 @@
+"""The paper's size-adaptive state as TorchRL transforms: LEM, GEM, auxiliary vector, rotation.
+
+A known map of any size (uint8, free 0 / unknown 128 / occupied 255, indexed
+``[..., row, col]``) becomes a fixed ``[2, H, W]`` uint8 picture — channel 0 the global
+exploration map (GEM), channel 1 the local egocentric map (LEM) — plus a 32-float vector.
+Maps stay uint8 (0..255) to keep rollouts four times smaller than float; the model divides
+by 255. Every function works on any leading batch shape and any device, without a Python
+loop over copies.
+
+Example:
+    >>> from torchrl.envs import TransformedEnv
+    >>> from ccrl.simulator import ExplorationEnv
+    >>> from ccrl.transforms import SizeAdaptiveState
+    >>> env = TransformedEnv(ExplorationEnv("train/l1_loop", num_envs=4), SizeAdaptiveState())
+    >>> td = env.reset()
+    >>> td["map_obs"].shape, td["map_obs"].dtype, td["aux_obs"].shape
+    (torch.Size([4, 2, 24, 24]), torch.uint8, torch.Size([4, 32]))
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Bounded, Composite
+from torchrl.envs.transforms import Transform
+
+from ccrl.maps import UNKNOWN
+
+EXPLORED, UNEXPLORED, AGENT_MARK = 255, 0, 128
+RESIZE_MODES = ("floor", "centred")
+
+
+# -- pure functions --------------------------------------------------------------------
+def _first_true(mask: torch.Tensor) -> torch.Tensor:
+    return mask.byte().argmax(-1)
+
+
+def local_egocentric_map(
+    known: torch.Tensor, position: torch.Tensor, size: tuple[int, int] = (24, 24)
+) -> torch.Tensor:
+    """Crop of the known map around the agent: rows ``[r - H//2, r - H//2 + H)``, likewise
+    columns; values 255 / 128 / 0, no agent mark. Cells outside the array read unknown.
+
+    ``known`` uint8 [..., Hm, Wm]; ``position`` long [..., 2] (row, col) -> uint8 [..., H, W].
+    With the default even size the agent sits at index (12, 12) of the crop, as in the paper.
+    """
+    height, width = size
+    batch, (map_h, map_w) = known.shape[:-2], known.shape[-2:]
+    flat = known.reshape(-1, map_h, map_w)
+    pos = position.reshape(-1, 2)
+    rows = pos[:, :1] - height // 2 + torch.arange(height, device=known.device)
+    cols = pos[:, 1:] - width // 2 + torch.arange(width, device=known.device)
+    inside = ((rows >= 0) & (rows < map_h))[:, :, None] & ((cols >= 0) & (cols < map_w))[:, None]
+    copy = torch.arange(flat.shape[0], device=known.device)[:, None, None]
+    crop = flat[copy, rows.clamp(0, map_h - 1)[:, :, None], cols.clamp(0, map_w - 1)[:, None]]
+    crop = torch.where(inside, crop, UNKNOWN)
+    return crop.reshape(*batch, height, width)
+
+
+def _resize_indices(start: torch.Tensor, extent: torch.Tensor, size: int, mode: str):
+    """Source index of each of ``size`` output cells for boxes ``[start, start+extent)``.
+
+    ``floor``: ``floor(i * extent / size)``, the authors' rule. ``centred``: the source cell
+    under each output cell's centre, mirrored about the middle so that flipping the box
+    flips the output exactly — which makes the GEM commute with 90-degree rotations.
+    """
+    i = torch.arange(size, device=start.device)
+    if mode == "floor":
+        offset = i * extent[:, None] // size
+    else:
+        from_nearer_end = torch.minimum(i, size - 1 - i)
+        near = ((2 * from_nearer_end + 1) * extent[:, None]) // (2 * size)
+        offset = torch.where(2 * i <= size - 1, near, extent[:, None] - 1 - near)
+    return start[:, None] + offset
+
+
+def _scaled_index(offset: torch.Tensor, extent: torch.Tensor, size: int) -> torch.Tensor:
+    """Output cell holding source cell ``offset`` of a box ``extent`` cells long: the cell
+    under its centre (mirror-symmetric, defined for a one-cell box too)."""
+    doubled = 2 * offset + 1  # twice the centre, in source cells
+    low = (doubled * size) // (2 * extent)
+    high = size - 1 - ((2 * extent - doubled) * size) // (2 * extent)
+    return torch.where(doubled < extent, low, high).clamp(0, size - 1)
+
+
+def explored_box(known: torch.Tensor) -> torch.Tensor:
+    """(top, left, bottom, right), inclusive, of the known cells: long [..., 4]."""
+    map_h, map_w = known.shape[-2:]
+    explored = known != UNKNOWN
+    rows, cols = explored.any(-1), explored.any(-2)
+    return torch.stack(
+        [_first_true(rows), _first_true(cols), map_h - 1 - _first_true(rows.flip(-1)),
+         map_w - 1 - _first_true(cols.flip(-1))],
+        dim=-1,
+    )
+
+
+def global_exploration_map(
+    known: torch.Tensor,
+    position: torch.Tensor,
+    size: tuple[int, int] = (24, 24),
+    mark: int = 3,
+    resize: str = "floor",
+    box: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """The explored bounding box, nearest-neighbour resized to ``size``, agent marked.
+
+    Explored (known free or occupied) cells become 255, unexplored 0; the agent's scaled
+    cell is the centre of a ``mark`` x ``mark`` block of 128, cut at the edges. Well-defined
+    for a box one cell wide or tall. ``known`` uint8 [..., Hm, Wm]; ``position`` long
+    [..., 2]; ``box`` the simulator's ``explored_box`` if at hand (else computed)
+    -> uint8 [..., H, W].
+    """
+    if resize not in RESIZE_MODES:
+        raise ValueError(f"resize must be one of {RESIZE_MODES}, got {resize!r}")
+    height, width = size
+    batch, (map_h, map_w) = known.shape[:-2], known.shape[-2:]
+    explored = known.reshape(-1, map_h, map_w) != UNKNOWN
+    pos = position.reshape(-1, 2)
+    box = (explored_box(known) if box is None else box).reshape(-1, 4)
+    top, left = box[:, 0], box[:, 1]
+    box_h, box_w = box[:, 2] - top + 1, box[:, 3] - left + 1
+
+    rows = _resize_indices(top, box_h, height, resize)
+    cols = _resize_indices(left, box_w, width, resize)
+    copy = torch.arange(explored.shape[0], device=known.device)[:, None, None]
+    gem = explored[copy, rows[:, :, None], cols[:, None, :]]
+    gem = torch.where(gem, EXPLORED, UNEXPLORED).to(torch.uint8)
+
+    agent_row = _scaled_index(pos[:, 0] - top, box_h, height)
+    agent_col = _scaled_index(pos[:, 1] - left, box_w, width)
+    near_row = (torch.arange(height, device=known.device) - agent_row[:, None] + mark // 2)
+    near_col = (torch.arange(width, device=known.device) - agent_col[:, None] + mark // 2)
+    in_mark = ((near_row >= 0) & (near_row < mark))[:, :, None] & (
+        (near_col >= 0) & (near_col < mark)
+    )[:, None]
+    gem = gem.masked_fill(in_mark, AGENT_MARK)
+    return gem.reshape(*batch, height, width)
+
+
+def auxiliary_vector(lidar: torch.Tensor, orientation: torch.Tensor) -> torch.Tensor:
+    """Normalised lidar readings then orientation / 4: float32 [..., B + 1]."""
+    return torch.cat([lidar.float(), orientation.unsqueeze(-1).float() / 4], dim=-1)
+
+
+def rotate_state(
+    map_obs: torch.Tensor, aux_obs: torch.Tensor, k: int | torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Rotate map channels by ``k * 90`` degrees clockwise (on screen: rows down) and set
+    the orientation feature (last entry of ``aux_obs``) to ``(o/4 + k/4) mod 1``; lidar
+    readings are relative to the heading and stay.
+
+    ``k`` is an int (whole batch) or a long tensor of the batch shape (per sample).
+    ``map_obs`` [..., C, H, W] with H == W when k is odd; ``aux_obs`` [..., A].
+    """
+    if not torch.is_tensor(k):
+        rotated = torch.rot90(map_obs, k=-k, dims=(-2, -1))
+        quarter = k / 4
+    else:
+        k = k.to(map_obs.device).long() % 4
+        rotated = map_obs
+        for turns in range(1, 4):  # four fixed rotations, selected per sample
+            chosen = (k == turns).reshape(*k.shape, *([1] * (map_obs.ndim - k.ndim)))
+            rotated = torch.where(chosen, torch.rot90(map_obs, k=-turns, dims=(-2, -1)), rotated)
+        quarter = k.to(aux_obs.dtype).unsqueeze(-1) / 4
+    heading = torch.remainder(aux_obs[..., -1:] + quarter, 1.0)
+    return rotated, torch.cat([aux_obs[..., :-1], heading], dim=-1)
+
+
+def _numba_available() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _size_adaptive_state_numba(known, position, box, size, mark, resize) -> torch.Tensor:
+    """The CPU fast path: the same state as the torch functions, from one compiled pass."""
+    from ccrl import kernels
+
+    batch, (map_h, map_w) = known.shape[:-2], known.shape[-2:]
+    out = torch.empty(*batch, 2, *size, dtype=torch.uint8)
+    kernels.size_adaptive_state(
+        known.reshape(-1, map_h, map_w).numpy(), position.reshape(-1, 2).numpy(),
+        box.reshape(-1, 4).numpy(), mark, resize == "centred",
+        out.reshape(-1, 2, *size).numpy(),
+    )
+    return out
+
+
+# -- transforms ------------------------------------------------------------------------
+class SizeAdaptiveState(Transform):
+    """Builds ``map_obs`` (uint8 [..., 2, H, W]: GEM, LEM) and ``aux_obs`` (float32
+    [..., B + 1]: lidar, orientation / 4) from the simulator's ``known_map``,
+    ``position``, ``orientation`` and ``lidar`` (and ``explored_box`` when present, which
+    spares a pass over the map). On the CPU with numba installed one compiled kernel builds
+    both maps; elsewhere the torch functions of this module do — identical results.
+
+    Example:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from ccrl.simulator import ExplorationEnv
+        >>> env = TransformedEnv(ExplorationEnv("tiny/box", num_envs=2), SizeAdaptiveState())
+        >>> env.rollout(3)["map_obs"].shape
+        torch.Size([2, 3, 2, 24, 24])
+    """
+
+    def __init__(
+        self,
+        size: tuple[int, int] = (24, 24),
+        mark: int = 3,
+        resize: str = "floor",
+        map_key: str = "map_obs",
+        aux_key: str = "aux_obs",
+    ):
+        if resize not in RESIZE_MODES:
+            raise ValueError(f"resize must be one of {RESIZE_MODES}, got {resize!r}")
+        if min(size) < 1 or mark < 1:
+            raise ValueError(f"state size and mark must be >= 1, got size={size}, mark={mark}")
+        super().__init__(
+            in_keys=["known_map", "position", "orientation", "lidar"],
+            out_keys=[map_key, aux_key],
+        )
+        self.size, self.mark, self.resize = tuple(size), mark, resize
+        self.map_key, self.aux_key = map_key, aux_key
+
+    def build(self, tensordict: TensorDictBase) -> TensorDictBase:
+        known, position = tensordict.get("known_map"), tensordict.get("position")
+        box = tensordict.get("explored_box", None)
+        if box is not None and known.device.type == "cpu" and _numba_available():
+            maps = _size_adaptive_state_numba(known, position, box, self.size, self.mark,
+                                              self.resize)
+        else:
+            maps = torch.stack(
+                [
+                    global_exploration_map(known, position, self.size, self.mark, self.resize,
+                                           box),
+                    local_egocentric_map(known, position, self.size),
+                ],
+                dim=-3,
+            )
+        tensordict.set(self.map_key, maps)
+        aux = auxiliary_vector(tensordict.get("lidar"), tensordict.get("orientation"))
+        tensordict.set(self.aux_key, aux)
+        return tensordict
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self.build(next_tensordict)
+
+    forward = build
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
+        return self.build(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        batch, device = observation_spec.shape, observation_spec.device
+        num_beams = observation_spec["lidar"].shape[-1]
+        observation_spec[self.map_key] = Bounded(
+            0, 255, shape=(*batch, 2, *self.size), dtype=torch.uint8, device=device
+        )
+        observation_spec[self.aux_key] = Bounded(
+            0.0, 1.0, shape=(*batch, num_beams + 1), dtype=torch.float32, device=device
+        )
+        return observation_spec
+
+
+class RandomRotation(Transform):
+    """DrAC-style rotation augmentation of ``map_obs`` / ``aux_obs`` by k*90 deg clockwise.
+
+    ``per="sample"`` draws k in ``{0, 1, 2, 3}`` for every element of the batch,
+    ``per="batch"`` one k for the whole call. Works as an env transform (observations
+    rotated at every step and reset), on replay-buffer samples (``rb.append_transform``)
+    or called directly on a TensorDict inside a loss; see :func:`rotate_state` for a fixed k.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"map_obs": torch.zeros(8, 2, 24, 24, dtype=torch.uint8),
+        ...                  "aux_obs": torch.zeros(8, 32)}, batch_size=[8])
+        >>> RandomRotation(per="sample", seed=0)(td)["aux_obs"][:, -1].unique().numel() > 1
+        True
+    """
+
+    def __init__(
+        self,
+        per: str = "sample",
+        map_key: str = "map_obs",
+        aux_key: str = "aux_obs",
+        seed: int | None = None,
+    ):
+        if per not in ("sample", "batch"):
+            raise ValueError(f"per must be 'sample' or 'batch', got {per!r}")
+        super().__init__(in_keys=[map_key, aux_key], out_keys=[map_key, aux_key])
+        self.per, self.map_key, self.aux_key = per, map_key, aux_key
+        self.generator = torch.Generator()
+        if seed is not None:
+            self.generator.manual_seed(seed)
+
+    def rotate(self, tensordict: TensorDictBase) -> TensorDictBase:
+        maps, aux = tensordict.get(self.map_key), tensordict.get(self.aux_key)
+        batch = aux.shape[:-1]
+        if self.per == "batch":
+            k = int(torch.randint(0, 4, (), generator=self.generator))
+        else:
+            k = torch.randint(0, 4, batch, generator=self.generator)
+        maps, aux = rotate_state(maps, aux, k)
+        tensordict.set(self.map_key, maps)
+        tensordict.set(self.aux_key, aux)
+        return tensordict
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self.rotate(next_tensordict)
+
+    forward = rotate
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
+        return self.rotate(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        shape = observation_spec[self.map_key].shape
+        if shape[-1] != shape[-2]:
+            raise ValueError(f"RandomRotation needs square maps, got {self.map_key} {shape}")
+        return observation_spec
