@@ -39,6 +39,25 @@ def _numba_available() -> bool:
     return True
 
 
+def step_reward(
+    previous_rate: torch.Tensor,
+    rate: torch.Tensor,
+    collision: torch.Tensor,
+    success_threshold: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The paper's reward and the success flag, per copy.
+
+    ``clip(10 * (rate^2 - previous^2), 0, 1)`` when the exploration rate grew, else
+    -0.005; -1 for a collision instead; +1 on top when the rate reaches the success
+    threshold without a collision.
+    """
+    gain = (10.0 * (rate.square() - previous_rate.square())).clamp(0.0, 1.0)
+    reward = torch.where(rate > previous_rate, gain, torch.full_like(gain, -0.005))
+    success = ~collision & (rate >= success_threshold)
+    reward = torch.where(collision, torch.full_like(gain, -1.0), reward) + success.to(gain.dtype)
+    return reward, success
+
+
 def _bounding_box(mask: torch.Tensor) -> torch.Tensor:
     """(top, left, bottom, right) of the True cells of each [H, W] mask; long [N, 4]."""
     rows, cols = mask.any(-1).byte(), mask.any(-2).byte()
@@ -319,10 +338,7 @@ class ExplorationEnv(EnvBase):
         collision = self._advance(action)
 
         rate = self._explore_rate()
-        gain = (10.0 * (rate.square() - previous_rate.square())).clamp(0.0, 1.0)
-        reward = torch.where(rate > previous_rate, gain, torch.full_like(gain, -0.005))
-        success = ~collision & (rate >= self.success_threshold)
-        reward = torch.where(collision, -1.0, reward) + success.double()
+        reward, success = step_reward(previous_rate, rate, collision, self.success_threshold)
         terminated = collision | success
         truncated = ~terminated & (self.step_count >= self.max_steps)
         collision = collision.unsqueeze(-1)

@@ -1,0 +1,191 @@
+"""``ccrl-bench learner``: how fast the PPO+DrAC update learns from a stage-1 batch.
+
+Both learners get the same rollout (``--envs`` copies of ``--map`` for ``--steps`` steps,
+collected with the initial policy) and run the full update at the paper's defaults: GAE,
+then ``--epochs`` x ``--minibatches`` optimiser steps with the DrAC term.
+
+* ``ccrl``: the project's update (:class:`ccrl.losses.PPOUpdate` on ``ClipPPOLoss``, GAE,
+  a replay buffer), exactly what ``ccrl-train`` runs.
+* ``plain``: the same network and update written in plain PyTorch the usual way (NCHW
+  convolutions, separate forward passes for the clean and the rotated minibatch, a Python
+  GAE loop), standing in for the authors' learner.
+
+The rounds alternate between the two so that a busy machine slows both alike; the figures
+are medians over the rounds. The last line printed is one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import time
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ccrl.transforms import rotate_state
+
+
+def add_learner_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Options of ``ccrl-bench learner``."""
+    parser.add_argument("--map", default="train/l1_loop", help="map of the rollout")
+    parser.add_argument("--envs", type=int, default=4, help="copies (stage 1: 4)")
+    parser.add_argument("--steps", type=int, default=256, help="rollout steps per copy")
+    parser.add_argument("--epochs", type=int, default=10)
+    parser.add_argument("--minibatches", type=int, default=8)
+    parser.add_argument("--no-drac", action="store_true", help="leave the DrAC term out")
+    parser.add_argument("--rounds", type=int, default=5, help="timed updates per learner")
+    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
+    parser.add_argument("--seed", type=int, default=0)
+    return parser
+
+
+# -- the plain PyTorch learner ---------------------------------------------------------
+class PlainActorCritic(nn.Module):
+    """The paper's network in plain PyTorch (NCHW), initialised like ccrl's."""
+
+    def __init__(self):
+        super().__init__()
+        self.map_encoder = nn.Sequential(
+            nn.Conv2d(2, 8, 5, padding=2), nn.ReLU(), nn.MaxPool2d(2),
+            nn.Conv2d(8, 16, 3), nn.ReLU(), nn.MaxPool2d(2),
+            nn.Flatten(), nn.Linear(400, 32), nn.ReLU(),
+        )
+        self.sensor_encoder = nn.Sequential(nn.Linear(32, 32), nn.ReLU())
+        self.actor, self.critic = nn.Linear(64, 3), nn.Linear(64, 1)
+        for layer in self.modules():
+            if isinstance(layer, (nn.Linear, nn.Conv2d)):
+                gain = {self.actor: 0.01, self.critic: 1.0}.get(layer, math.sqrt(2))
+                nn.init.orthogonal_(layer.weight, gain)
+                nn.init.zeros_(layer.bias)
+
+    def forward(self, map_obs, aux_obs):
+        features = torch.cat(
+            [self.map_encoder(map_obs.float() / 255), self.sensor_encoder(aux_obs)], -1
+        )
+        return self.actor(features), self.critic(features).squeeze(-1)
+
+
+def plain_update(net, optimizer, data, *, epochs, minibatches, drac, gamma=0.995, lmbda=0.95,
+                 clip=0.2, entropy_coeff=0.01, critic_coeff=1.0, drac_coeff=0.1,
+                 max_grad_norm=0.5):
+    """GAE and ``epochs`` x ``minibatches`` PPO(+DrAC) steps on a ``[envs, time]`` rollout."""
+    obs, nxt = (data["map_obs"], data["aux_obs"]), (data["next", "map_obs"],
+                                                     data["next", "aux_obs"])
+    reward = data["next", "reward"].squeeze(-1)
+    terminated = data["next", "terminated"].squeeze(-1).float()
+    done = data["next", "done"].squeeze(-1).float()
+    with torch.no_grad():
+        value = net(obs[0].flatten(0, 1), obs[1].flatten(0, 1))[1].view(reward.shape)
+        next_value = net(nxt[0].flatten(0, 1), nxt[1].flatten(0, 1))[1].view(reward.shape)
+        advantage = torch.zeros_like(reward)
+        running = torch.zeros_like(reward[..., 0])
+        for t in reversed(range(reward.shape[-1])):
+            delta = reward[..., t] + gamma * next_value[..., t] * (1 - terminated[..., t])
+            running = delta - value[..., t] + gamma * lmbda * (1 - done[..., t]) * running
+            advantage[..., t] = running
+        returns = (advantage + value).flatten()
+    advantage = advantage.flatten()
+    map_obs, aux_obs = obs[0].flatten(0, 1), obs[1].flatten(0, 1)
+    action, old_log_prob = data["action"].flatten(), data["action_log_prob"].flatten()
+    size = advantage.numel()
+    for _ in range(epochs):
+        for index in torch.randperm(size).split(size // minibatches):
+            logits, value = net(map_obs[index], aux_obs[index])
+            dist = torch.distributions.Categorical(logits=logits)
+            ratio = (dist.log_prob(action[index]) - old_log_prob[index]).exp()
+            adv = advantage[index]
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            policy_loss = -torch.min(ratio * adv, ratio.clamp(1 - clip, 1 + clip) * adv).mean()
+            value_loss = 0.5 * (returns[index] - value).pow(2).mean()
+            loss = policy_loss + critic_coeff * value_loss - entropy_coeff * dist.entropy().mean()
+            if drac:
+                k = int(torch.randint(1, 4, ()))
+                rotated_logits, rotated_value = net(*rotate_state(map_obs[index],
+                                                                  aux_obs[index], k))
+                kl = F.kl_div(rotated_logits.log_softmax(-1), logits.detach().log_softmax(-1),
+                              log_target=True, reduction="batchmean")
+                loss = loss + drac_coeff * (
+                    kl + 0.5 * (value.detach() - rotated_value).pow(2).mean()
+                )
+            optimizer.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(net.parameters(), max_grad_norm)
+            optimizer.step()
+
+
+# -- the measurement -------------------------------------------------------------------
+def _rollout(args, agent):
+    from ccrl.envs import make_env
+
+    env = make_env(args.map, args.envs, seed=args.seed)
+    with torch.no_grad():
+        data = env.rollout(args.steps, agent.get_policy_operator(), break_when_any_done=False)
+    env.close()
+    return data
+
+
+def _adamw(parameters):
+    return torch.optim.AdamW(parameters, lr=3e-4, eps=1e-5, weight_decay=1e-3)
+
+
+def run_learner_bench(args: argparse.Namespace) -> dict:
+    """Times both learners on one rollout; returns the figures (also printed as JSON)."""
+    from ccrl.losses import PPODrACLoss, PPOUpdate, make_advantage
+    from ccrl.models import make_agent
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    agent = make_agent()
+    data = _rollout(args, agent)
+    frames = data.numel()
+    drac_coeff = 0.0 if args.no_drac else 0.1
+    update = PPOUpdate(
+        PPODrACLoss(agent, drac_coeff=drac_coeff),
+        make_advantage(agent, gamma=0.995, lmbda=0.95),
+        _adamw(agent.parameters()),
+        epochs=args.epochs,
+        minibatches=args.minibatches,
+    )
+    net = PlainActorCritic()
+    optimizer = _adamw(net.parameters())
+    learners = {
+        "ccrl": lambda: update(data.clone()),
+        "plain": lambda: plain_update(net, optimizer, data, epochs=args.epochs,
+                                      minibatches=args.minibatches, drac=not args.no_drac),
+    }
+    seconds = {name: [] for name in learners}
+    for round_ in range(args.rounds + 1):  # round 0 warms up
+        for name, learn in learners.items():
+            start = time.perf_counter()
+            learn()
+            if round_:
+                seconds[name].append(time.perf_counter() - start)
+    rate = {name: frames / statistics.median(times) for name, times in seconds.items()}
+    result = {
+        "bench": "learner",
+        "transitions_per_s": round(rate["ccrl"], 1),
+        "plain_pytorch_transitions_per_s": round(rate["plain"], 1),
+        "speedup": round(rate["ccrl"] / rate["plain"], 2),
+        "frames": frames,
+        "epochs": args.epochs,
+        "minibatches": args.minibatches,
+        "drac": not args.no_drac,
+        "rounds": args.rounds,
+        "threads": torch.get_num_threads(),
+    }
+    print(json.dumps(result))
+    return result
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Stand-alone entry (``python -m ccrl.learner_bench``); ``ccrl-bench learner`` too."""
+    run_learner_bench(add_learner_args(argparse.ArgumentParser(description=__doc__)).parse_args(argv))
+
+
+if __name__ == "__main__":
+    main()

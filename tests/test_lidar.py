@@ -1,0 +1,130 @@
+"""The lidar's cell-exact traversal against a brute-force geometric reference."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from ccrl import kernels
+from ccrl.lidar import LidarConfig, RayTable, scan_torch, trace_beam
+from ccrl.maps import FREE, OCCUPIED, UNKNOWN
+
+EPS = 1e-9
+
+
+def reference_scan(truth: np.ndarray, row: int, col: int, angles_deg, max_range: float):
+    """Obviously correct, slow: intersect each beam segment with every cell's closed square
+    (slab test), sort by entry distance, stop at the first entry distance where an occupied
+    cell is met. Returns the known map and the normalised readings."""
+    known = np.full_like(truth, UNKNOWN)
+    known[row, col] = truth[row, col]
+    readings = []
+    reach = int(max_range) + 2
+    for angle in angles_deg:
+        d_row, d_col = math.sin(math.radians(angle)), math.cos(math.radians(angle))
+        hits = []  # (entry distance, row, col)
+        for dr in range(-reach, reach + 1):
+            for dc in range(-reach, reach + 1):
+                r, c = row + dr, col + dc
+                if not (0 <= r < truth.shape[0] and 0 <= c < truth.shape[1]):
+                    continue
+                t_low, t_high = 0.0, max_range
+                for centre, d in ((dr, d_row), (dc, d_col)):
+                    low, high = centre - 0.5, centre + 0.5
+                    if abs(d) < 1e-12:
+                        if not low <= 0.0 <= high:
+                            t_low, t_high = 1.0, 0.0
+                        continue
+                    a, b = sorted((low / d, high / d))
+                    t_low, t_high = max(t_low, a), min(t_high, b)
+                if t_low <= t_high + EPS:
+                    hits.append((t_low, r, c))
+        blocked = [t for t, r, c in hits if truth[r, c] != FREE]
+        stop = min(blocked) if blocked else math.inf
+        seen = [(t, r, c) for t, r, c in hits if t <= stop + EPS]
+        for _, r, c in seen:
+            known[r, c] = truth[r, c]
+        if blocked:
+            met = [(r, c) for t, r, c in seen if abs(t - stop) <= EPS and truth[r, c] != FREE]
+        else:
+            last = max(t for t, _, _ in seen)
+            met = [(r, c) for t, r, c in seen if abs(t - last) <= EPS]
+        distance = (min if blocked else max)(math.hypot(r - row, c - col) for r, c in met)
+        readings.append(min(distance / max_range, 1.0))
+    return known, np.array(readings, dtype=np.float32)
+
+
+def random_world(rng: np.random.Generator, size: int, wall_density: float) -> np.ndarray:
+    truth = np.where(rng.random((size, size)) < wall_density, OCCUPIED, FREE).astype(np.uint8)
+    truth[[0, -1], :] = OCCUPIED
+    truth[:, [0, -1]] = OCCUPIED
+    return truth
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_scans_match_the_geometric_reference(seed):
+    rng = np.random.default_rng(seed)
+    config = LidarConfig(max_range=12.0)  # short range keeps the reference quick
+    table = RayTable(config)
+    copies = 5
+    truth = np.stack([random_world(rng, 30, 0.08 + 0.04 * i) for i in range(copies)])
+    positions, orientations = [], []
+    for n in range(copies):
+        free = np.argwhere(truth[n] == FREE)
+        positions.append(free[rng.integers(len(free))])
+        orientations.append(rng.integers(4))
+    position = torch.tensor(np.array(positions), dtype=torch.long)
+    orientation = torch.tensor(orientations, dtype=torch.long)
+
+    expected = [
+        reference_scan(truth[n], *positions[n], config.beam_angles_deg(orientations[n]),
+                       config.max_range)
+        for n in range(copies)
+    ]
+    ground_truth = torch.from_numpy(truth)
+
+    known_torch = torch.full_like(ground_truth, UNKNOWN)
+    readings_torch = scan_torch(table, ground_truth, known_torch, position, orientation)
+
+    known_numba = torch.full_like(ground_truth, UNKNOWN)
+    readings_numba = torch.zeros(copies, config.num_beams)
+    counts = torch.zeros(copies, dtype=torch.long)
+    box = position.repeat(1, 2).clone()
+    rays = (table.offsets, table.groups, table.lengths, table.distances, table.free_distance,
+            np.float32(config.max_range))
+    kernels.scan_copies(np.arange(copies), truth, known_numba.numpy(), position.numpy(),
+                        orientation.numpy(), rays, readings_numba.numpy(), counts.numpy(),
+                        box.numpy())
+
+    for n, (known_ref, readings_ref) in enumerate(expected):
+        np.testing.assert_array_equal(known_torch[n].numpy(), known_ref)
+        np.testing.assert_array_equal(known_numba[n].numpy(), known_ref)
+        np.testing.assert_allclose(readings_torch[n].numpy(), readings_ref, atol=1e-6)
+        np.testing.assert_allclose(readings_numba[n].numpy(), readings_ref, atol=1e-6)
+        assert counts[n] == (known_ref != UNKNOWN).sum()
+
+
+def test_beam_stops_between_two_walls_touching_at_a_corner():
+    # Walls at (1, 0) and (0, 1) relative to the agent close the 45-degree diagonal.
+    truth = np.full((7, 7), FREE, dtype=np.uint8)
+    truth[[0, -1], :] = truth[:, [0, -1]] = OCCUPIED
+    truth[4, 3] = truth[3, 4] = OCCUPIED
+    known, _ = reference_scan(truth, 3, 3, [45.0], 10.0)
+    offsets, groups = trace_beam(45.0, 10.0)
+    cells = {tuple(o) for o in offsets[groups <= groups[2]]}
+    assert {(1, 0), (0, 1), (1, 1)} <= cells  # the corner's three cells, one instant
+    assert known[5, 5] == UNKNOWN  # nothing beyond the corner is seen
+
+
+def test_axis_beam_walks_a_straight_line():
+    offsets, groups = trace_beam(0.0, 5.0)
+    assert offsets.tolist() == [[0, c] for c in range(6)]
+    assert groups.tolist() == list(range(6))
+
+
+def test_invalid_lidar_config_is_rejected():
+    with pytest.raises(ValueError, match="num_beams"):
+        LidarConfig(num_beams=0)
+    with pytest.raises(ValueError, match="max_range"):
+        LidarConfig(max_range=0)
