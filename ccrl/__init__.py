@@ -1,3 +1,9 @@
 """ccrl: cumulative curriculum reinforcement learning for autonomous exploration, on TorchRL."""
 
+import gymnasium
+
 __version__ = "0.1.0"
+
+if "ccrl/Exploration-v0" not in gymnasium.registry:
+    gymnasium.register(id="ccrl/Exploration-v0", entry_point="ccrl.gym_env:ExplorationGymEnv",
+                       max_episode_steps=None)

@@ -1,0 +1,85 @@
+"""Gymnasium entry point: one exploration env with the paper's state, id ``ccrl/Exploration-v0``.
+
+For Stable-Baselines3, CleanRL or hand-written loops. It is the TorchRL env of
+:func:`ccrl.envs.make_env` with one copy, seen through the Gymnasium API — the same
+simulator and transforms, not a second implementation.
+
+Example:
+    >>> import gymnasium as gym
+    >>> import ccrl  # registers the id
+    >>> env = gym.make("ccrl/Exploration-v0", map="train/l1_loop")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs["map_obs"].shape, obs["aux_obs"].shape
+    ((2, 24, 24), (32,))
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+
+from ccrl.envs import make_env
+
+ENV_ID = "ccrl/Exploration-v0"
+
+
+class ExplorationGymEnv(gym.Env):
+    """Observation ``{"map_obs": uint8 (2, H, W), "aux_obs": float32 (32,)}``,
+    ``Discrete(3)`` actions (0 left, 1 forward, 2 right), ``terminated`` on collision or
+    success and ``truncated`` at the step limit. ``info`` carries ``explore_rate`` and
+    ``collision``. Keyword arguments go to :func:`ccrl.envs.make_env`.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, map: str = "train/l1_loop", render_mode: str | None = None, **env_kwargs):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        self._env = make_env(map, 1, **env_kwargs)
+        specs = self._env.observation_spec
+        map_shape = tuple(specs["map_obs"].shape[1:])
+        aux_size = specs["aux_obs"].shape[-1]
+        self.observation_space = spaces.Dict(
+            map_obs=spaces.Box(0, 255, map_shape, dtype=np.uint8),
+            aux_obs=spaces.Box(0.0, 1.0, (aux_size,), dtype=np.float32),
+        )
+        self.action_space = spaces.Discrete(3)
+        self._td = None
+
+    @staticmethod
+    def _observation(td) -> dict:
+        return {"map_obs": td["map_obs"][0].numpy(), "aux_obs": td["aux_obs"][0].numpy()}
+
+    @staticmethod
+    def _info(td) -> dict:
+        return {"explore_rate": float(td["explore_rate"][0]),
+                "collision": bool(td["collision"][0])}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self._env.set_seed(seed)
+        self._td = self._env.reset()
+        return self._observation(self._td), self._info(self._td)
+
+    def step(self, action):
+        if self._td is None:
+            raise RuntimeError("call reset() before step()")
+        self._td["action"] = torch.tensor([int(action)])
+        out = self._env.step(self._td)["next"]
+        self._td = out
+        return (
+            self._observation(out),
+            float(out["reward"][0]),
+            bool(out["terminated"][0]),
+            bool(out["truncated"][0]),
+            self._info(out),
+        )
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            return self._env.base_env.render(0)
+        return None
