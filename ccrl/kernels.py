@@ -92,29 +92,34 @@ def advance(actions, ground_truth, known, position, orientation, step_count, tra
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _argmax_allowed(priority, allowed):
-    best, best_value = 0, -2.0
-    for i in range(priority.shape[0]):
-        value = priority[i] if allowed[i] else -1.0
-        if value > best_value:
-            best, best_value = i, value
-    return best
+def _pick_allowed(allowed, draw):
+    """Index of the ``floor(draw * count)``-th True entry (see the torch ``_pick_allowed``)."""
+    count = 0
+    for i in range(allowed.shape[0]):
+        count += allowed[i]
+    rank = min(np.int64(draw * count), count - 1)
+    for i in range(allowed.shape[0]):
+        if allowed[i]:
+            if rank == 0:
+                return i
+            rank -= 1
+    return 0
 
 
-@numba.njit(cache=True, nogil=True, parallel=False)
-def start_episodes(copies, base_grid, obstacle_cells, free_cells, obstacle_priority,
-                   start_priority, new_orientation, num_obstacles, ground_truth, known,
-                   position, orientation, step_count, trail, known_cells, box):
-    """Fresh episodes for ``copies``: obstacles at the highest-priority candidates whose
-    3x3 neighbourhood is still free, then the agent at the highest-priority free cell.
-    The caller scans afterwards."""
+@numba.njit(cache=True, nogil=True)
+def start_episodes(copies, base_grid, obstacle_cells, free_cells, draws, num_obstacles,
+                   ground_truth, known, position, orientation, step_count, trail, known_cells,
+                   box):
+    """Fresh episodes for ``copies``: each obstacle on a uniformly drawn candidate whose 3x3
+    neighbourhood is still free, then the agent on a uniformly drawn free cell, heading
+    drawn too; ``draws`` float64 [count, num_obstacles + 2]. The caller scans afterwards."""
     for i in range(copies.shape[0]):
         n = copies[i]
         ground_truth[n] = base_grid
         known[n] = UNKNOWN
         allowed = np.ones(obstacle_cells.shape[0], dtype=np.bool_)
-        for _ in range(num_obstacles):
-            chosen = _argmax_allowed(obstacle_priority[i], allowed)
+        for j in range(num_obstacles):
+            chosen = _pick_allowed(allowed, draws[i, j])
             r, c = obstacle_cells[chosen, 0], obstacle_cells[chosen, 1]
             ground_truth[n, r, c] = OCCUPIED
             for m in range(obstacle_cells.shape[0]):
@@ -123,10 +128,10 @@ def start_episodes(copies, base_grid, obstacle_cells, free_cells, obstacle_prior
         still_free = np.empty(free_cells.shape[0], dtype=np.bool_)
         for m in range(free_cells.shape[0]):
             still_free[m] = ground_truth[n, free_cells[m, 0], free_cells[m, 1]] == FREE
-        start = _argmax_allowed(start_priority[i], still_free)
+        start = _pick_allowed(still_free, draws[i, num_obstacles])
         r, c = free_cells[start, 0], free_cells[start, 1]
         position[n, 0], position[n, 1] = r, c
-        orientation[n] = new_orientation[i]
+        orientation[n] = np.int64(draws[i, num_obstacles + 1] * 4)
         known_cells[n] = 0
         box[n, 0], box[n, 1], box[n, 2], box[n, 3] = r, c, r, c
         step_count[n] = 0

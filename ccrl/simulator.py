@@ -31,14 +31,6 @@ TURN_LEFT, FORWARD, TURN_RIGHT = 0, 1, 2
 HEADINGS = ((0, 1), (1, 0), (0, -1), (-1, 0))
 
 
-def _numba_available() -> bool:
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def step_reward(
     previous_rate: torch.Tensor,
     rate: torch.Tensor,
@@ -56,6 +48,13 @@ def step_reward(
     success = ~collision & (rate >= success_threshold)
     reward = torch.where(collision, torch.full_like(gain, -1.0), reward) + success.to(gain.dtype)
     return reward, success
+
+
+def _pick_allowed(allowed: torch.Tensor, draw: torch.Tensor) -> torch.Tensor:
+    """Index of the ``floor(draw * count)``-th True entry of each row of ``allowed``."""
+    count = allowed.sum(-1)
+    rank = (draw * count).long().clamp(max=count - 1)
+    return (allowed.cumsum(-1) > rank.unsqueeze(-1)).byte().argmax(-1)
 
 
 def _bounding_box(mask: torch.Tensor) -> torch.Tensor:
@@ -81,8 +80,8 @@ class ExplorationEnv(EnvBase):
         num_obstacles: single-cell obstacles per episode, each on a free cell whose 3x3
             neighbourhood is free.
         lidar: beam count, spacing and range (:class:`~ccrl.lidar.LidarConfig`).
-        backend: ``"numba"`` (compiled CPU kernel), ``"torch"`` (any device) or ``"auto"``
-            (numba on CPU when installed, otherwise torch).
+        backend: ``"numba"`` (compiled CPU kernels), ``"torch"`` (batched tensor code, any
+            device) or ``"auto"`` (numba on the CPU, torch elsewhere).
 
     Output keys: ``known_map`` uint8 [N, H, W], ``position`` long [N, 2], ``orientation``
     long [N], ``lidar`` float32 [N, B] in [0, 1], ``explored_box`` long [N, 4] (top, left,
@@ -117,7 +116,7 @@ class ExplorationEnv(EnvBase):
         self.grid_map = map if isinstance(map, GridMap) else load_map(map)
         check_room(self.grid_map.grid, num_obstacles, self.grid_map.source)
         if backend == "auto":
-            backend = "numba" if self.device.type == "cpu" and _numba_available() else "torch"
+            backend = "numba" if self.device.type == "cpu" else "torch"
         if backend == "numba" and self.device.type != "cpu":
             raise ValueError(f"backend 'numba' runs on the CPU only, got device {self.device}")
         self.backend = backend
@@ -275,45 +274,46 @@ class ExplorationEnv(EnvBase):
         if copies.numel():
             self._start_episodes(copies)
         no = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
-        return TensorDict(
+        return self._tensordict(
             {**self._observation(no, self._explore_rate()), "done": no, "terminated": no,
-             "truncated": no.clone()},
-            batch_size=self.batch_size,
-            device=self.device,
+             "truncated": no.clone()}
         )
+
+    def _tensordict(self, entries: dict) -> TensorDict:
+        # Every entry is built here with the batch shape and device, so the per-entry
+        # validation of the public constructor (a tenth of a step) is skipped, as TorchRL's
+        # own gym wrapper does.
+        return TensorDict._new_unsafe(entries, batch_size=self.batch_size, device=self.device)
 
     def _start_episodes(self, copies: torch.Tensor):
         """New episodes for the listed copies: random obstacles, then a random start pose.
 
-        Each choice is the argmax of uniform random priorities over the allowed cells, so
-        one draw per copy decides it without a Python loop over copies, and both backends
-        consume the generator identically.
+        Every choice takes one uniform draw ``u`` per copy and picks the
+        ``floor(u * allowed)``-th allowed cell — uniform over the allowed cells with a
+        handful of random numbers per copy, no Python loop over copies, and the same
+        draws for both backends. Float64 draws keep ``u * allowed`` below ``allowed``.
         """
         count = copies.numel()
-        rng, device = self.rng, self.device
-        obstacle_priority = torch.rand(count, len(self.obstacle_cells), generator=rng,
-                                       device=device)
-        start_priority = torch.rand(count, len(self.free_cells), generator=rng, device=device)
-        orientation = torch.randint(0, 4, (count,), generator=rng, device=device)
+        draws = torch.rand(count, self.num_obstacles + 2, generator=self.rng,
+                           dtype=torch.float64, device=self.device)
         if self.backend == "numba":
             from ccrl import kernels
 
             kernels.start_episodes(
                 copies.numpy(), self.grid_map.grid, self.obstacle_cells.numpy(),
-                self.free_cells.numpy(), obstacle_priority.numpy(), start_priority.numpy(),
-                orientation.numpy(), self.num_obstacles, *self._numba_state(),
-                self.step_count.numpy(), self.trail.numpy(), self.known_cells.numpy(),
-                self.explored_box.numpy(),
+                self.free_cells.numpy(), draws.numpy(), self.num_obstacles,
+                *self._numba_state(), self.step_count.numpy(), self.trail.numpy(),
+                self.known_cells.numpy(), self.explored_box.numpy(),
             )
         else:
             truth = self.base_grid.expand(count, *self.base_grid.shape).clone()
-            self._place_obstacles(truth, obstacle_priority)
+            self._place_obstacles(truth, draws[:, : self.num_obstacles])
             free = self.free_cells
             still_free = truth[:, free[:, 0], free[:, 1]] == FREE
-            start = free[torch.where(still_free, start_priority, -1.0).argmax(-1)]
+            start = free[_pick_allowed(still_free, draws[:, -2])]
             self.ground_truth[copies] = truth
             self.position[copies] = start
-            self.orientation[copies] = orientation
+            self.orientation[copies] = (draws[:, -1] * 4).long()
             self.known[copies] = UNKNOWN
             self.known_cells[copies] = 0
             self.explored_box[copies] = start.repeat(1, 2)
@@ -321,15 +321,15 @@ class ExplorationEnv(EnvBase):
             self.trail[copies, 0] = start
         self._scan(copies)
 
-    def _place_obstacles(self, truth: torch.Tensor, priority: torch.Tensor):
+    def _place_obstacles(self, truth: torch.Tensor, draws: torch.Tensor):
         cells = self.obstacle_cells
         rows = torch.arange(len(truth), device=self.device)
-        for _ in range(self.num_obstacles):
-            chosen = cells[priority.argmax(-1)]  # [count, 2]
+        allowed = torch.ones(len(truth), len(cells), dtype=torch.bool, device=self.device)
+        for j in range(self.num_obstacles):
+            chosen = cells[_pick_allowed(allowed, draws[:, j])]  # [count, 2]
             truth[rows, chosen[:, 0], chosen[:, 1]] = OCCUPIED
             # A later obstacle needs a free 3x3 neighbourhood: drop candidates next to this one.
-            near = (cells[None] - chosen[:, None]).abs().amax(-1) <= 1
-            priority = priority.masked_fill(near, -1.0)
+            allowed &= (cells[None] - chosen[:, None]).abs().amax(-1) > 1
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").reshape(self.num_envs)
@@ -342,16 +342,14 @@ class ExplorationEnv(EnvBase):
         terminated = collision | success
         truncated = ~terminated & (self.step_count >= self.max_steps)
         collision = collision.unsqueeze(-1)
-        return TensorDict(
+        return self._tensordict(
             {
                 **self._observation(collision, rate),
                 "reward": reward.float().unsqueeze(-1),
                 "done": (terminated | truncated).unsqueeze(-1),
                 "terminated": terminated.unsqueeze(-1),
                 "truncated": truncated.unsqueeze(-1),
-            },
-            batch_size=self.batch_size,
-            device=self.device,
+            }
         )
 
     # -- pictures ---------------------------------------------------------------------

@@ -167,14 +167,6 @@ def rotate_state(
     return rotated, torch.cat([aux_obs[..., :-1], heading], dim=-1)
 
 
-def _numba_available() -> bool:
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def _size_adaptive_state_numba(known, position, box, size, mark, resize) -> torch.Tensor:
     """The CPU fast path: the same state as the torch functions, from one compiled pass."""
     from ccrl import kernels
@@ -194,8 +186,9 @@ class SizeAdaptiveState(Transform):
     """Builds ``map_obs`` (uint8 [..., 2, H, W]: GEM, LEM) and ``aux_obs`` (float32
     [..., B + 1]: lidar, orientation / 4) from the simulator's ``known_map``,
     ``position``, ``orientation`` and ``lidar`` (and ``explored_box`` when present, which
-    spares a pass over the map). On the CPU with numba installed one compiled kernel builds
-    both maps; elsewhere the torch functions of this module do — identical results.
+    spares a pass over the map). On the CPU one compiled kernel builds both maps; on other
+    devices, or without ``explored_box``, the torch functions of this module do — with
+    identical results.
 
     Example:
         >>> from torchrl.envs import TransformedEnv
@@ -227,7 +220,7 @@ class SizeAdaptiveState(Transform):
     def build(self, tensordict: TensorDictBase) -> TensorDictBase:
         known, position = tensordict.get("known_map"), tensordict.get("position")
         box = tensordict.get("explored_box", None)
-        if box is not None and known.device.type == "cpu" and _numba_available():
+        if box is not None and known.device.type == "cpu":
             maps = _size_adaptive_state_numba(known, position, box, self.size, self.mark,
                                               self.resize)
         else:
