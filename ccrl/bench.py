@@ -28,6 +28,21 @@ def _time_env(env, steps: int, warmup: int = 10) -> float:
     return (time.perf_counter() - start) / steps
 
 
+def _time_core(env, steps: int) -> float:
+    """Seconds per batch step of the simulator's own ``_step`` plus the state transform,
+    called directly: the work of this package without TorchRL's step/reset protocol."""
+    simulator = getattr(env, "base_env", env)
+    state = env.transform[0] if hasattr(env, "transform") else None
+    td = simulator.reset()
+    start = time.perf_counter()
+    for _ in range(steps):
+        td["action"] = simulator.action_spec.rand()
+        out = simulator._step(td)
+        if state is not None:
+            state.build(out)
+    return (time.perf_counter() - start) / steps
+
+
 def _make(args, backend: str):
     if args.no_transforms:
         from ccrl.simulator import ExplorationEnv
@@ -40,7 +55,9 @@ def _make(args, backend: str):
 
 def bench_sim(args) -> dict:
     torch.manual_seed(args.seed)
-    seconds = _time_env(_make(args, args.backend), args.steps)
+    env = _make(args, args.backend)
+    seconds = _time_env(env, args.steps)
+    core = _time_core(env, args.steps)
     result = {
         "map": args.map,
         "num_envs": args.num_envs,
@@ -50,6 +67,8 @@ def bench_sim(args) -> dict:
         "torch_threads": torch.get_num_threads(),
         "env_steps_per_s": args.num_envs / seconds,
         "ms_per_batch_step": seconds * 1e3,
+        # Without episode ends (resets) and TorchRL's protocol: where the time goes.
+        "core_ms_per_batch_step": core * 1e3,
     }
     if args.baseline != "none":
         baseline_steps = max(args.steps // 10, 5)
