@@ -5,13 +5,15 @@ collected with the initial policy) and run the full update at the paper's defaul
 then ``--epochs`` x ``--minibatches`` optimiser steps with the DrAC term.
 
 * ``ccrl``: the project's update (:class:`ccrl.losses.PPOUpdate` on ``ClipPPOLoss``, GAE,
-  a replay buffer), exactly what ``ccrl-train`` runs.
+  a replay buffer), built by :func:`ccrl.train.make_update` from the default config:
+  exactly what ``ccrl-train`` runs.
 * ``plain``: the same network and update written in plain PyTorch the usual way (NCHW
   convolutions, separate forward passes for the clean and the rotated minibatch, a Python
   GAE loop), standing in for the authors' learner.
 
-The rounds alternate between the two so that a busy machine slows both alike; the figures
-are medians over the rounds. The last line printed is one JSON object.
+The rounds alternate between the two so that a busy machine slows both alike; the main
+figures are medians over the rounds (``best_*``: the fastest round). Round 0 warms up and
+compiles, untimed. The last line printed is one JSON object.
 """
 
 from __future__ import annotations
@@ -37,6 +39,9 @@ def add_learner_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser
     parser.add_argument("--epochs", type=int, default=10)
     parser.add_argument("--minibatches", type=int, default=8)
     parser.add_argument("--no-drac", action="store_true", help="leave the DrAC term out")
+    parser.add_argument("--no-compile", action="store_true", help="eager loss (loss.compile=false)")
+    parser.add_argument("--precision", default="float32", choices=["float32", "bfloat16"],
+                        help="map encoder precision (model.precision)")
     parser.add_argument("--rounds", type=int, default=5, help="timed updates per learner")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
     parser.add_argument("--seed", type=int, default=0)
@@ -128,38 +133,32 @@ def _rollout(args, agent):
     return data
 
 
-def _adamw(parameters):
-    return torch.optim.AdamW(parameters, lr=3e-4, eps=1e-5, weight_decay=1e-3)
-
-
 def run_learner_bench(args: argparse.Namespace) -> dict:
     """Times both learners on one rollout; returns the figures (also printed as JSON)."""
-    from ccrl.losses import PPODrACLoss, PPOUpdate, make_advantage
-    from ccrl.models import make_agent
+    from ccrl.config import load_config
+    from ccrl.train import make_agent_for, make_update
 
     if args.threads:
         torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
-    agent = make_agent()
+    config = load_config([
+        f"loss.epochs={args.epochs}", f"loss.minibatches={args.minibatches}",
+        f"loss.compile={not args.no_compile}", f"model.precision={args.precision}",
+        *(["loss.drac_coeff=0"] if args.no_drac else []),
+    ])
+    agent = make_agent_for(config)
     data = _rollout(args, agent)
     frames = data.numel()
-    drac_coeff = 0.0 if args.no_drac else 0.1
-    update = PPOUpdate(
-        PPODrACLoss(agent, drac_coeff=drac_coeff),
-        make_advantage(agent, gamma=0.995, lmbda=0.95),
-        _adamw(agent.parameters()),
-        epochs=args.epochs,
-        minibatches=args.minibatches,
-    )
+    update = make_update(agent, config)
     net = PlainActorCritic()
-    optimizer = _adamw(net.parameters())
+    optimizer = torch.optim.AdamW(net.parameters(), lr=3e-4, eps=1e-5, weight_decay=1e-3)
     learners = {
         "ccrl": lambda: update(data.clone()),
         "plain": lambda: plain_update(net, optimizer, data, epochs=args.epochs,
                                       minibatches=args.minibatches, drac=not args.no_drac),
     }
     seconds = {name: [] for name in learners}
-    for round_ in range(args.rounds + 1):  # round 0 warms up
+    for round_ in range(args.rounds + 1):  # round 0 warms up (and compiles)
         for name, learn in learners.items():
             start = time.perf_counter()
             learn()
@@ -171,10 +170,14 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
         "transitions_per_s": round(rate["ccrl"], 1),
         "plain_pytorch_transitions_per_s": round(rate["plain"], 1),
         "speedup": round(rate["ccrl"] / rate["plain"], 2),
+        "best_transitions_per_s": round(frames / min(seconds["ccrl"]), 1),
+        "best_plain_pytorch_transitions_per_s": round(frames / min(seconds["plain"]), 1),
         "frames": frames,
         "epochs": args.epochs,
         "minibatches": args.minibatches,
         "drac": not args.no_drac,
+        "compile": not args.no_compile,
+        "precision": args.precision,
         "rounds": args.rounds,
         "threads": torch.get_num_threads(),
     }
@@ -184,7 +187,8 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
 
 def main(argv: list[str] | None = None) -> None:
     """Stand-alone entry (``python -m ccrl.learner_bench``); ``ccrl-bench learner`` too."""
-    run_learner_bench(add_learner_args(argparse.ArgumentParser(description=__doc__)).parse_args(argv))
+    parser = add_learner_args(argparse.ArgumentParser(description=__doc__))
+    run_learner_bench(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -36,7 +36,6 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from ccrl.models import AUX_KEY, FEATURES_KEY, MAP_KEY
-from ccrl.transforms import rotate_state
 
 
 class PPODrACLoss(nn.Module):
@@ -84,32 +83,31 @@ class PPODrACLoss(nn.Module):
         )
 
     def forward(self, batch: TensorDictBase) -> TensorDictBase:
-        map_obs, aux_obs = batch.get(MAP_KEY), batch.get(AUX_KEY)
-        size = batch.shape[0]
-        if self.drac_coeff:
-            k = int(torch.randint(1, 4, ()))
-            rotated_map, rotated_aux = rotate_state(map_obs, aux_obs, k)
-            # One encoder pass over clean and rotated states: half the calls, one backward.
-            features = self.encoder.module(
-                torch.cat([map_obs, rotated_map]), torch.cat([aux_obs, rotated_aux])
-            )
-        else:
-            features = self.encoder.module(map_obs, aux_obs)
-        clean = batch.clone(False).set(FEATURES_KEY, features[:size])
-        losses = self.ppo(clean)
-        if self.drac_coeff:
-            losses.set("loss_drac", self.drac_coeff * self._drac(features, size))
-        return losses
+        return self.heads_loss(batch, self.features(batch))
 
-    def _drac(self, features: torch.Tensor, size: int) -> torch.Tensor:
-        heads = TensorDict({FEATURES_KEY: features}, batch_size=features.shape[:1])
-        # torch's Categorical keeps its logits normalised: they are the log-probabilities.
-        log_probs = self.policy_head.get_dist(heads).logits
-        values = self.value_head(heads).get("state_value")
-        target_log_probs, rotated_log_probs = log_probs[:size].detach(), log_probs[size:]
-        kl = (target_log_probs.exp() * (target_log_probs - rotated_log_probs)).sum(-1).mean()
-        value_gap = 0.5 * (values[:size].detach() - values[size:]).pow(2).mean()
-        return kl + value_gap
+    def features(self, batch: TensorDictBase) -> torch.Tensor:
+        """Encoder output for the minibatch, ``[B, F]``, or with DrAC ``[2B, F]``: clean,
+        then rotated by one random k, from a single encoder call."""
+        map_obs, aux_obs = batch.get(MAP_KEY), batch.get(AUX_KEY)
+        if not self.drac_coeff:
+            return self.encoder.module(map_obs, aux_obs)
+        k = int(torch.randint(1, 4, ()))
+        return self.encoder.module.forward_with_rotation(map_obs, aux_obs, k)
+
+    def heads_loss(self, batch: TensorDictBase, features: torch.Tensor) -> TensorDictBase:
+        """The losses from the encoder output: many small ops, worth ``torch.compile``."""
+        size = batch.shape[0]
+        losses = self.ppo(batch.clone(False).set(FEATURES_KEY, features[:size]))
+        if self.drac_coeff:
+            heads = TensorDict({FEATURES_KEY: features}, batch_size=features.shape[:1])
+            # torch's Categorical keeps its logits normalised: they are the log-probabilities.
+            log_probs = self.policy_head.get_dist(heads).logits
+            values = self.value_head(heads).get("state_value")
+            target, rotated = log_probs[:size].detach(), log_probs[size:]
+            kl = (target.exp() * (target - rotated)).sum(-1).mean()
+            value_gap = 0.5 * (values[:size].detach() - values[size:]).pow(2).mean()
+            losses.set("loss_drac", self.drac_coeff * (kl + value_gap))
+        return losses
 
 
 def total_loss(losses: TensorDictBase) -> torch.Tensor:
@@ -179,7 +177,7 @@ class PPOUpdate:
         transitions = rollout.reshape(-1).select(*TRAIN_KEYS)
         buffer = self._buffer_for(transitions.numel())
         buffer.extend(transitions)
-        history = []
+        names, sums, steps = None, None, 0
         for _ in range(self.epochs):
             for batch in buffer:
                 losses = self.loss(batch)
@@ -187,6 +185,11 @@ class PPOUpdate:
                 total_loss(losses).backward()
                 grad_norm = nn.utils.clip_grad_norm_(self.parameters, self.max_grad_norm)
                 self.optimizer.step()
-                history.append(losses.detach().set("grad_norm", grad_norm))
-        stats = torch.stack(history).apply(lambda value: value.float().mean(), batch_size=[])
-        return {key: float(value) for key, value in stats.items()}
+                # Running sums of plain tensors: cheaper than a TensorDict per step.
+                values = [value.detach() for value in losses.values()] + [grad_norm]
+                if sums is None:
+                    names, sums = [*losses.keys(), "grad_norm"], values
+                else:
+                    torch._foreach_add_(sums, values)
+                steps += 1
+        return {name: float(total) / steps for name, total in zip(names, sums)}

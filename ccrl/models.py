@@ -26,6 +26,8 @@ Example:
     >>> td = agent(td)
     >>> td["action"].shape, td["action_log_prob"].shape, td["state_value"].shape
     (torch.Size([4]), torch.Size([4]), torch.Size([4, 1]))
+    >>> ActingPolicy(agent)(td.exclude("action"))["action"].shape
+    torch.Size([4])
 """
 
 from __future__ import annotations
@@ -35,9 +37,16 @@ import math
 from collections.abc import Callable, Sequence
 
 import torch
-from tensordict.nn import TensorDictModule
+from tensordict import TensorDictBase
+from tensordict.nn import (
+    InteractionType, TensorDictModule, TensorDictModuleBase,
+)
+import torch.nn.functional as F
 from torch import nn
+from torchrl.envs.utils import exploration_type
 from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperator
+
+from ccrl.transforms import rotate_state
 
 MAP_KEY, AUX_KEY, FEATURES_KEY = "map_obs", "aux_obs", "features"
 NUM_ACTIONS = 3
@@ -50,7 +59,8 @@ class ConvMapEncoder(nn.Module):
 
     Takes uint8 maps (0..255) or floats already in [0, 1]; returns ``[*B, hidden_size]``.
     The convolutions run in channels-last layout: on CPU (oneDNN) that is about twice as
-    fast as NCHW for these narrow layers, with the same results.
+    fast as NCHW for these narrow layers. Each block pools before its ReLU, which equals
+    ReLU then pool (ReLU is monotonic) on a quarter of the elements.
     """
 
     def __init__(
@@ -63,30 +73,55 @@ class ConvMapEncoder(nn.Module):
         in_channels, height, width = map_shape
         first, second = channels
         self.map_shape = tuple(map_shape)
-        self.convs = nn.Sequential(
-            nn.Conv2d(in_channels, first, kernel_size=5, padding=2),
-            nn.ReLU(),
-            nn.MaxPool2d(2),
-            nn.Conv2d(first, second, kernel_size=3),
-            nn.ReLU(),
-            nn.MaxPool2d(2),
-        )
-        conv_height, conv_width = (height // 2 - 2) // 2, (width // 2 - 2) // 2
-        self.linear = nn.Sequential(
-            nn.Linear(second * conv_height * conv_width, hidden_size), nn.ReLU()
-        )
+        self.conv1 = nn.Conv2d(in_channels, first, kernel_size=5, padding=2)
+        self.conv2 = nn.Conv2d(first, second, kernel_size=3)
+        self.out_shape = (second, (height // 2 - 2) // 2, (width // 2 - 2) // 2)
+        self.linear = nn.Linear(math.prod(self.out_shape), hidden_size)
         self.out_features = hidden_size
+        # Rotating the maps must commute with every layer for forward_with_rotation.
+        self.rotatable = height == width and height % 4 == 0
 
-    def forward(self, map_obs: torch.Tensor) -> torch.Tensor:
-        batch = map_obs.shape[:-3]
+    def _input(self, map_obs: torch.Tensor) -> torch.Tensor:
         maps = map_obs.reshape(-1, *self.map_shape)
         if maps.dtype == torch.uint8:
-            maps = maps.to(torch.float32, memory_format=torch.channels_last).mul_(1 / 255)
-        else:
-            maps = maps.contiguous(memory_format=torch.channels_last)
+            return maps.to(torch.float32, memory_format=torch.channels_last).mul_(1 / 255)
+        return maps.contiguous(memory_format=torch.channels_last)
+
+    @staticmethod
+    def _blocks(maps, conv1_weight, conv1_bias, conv2_weight, conv2_bias, groups=1):
+        hidden = F.conv2d(maps, conv1_weight, conv1_bias, padding=conv1_weight.shape[-1] // 2)
+        hidden = F.relu(F.max_pool2d(hidden, 2))
+        hidden = F.conv2d(hidden, conv2_weight, conv2_bias, groups=groups)
+        return F.relu(F.max_pool2d(hidden, 2))
+
+    def _head(self, blocks: torch.Tensor) -> torch.Tensor:
         # flatten() reads channels-last memory in NCHW order, as the paper's network does.
-        hidden = self.linear(self.convs(maps).flatten(1))
-        return hidden.reshape(*batch, -1)
+        return F.relu(self.linear(blocks.flatten(1)))
+
+    def forward(self, map_obs: torch.Tensor) -> torch.Tensor:
+        blocks = self._blocks(self._input(map_obs), self.conv1.weight, self.conv1.bias,
+                              self.conv2.weight, self.conv2.bias)
+        return self._head(blocks).reshape(*map_obs.shape[:-3], -1)
+
+    def forward_with_rotation(self, map_obs: torch.Tensor, k: int) -> torch.Tensor:
+        """Features of the maps and of the maps rotated by ``k * 90`` degrees clockwise
+        (as :func:`ccrl.transforms.rotate_state`), stacked: ``[2 * B, hidden]``, clean first.
+
+        One pass over the unrotated maps: a convolution of rotated maps is the rotated
+        convolution of the maps with the oppositely rotated filter, and 2x2 pooling of a
+        square grid of even size commutes with rotation. So each layer runs the original
+        and the rotated filters side by side (twice the channels, half the batch, which
+        oneDNN runs faster), and only the small last feature map is rotated back.
+        """
+        weight1, weight2 = self.conv1.weight, self.conv2.weight
+        blocks = self._blocks(
+            self._input(map_obs),
+            torch.cat([weight1, weight1.rot90(k, (-2, -1))]), self.conv1.bias.repeat(2),
+            torch.cat([weight2, weight2.rot90(k, (-2, -1))]), self.conv2.bias.repeat(2),
+            groups=2,
+        )
+        clean, rotated = blocks.chunk(2, dim=1)
+        return self._head(torch.cat([clean, rotated.rot90(-k, (-2, -1))]))
 
 
 class MLPSensorEncoder(nn.Module):
@@ -120,16 +155,49 @@ def resolve(name: str, registry: dict[str, Callable[..., nn.Module]]) -> Callabl
 
 
 class ExplorationEncoder(nn.Module):
-    """Map and sensor encoders side by side; their outputs concatenated, ``[*B, F]``."""
+    """Map and sensor encoders side by side; their outputs concatenated, ``[*B, F]``.
 
-    def __init__(self, map_encoder: nn.Module, sensor_encoder: nn.Module):
+    ``map_dtype`` torch.bfloat16 runs the map encoder under autocast (bf16 convolutions
+    and matrix products, float32 weights and output); None keeps everything float32.
+    """
+
+    def __init__(self, map_encoder: nn.Module, sensor_encoder: nn.Module,
+                 map_dtype: torch.dtype | None = None):
         super().__init__()
         self.map_encoder = map_encoder
         self.sensor_encoder = sensor_encoder
+        self.map_dtype = map_dtype
         self.out_features = map_encoder.out_features + sensor_encoder.out_features
 
+    def _maps(self, encode, map_obs: torch.Tensor, *args) -> torch.Tensor:
+        if self.map_dtype is None:
+            return encode(map_obs, *args)
+        with torch.autocast(map_obs.device.type, dtype=self.map_dtype):
+            return encode(map_obs, *args).float()
+
     def forward(self, map_obs: torch.Tensor, aux_obs: torch.Tensor) -> torch.Tensor:
-        return torch.cat([self.map_encoder(map_obs), self.sensor_encoder(aux_obs)], dim=-1)
+        maps = self._maps(self.map_encoder, map_obs)
+        return torch.cat([maps, self.sensor_encoder(aux_obs)], dim=-1)
+
+    def forward_with_rotation(
+        self, map_obs: torch.Tensor, aux_obs: torch.Tensor, k: int
+    ) -> torch.Tensor:
+        """Features of a flat batch ``[B]`` of states and of the same states rotated by
+        ``k * 90`` degrees clockwise (:func:`~ccrl.transforms.rotate_state`): ``[2B, F]``,
+        clean first. A map encoder whose ``rotatable`` is true provides its own
+        ``forward_with_rotation(map_obs, k)`` (the conv encoder rotates its filters rather
+        than the maps); any other gets the rotated maps in a second half-batch."""
+        rotated_map, rotated_aux = rotate_state(map_obs, aux_obs, k)
+        if getattr(self.map_encoder, "rotatable", False):
+            maps = self._maps(self.map_encoder.forward_with_rotation, map_obs, k)
+        else:
+            maps = self._maps(self.map_encoder, torch.cat([map_obs, rotated_map]))
+        sensors = self.sensor_encoder(torch.cat([aux_obs, rotated_aux]))
+        return torch.cat([maps, sensors], dim=-1)
+
+
+#: ``model.precision`` values: the dtype the map encoder computes in (None: float32).
+PRECISIONS = {"float32": None, "bfloat16": torch.bfloat16}
 
 
 def orthogonal_init(module: nn.Module, gain: float) -> None:
@@ -146,6 +214,7 @@ def make_agent(
     sensor_encoder: str = "mlp",
     channels: Sequence[int] = (8, 16),
     hidden_size: int = 32,
+    precision: str = "float32",
     map_shape: Sequence[int] = MAP_SHAPE,
     aux_size: int = AUX_SIZE,
     num_actions: int = NUM_ACTIONS,
@@ -156,12 +225,16 @@ def make_agent(
 
     Map encoders are built as ``cls(map_shape=..., channels=..., hidden_size=...)``, sensor
     encoders as ``cls(aux_size=..., hidden_size=...)``; both expose ``out_features``.
+    ``precision`` (:data:`PRECISIONS`) is the map encoder's compute precision.
     """
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
     encoder = ExplorationEncoder(
         resolve(map_encoder, MAP_ENCODERS)(
             map_shape=map_shape, channels=channels, hidden_size=hidden_size
         ),
         resolve(sensor_encoder, SENSOR_ENCODERS)(aux_size=aux_size, hidden_size=hidden_size),
+        map_dtype=PRECISIONS[precision],
     )
     actor = nn.Linear(encoder.out_features, num_actions)
     critic = nn.Linear(encoder.out_features, 1)
@@ -179,3 +252,36 @@ def make_agent(
     )
     value_head = ValueOperator(critic, in_keys=[FEATURES_KEY])
     return ActorValueOperator(common, policy_head, value_head)
+
+
+class ActingPolicy(TensorDictModuleBase):
+    """The agent's policy for collecting and evaluating: encoder, actor head and one
+    categorical draw per state, in one module that shares the agent's parameters.
+
+    Writes ``action`` and ``action_log_prob`` like ``agent.get_policy_operator()`` with
+    the same distribution, at about half the cost per environment step: no intermediate
+    TensorDicts or distribution objects for the few states of a step. Samples under
+    ``InteractionType.RANDOM`` (the collectors' default) and takes the most likely action
+    under ``MODE`` or ``DETERMINISTIC``.
+    """
+
+    in_keys = [MAP_KEY, AUX_KEY]
+    out_keys = ["action", "action_log_prob"]
+
+    def __init__(self, agent: ActorValueOperator):
+        super().__init__()
+        self.encoder = agent.module[0].module
+        self.actor = agent.get_policy_head().module[0].module
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        log_probs = self.actor(
+            self.encoder(tensordict.get(MAP_KEY), tensordict.get(AUX_KEY))
+        ).log_softmax(-1)
+        if exploration_type() in (InteractionType.MODE, InteractionType.DETERMINISTIC):
+            action = log_probs.argmax(-1)
+        else:
+            draws = torch.multinomial(log_probs.exp().reshape(-1, log_probs.shape[-1]), 1)
+            action = draws.reshape(log_probs.shape[:-1])
+        tensordict.set("action", action)
+        tensordict.set("action_log_prob", log_probs.gather(-1, action.unsqueeze(-1)).squeeze(-1))
+        return tensordict

@@ -194,7 +194,7 @@ class SizeAdaptiveState(Transform):
         >>> from torchrl.envs import TransformedEnv
         >>> from ccrl.simulator import ExplorationEnv
         >>> env = TransformedEnv(ExplorationEnv("tiny/box", num_envs=2), SizeAdaptiveState())
-        >>> env.rollout(3)["map_obs"].shape
+        >>> env.rollout(3, break_when_any_done=False)["map_obs"].shape
         torch.Size([2, 3, 2, 24, 24])
     """
 

@@ -5,7 +5,8 @@ import importlib
 
 import pytest
 
-MODULES = ["ccrl.simulator", "ccrl.transforms", "ccrl.envs", "ccrl.gym_env", "ccrl.losses"]
+MODULES = ["ccrl.simulator", "ccrl.transforms", "ccrl.envs", "ccrl.gym_env", "ccrl.losses",
+           "ccrl.frontier", "ccrl.metrics"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -1,0 +1,403 @@
+"""``ccrl-evaluate``: generalisation episodes of learned policies and baselines on test maps.
+
+    ccrl-evaluate checkpoint=outputs/ccppo/RUN                 # a run (its last.pt)
+    ccrl-evaluate checkpoint=outputs/multirun/SWEEP            # every run of a sweep
+    ccrl-evaluate checkpoint=[RUN_A,RUN_B/checkpoints/last.pt] eval.episodes=20 seed=0
+    ccrl-evaluate policy=frontier                              # nearest-frontier baseline
+    ccrl-evaluate policy=random maps.test=[test/t3_maze,my_map.png]
+
+Each policy explores each map in one batched env of ``eval.episodes`` copies, one episode
+per copy (random obstacles and start pose, success threshold 1.0, step limit 300); a copy
+that finishes stops counting while the others go on. Learned policies sample their actions
+(``eval.greedy=true``: the most likely one). The episodes are seeded by ``seed`` alone, so
+every policy (every algorithm, every training seed, the baselines) meets the same obstacles
+and start poses on a map: a fixed test set, and paired comparisons.
+
+Per policy and map (:func:`ccrl.metrics.summarise`): the final exploration rate, steps to
+0.90 / 0.95 (the paper's "exploration steps") / 0.99 with the number of episodes that
+reached each, path length (cells moved) and collision rate; written as ``evaluation.csv``,
+``evaluation.json`` and ``evaluation_episodes.csv`` (one row per episode) and printed.
+Results of a training run's checkpoint also go into that run's directory, where
+``ccrl-report`` finds them; all results go into ``out_dir`` (default: the Hydra run
+directory). Rows of the same policy and map already in those files are replaced, so
+``out_dir=SWEEP/baselines`` for ``policy=frontier`` and ``policy=random`` puts both
+baselines beside the learned policies in the sweep's report.
+
+Every key, its default and its range are in :class:`EvaluateConfig`. A bad key or value,
+a missing checkpoint, a file that is not a checkpoint or weights that do not fit the model
+end the command with a one-line error naming it (exit status 2).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import hydra
+import numpy as np
+import torch
+from hydra import compose, initialize_config_module
+from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
+from hydra.errors import HydraException
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
+from torchrl.envs.utils import RandomPolicy
+
+from ccrl.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
+from ccrl.config import TEST_MAPS, ConfigError, ModelConfig, _bounded, _check_bounds
+from ccrl.envs import make_env
+from ccrl.frontier import FrontierPolicy
+from ccrl.maps import MapError
+from ccrl.metrics import REACH_THRESHOLDS, episode_metrics, summarise
+from ccrl.models import make_agent
+
+RESULTS_CSV, RESULTS_JSON, EPISODES_CSV = (
+    "evaluation.csv", "evaluation.json", "evaluation_episodes.csv")
+#: Columns that name a result row; the metrics follow them.
+ID_COLUMNS = ("policy", "algorithm", "seed", "checkpoint", "map")
+COUNT_COLUMNS = ("eval_seed", "episodes", "episode")
+EPISODE_METRICS = ("explore_rate", *(f"steps_{t}" for t in REACH_THRESHOLDS), "path_length",
+                   "collision", "length")
+
+
+class PolicyKind(Enum):
+    """What acts (member names are the config values)."""
+
+    checkpoint = "checkpoint"
+    frontier = "frontier"
+    random = "random"
+
+
+@dataclass
+class EpisodesConfig:
+    #: Copies per map, one episode each (the paper: 20 per training seed).
+    episodes: int = _bounded(20, ge=1)
+    max_steps: int = _bounded(300, ge=1)
+    success_threshold: float = _bounded(1.0, gt=0.0, le=1.0)
+    num_obstacles: int = _bounded(4, ge=0)
+    #: The most likely action instead of a sample (learned policies only).
+    greedy: bool = False
+
+
+@dataclass
+class EvalMapsConfig:
+    #: Bundled map names or map files.
+    test: list[str] = field(default_factory=lambda: list(TEST_MAPS))
+
+
+@dataclass
+class EvaluateConfig:
+    policy: PolicyKind = PolicyKind.checkpoint
+    #: With policy=checkpoint: a checkpoint file, a run directory, a sweep directory (every
+    #: run below it) or a list of these.
+    checkpoint: Any = None
+    maps: EvalMapsConfig = field(default_factory=EvalMapsConfig)
+    eval: EpisodesConfig = field(default_factory=EpisodesConfig)
+    #: Seed of the episodes (obstacles, start poses) and of sampled actions.
+    seed: int = 0
+    #: Device of the learned network; the simulator runs on the CPU.
+    device: str = "cpu"
+    #: torch threads (0: torch's default, all cores). Evaluation steps small batches, where
+    #: more threads mostly wait on each other: on a shared 2-core machine 1 thread ran the
+    #: frontier baseline 8x faster than 2.
+    num_threads: int = _bounded(1, ge=0)
+    #: Where all results go besides the runs' own directories (default: Hydra's run dir).
+    out_dir: str | None = None
+
+
+ConfigStore.instance().store(name="evaluate_base", node=EvaluateConfig)
+
+
+# -- episodes ---------------------------------------------------------------------------
+def make_eval_env(map_spec: str, config: EpisodesConfig, seed: int) -> EnvBase:
+    """The batched evaluation env: the policy's state plus the raw keys planners read."""
+    return make_env(map_spec, config.episodes, seed=seed, keep_raw=True,
+                    success_threshold=config.success_threshold, max_steps=config.max_steps,
+                    num_obstacles=config.num_obstacles)
+
+
+def run_episodes(env: EnvBase, policy: Callable, max_steps: int) -> TensorDictBase:
+    """One episode in every copy of ``env``: the rollout, ``[copies, T]``.
+
+    TorchRL's rollout with ``break_when_all_done`` freezes a copy's entries at its first
+    ``done`` (later ones repeat that step) and ends when every copy is done, so no copy
+    starts a second episode. The simulator still steps the finished copies (its state
+    moves on), so a picture of a final state needs a one-copy env, as ``ccrl-report`` uses.
+    """
+    with torch.no_grad():
+        return env.rollout(max_steps, policy, break_when_any_done=False,
+                           break_when_all_done=True, auto_cast_to_device=True)
+
+
+def rollout_metrics(rollout: TensorDictBase) -> dict[str, np.ndarray]:
+    """:func:`ccrl.metrics.episode_metrics` of a :func:`run_episodes` rollout."""
+    following = rollout["next"]
+    return episode_metrics(
+        initial_rate=rollout["explore_rate"][:, 0].numpy(),
+        rates=following["explore_rate"].numpy(),
+        actions=rollout["action"].numpy(),
+        collision=following["collision"].squeeze(-1).numpy(),
+        done=following["done"].squeeze(-1).numpy(),
+    )
+
+
+def evaluate_on_map(subject: Subject, map_spec: str, config: EpisodesConfig, seed: int
+                    ) -> tuple[dict[str, np.ndarray], TensorDictBase, EnvBase]:
+    """Per-episode metrics of one policy on one map, with the rollout and its env."""
+    env = make_eval_env(map_spec, config, seed)
+    torch.manual_seed(seed)  # sampled and random actions: the same whatever ran before
+    exploration = ExplorationType.DETERMINISTIC if config.greedy else ExplorationType.RANDOM
+    with set_exploration_type(exploration):
+        rollout = run_episodes(env, subject.make_policy(env), config.max_steps)
+    return rollout_metrics(rollout), rollout, env
+
+
+# -- policies -----------------------------------------------------------------------------
+@dataclass
+class Subject:
+    """A policy under evaluation and the names its results carry."""
+
+    #: Builds the policy for an env (random actions need the env's action spec).
+    make_policy: Callable[[EnvBase], Callable]
+    name: str
+    algorithm: str
+    seed: int | str = ""
+    checkpoint: str = ""
+    #: The training run it comes from, whose directory receives its results.
+    run_dir: Path | None = None
+
+
+def baseline(kind: PolicyKind) -> Subject:
+    """The random (uniform over the 3 actions) or the nearest-frontier policy."""
+    if kind is PolicyKind.frontier:
+        return Subject(lambda env: FrontierPolicy(), "frontier", "frontier")
+    return Subject(lambda env: RandomPolicy(env.full_action_spec), "random", "random")
+
+
+def find_checkpoints(spec: str | Path) -> list[Path]:
+    """Checkpoint files named by a file, a run directory or a sweep directory (sorted)."""
+    path = Path(spec).expanduser()
+    if path.is_file():
+        return [path]
+    if (path / CHECKPOINT_NAME).is_file():
+        return [path / CHECKPOINT_NAME]
+    found = sorted(path.glob(f"**/{CHECKPOINT_NAME}")) if path.is_dir() else []
+    if not found:
+        what = "no such file or directory" if not path.exists() else "no checkpoint in it"
+        raise CheckpointError(f"checkpoint={spec}: {what}")
+    return found
+
+
+def load_actor(path: Path, device: str = "cpu") -> tuple[torch.nn.Module, dict]:
+    """The policy operator of a training checkpoint (built from the checkpoint's own
+    ``model`` config) and the checkpoint's config dict."""
+    try:
+        state = load_checkpoint(path)
+    except CheckpointError as error:
+        # torch's messages can run over several lines; the first says what went wrong.
+        raise CheckpointError(str(error).splitlines()[0].strip()) from None
+    if not isinstance(state, dict) or "agent" not in state:
+        raise CheckpointError(f"{path}: not a ccrl training checkpoint (no 'agent' weights)")
+    config = state.get("config") or {}
+    model = {**vars(ModelConfig()), **config.get("model", {})}
+    agent = make_agent(map_encoder=model["map_encoder"], sensor_encoder=model["sensor_encoder"],
+                       channels=model["channels"], hidden_size=model["hidden_size"])
+    try:
+        agent.load_state_dict(state["agent"])
+    except (RuntimeError, KeyError, TypeError) as error:
+        detail = " ".join(str(error).split("\n\t")[1:2] or [str(error)]).strip()
+        raise CheckpointError(f"{path}: the weights do not fit the model of its config "
+                              f"({detail})") from None
+    return agent.get_policy_operator().to(device).eval(), config
+
+
+def checkpoint_subjects(spec: Any, device: str) -> list[Subject]:
+    """One :class:`Subject` per checkpoint named by ``spec`` (see ``checkpoint``)."""
+    specs = [spec] if isinstance(spec, (str, Path)) else list(spec)
+    paths = [path for item in specs for path in find_checkpoints(item)]
+    subjects, names = [], set()
+    for path in paths:
+        actor, config = load_actor(path, device)
+        algorithm = (config.get("algorithm") or {}).get("name", "checkpoint")
+        seed = config.get("seed", "")
+        name = f"{algorithm} seed={seed}" if seed != "" else algorithm
+        if name in names:  # e.g. two sweeps with the same seed: tell them apart by path
+            name = f"{name} ({path})"
+        names.add(name)
+        run_dir = path.parent.parent if path.parent.name == "checkpoints" else None
+        subjects.append(Subject(lambda env, actor=actor: actor, name, algorithm, seed,
+                                str(path.resolve()), run_dir))
+    return subjects
+
+
+# -- output -------------------------------------------------------------------------------
+def _read_rows(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    with path.open(newline="") as file:
+        return list(csv.DictReader(file))
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    columns: list[str] = []
+    for row in rows:
+        columns += [key for key in row if key not in columns]
+    with path.open("w", newline="") as file:
+        writer = csv.DictWriter(file, columns)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def _json_value(key: str, value: str) -> Any:
+    """CSV text back to JSON: names as text (a numeric seed as a number), counts as
+    integers, metrics as floats; NaN and missing values as null."""
+    if key in ID_COLUMNS:
+        return int(value) if key == "seed" and value.lstrip("-").isdigit() else value
+    if value == "":
+        return None
+    if key in COUNT_COLUMNS or key.startswith("reached_"):
+        return int(float(value))
+    number = float(value)
+    return None if math.isnan(number) else number
+
+
+def write_results(out_dir: Path, results: list[dict], episodes: list[dict]) -> None:
+    """Merge summary and per-episode rows into ``out_dir``'s three files: rows of the
+    same (policy, map) are replaced, others kept."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    new = {(str(row["policy"]), str(row["map"])) for row in results}
+    for name, rows in ((RESULTS_CSV, results), (EPISODES_CSV, episodes)):
+        kept = [row for row in _read_rows(out_dir / name)
+                if (row["policy"], row["map"]) not in new]
+        _write_csv(out_dir / name, kept + rows)
+    merged = [{key: _json_value(key, value) for key, value in row.items()}
+              for row in _read_rows(out_dir / RESULTS_CSV)]
+    (out_dir / RESULTS_JSON).write_text(json.dumps(merged, indent=2) + "\n")
+
+
+def format_table(results: list[dict]) -> str:
+    """The summary rows as a fixed-width text table: mean +- std; steps over the episodes
+    that reached the rate, with (reached / episodes)."""
+
+    def pm(row, name, digits):
+        mean, std = row[f"{name}_mean"], row[f"{name}_std"]
+        return "-" if math.isnan(mean) else f"{mean:.{digits}f} +- {std:.{digits}f}"
+
+    header = ["policy", "map", "explore rate",
+              *(f"steps to 0.{t}" for t in ("95", "90", "99")), "path length", "collisions"]
+    lines = [header]
+    for row in results:
+        steps = [f"{pm(row, f'steps_{t}', 1)} ({row[f'reached_{t}']}/{row['episodes']})"
+                 for t in ("95", "90", "99")]
+        lines.append([row["policy"], row["map"], pm(row, "explore_rate", 3), *steps,
+                      pm(row, "path_length", 1), f"{row['collision_rate']:.2f}"])
+    widths = [max(len(str(line[i])) for line in lines) for i in range(len(header))]
+    return "\n".join("  ".join(str(cell).ljust(width) for cell, width in zip(line, widths))
+                     .rstrip() for line in lines)
+
+
+# -- command ------------------------------------------------------------------------------
+def evaluate(subjects: list[Subject], config: EvaluateConfig) -> tuple[list[dict], list[dict]]:
+    """Summary rows and per-episode rows of every subject on every map."""
+    results, episodes = [], []
+    for subject in subjects:
+        for map_spec in config.maps.test:
+            metrics = evaluate_on_map(subject, map_spec, config.eval, config.seed)[0]
+            ids = {"policy": subject.name, "algorithm": subject.algorithm,
+                   "seed": subject.seed, "checkpoint": subject.checkpoint, "map": map_spec,
+                   "eval_seed": config.seed}
+            results.append({**ids, **summarise(metrics)})
+            episodes += [{**ids, "episode": index,
+                          **{name: float(metrics[name][index]) for name in EPISODE_METRICS}}
+                         for index in range(len(metrics["explore_rate"]))]
+    return results, episodes
+
+
+def check_config(config: EvaluateConfig) -> None:
+    """Ranges and the rules between keys; :class:`ConfigError` naming the key."""
+    _check_bounds(config)
+    if not config.maps.test:
+        raise ConfigError("maps.test must name at least one map")
+    if config.policy is PolicyKind.checkpoint and config.checkpoint in (None, "", []):
+        raise ConfigError("checkpoint: give checkpoint=PATH (a checkpoint, a run or a sweep "
+                          "directory), or policy=frontier or policy=random")
+    if not (config.checkpoint is None or isinstance(config.checkpoint, (str, list))):
+        raise ConfigError(f"checkpoint must be a path or a list of paths, got {config.checkpoint!r}")
+    try:
+        torch.device(config.device)
+    except RuntimeError as error:
+        raise ConfigError(f"device: {error}") from None
+
+
+def run(config: EvaluateConfig, default_out: str | Path) -> list[dict]:
+    """Evaluate as configured, write the files, print the table; returns the summary rows."""
+    check_config(config)
+    if config.num_threads:
+        torch.set_num_threads(config.num_threads)
+    if config.policy is PolicyKind.checkpoint:
+        subjects = checkpoint_subjects(config.checkpoint, config.device)
+    else:
+        subjects = [baseline(config.policy)]
+    results, episodes = evaluate(subjects, config)
+    out_dir = Path(config.out_dir) if config.out_dir else Path(default_out)
+    write_results(out_dir, results, episodes)
+    for subject in subjects:
+        if subject.run_dir is not None:
+            write_results(subject.run_dir,
+                          [row for row in results if row["policy"] == subject.name],
+                          [row for row in episodes if row["policy"] == subject.name])
+    print(format_table(results))
+    print(f"results: {(out_dir / RESULTS_CSV).resolve()}")
+    return results
+
+
+def check_overrides(overrides: list[str]) -> None:
+    """Compose the config from command-line overrides once before Hydra does, so that an
+    unknown key or a bad value gets a one-line :class:`ConfigError` instead of Hydra's
+    multi-line report. Hydra's own keys and flags are left to Hydra."""
+    if any(arg.startswith("-") for arg in overrides):
+        return  # --help, --cfg, -m ...: Hydra's business (a sweep has lists of values)
+    ours = [arg for arg in overrides if not arg.lstrip("+~").startswith("hydra")]
+    with initialize_config_module("ccrl.conf", version_base=None):
+        try:
+            cfg = compose("evaluate", overrides=ours)
+        except (HydraException, OmegaConfBaseException) as error:
+            cause = error.__cause__ if isinstance(error.__cause__, OmegaConfBaseException) else error
+            key = getattr(cause, "full_key", None)
+            # OmegaConf appends "full_key: ..." lines; the first line says what is wrong.
+            message = str(cause).strip().splitlines()[0] if str(cause).strip() else repr(cause)
+            raise ConfigError(f"{key}: {message}" if key else message) from None
+    check_config(OmegaConf.to_object(cfg))
+
+
+@hydra.main(config_path="pkg://ccrl.conf", config_name="evaluate", version_base=None)
+def _hydra_main(cfg: DictConfig) -> None:
+    try:
+        run(OmegaConf.to_object(cfg), HydraConfig.get().runtime.output_dir)
+    except (ConfigError, CheckpointError, MapError) as error:
+        print(f"ccrl-evaluate: error: {error}", file=sys.stderr)
+        sys.exit(2)
+
+
+def main() -> None:
+    """``ccrl-evaluate [overrides]`` / ``python -m ccrl.evaluate [overrides]``."""
+    try:
+        check_overrides(sys.argv[1:])
+    except ConfigError as error:
+        print(f"ccrl-evaluate: error: {error}", file=sys.stderr)
+        sys.exit(2)
+    _hydra_main()
+
+
+if __name__ == "__main__":
+    main()

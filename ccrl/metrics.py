@@ -1,0 +1,162 @@
+"""Exploration metrics: EMA smoothing, first crossings, per-episode efficiency, summaries.
+
+Pure numpy on recorded traces, shared by :mod:`ccrl.evaluate` (test-map episodes) and
+:mod:`ccrl.report` (training curves and the paper's Table I).
+
+Conventions:
+
+- An exploration rate is known map cells / all free and occupied cells, in [0, 1].
+- Episode traces are indexed ``[copy, t]`` where column ``t`` is what the env returned
+  after step ``t + 1``; the rate after the reset scan is given separately, so "steps to
+  reach" counts env steps from the episode start (0 when the first scan already reaches).
+- A copy's episode ends at its first ``done``; anything recorded after it is ignored.
+- "Never reached" is NaN in per-episode arrays; summaries count the episodes that reached.
+- Standard deviations are population ones (``ddof=0``), as ``numpy.std``.
+
+Example:
+    >>> ema([0.0, 1.0, 1.0], tau=0.9).round(3).tolist()
+    [0.0, 0.1, 0.19]
+    >>> first_reach([0.2, 0.96, 0.97], 0.95)
+    1
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from ccrl.simulator import FORWARD
+
+#: The paper's exploration-steps threshold, with Explore-Bench's 0.90 and 0.99 beside it.
+REACH_THRESHOLDS = {"90": 0.90, "95": 0.95, "99": 0.99}
+#: The paper's smoothing factor for training curves and Table I (its equation (5)).
+EMA_TAU = 0.9
+#: Table I's criterion: the EMA of a level's evaluation exploration rate reaches this.
+SAMPLE_EFFICIENCY_THRESHOLD = 0.95
+
+
+def ema(values: Sequence[float], tau: float = EMA_TAU) -> np.ndarray:
+    """Exponential moving average, ``ema_i = tau * ema_{i-1} + (1 - tau) * x_i``.
+
+    The paper's equation (5) leaves the start open; it starts at the first value,
+    ``ema_0 = x_0``, so a curve starts where its first evaluation is and is not biased
+    towards 0. Returns float64 of the same length (empty in, empty out).
+    """
+    values = np.asarray(values, dtype=np.float64)
+    out = np.empty_like(values)
+    if values.size:
+        out[0] = values[0]
+        for i in range(1, values.size):
+            out[i] = tau * out[i - 1] + (1.0 - tau) * values[i]
+    return out
+
+
+def first_reach(values: Sequence[float], threshold: float) -> int | None:
+    """Index of the first value ``>= threshold``, or None when none reaches it."""
+    hits = np.flatnonzero(np.asarray(values, dtype=np.float64) >= threshold)
+    return int(hits[0]) if hits.size else None
+
+
+def transitions_to_reach(
+    level_transitions: Sequence[float],
+    explore_rate: Sequence[float],
+    threshold: float = SAMPLE_EFFICIENCY_THRESHOLD,
+    tau: float = EMA_TAU,
+) -> float:
+    """Table I's sample efficiency of one run on one level.
+
+    ``explore_rate`` is the level's evaluation exploration rate in evaluation order and
+    ``level_transitions`` the transitions sampled on that level at each evaluation. Returns
+    the transitions at the first evaluation whose EMA reaches ``threshold``, NaN if none.
+    """
+    index = first_reach(ema(explore_rate, tau), threshold)
+    return float("nan") if index is None else float(np.asarray(level_transitions)[index])
+
+
+def episode_lengths(done: np.ndarray) -> np.ndarray:
+    """Steps of each copy's first episode (int [N]) from ``done`` bool [N, T].
+
+    A copy with no ``done`` in the trace ran the whole trace: its length is ``T``.
+    """
+    done = np.asarray(done, dtype=bool)
+    return np.where(done.any(1), done.argmax(1) + 1, done.shape[1])
+
+
+def steps_to_reach(initial_rate: np.ndarray, rates: np.ndarray, lengths: np.ndarray,
+                   threshold: float) -> np.ndarray:
+    """Env steps until each copy's rate first reaches ``threshold`` within its episode.
+
+    ``initial_rate`` [N] is the rate after the reset scan, ``rates`` [N, T] after each step,
+    ``lengths`` [N] the episode lengths. Float [N], NaN where the episode never reached it.
+    """
+    trace = np.concatenate([np.asarray(initial_rate)[:, None], np.asarray(rates)], axis=1)
+    if not np.issubdtype(trace.dtype, np.floating):
+        trace = trace.astype(np.float64)
+    in_episode = np.arange(trace.shape[1])[None] <= np.asarray(lengths)[:, None]
+    # In the rates' own precision: the env's float32 rate of 90 of 100 cells is 0.9 there,
+    # but 0.89999998 against the float64 threshold.
+    reached = (trace >= trace.dtype.type(threshold)) & in_episode
+    return np.where(reached.any(1), reached.argmax(1), np.nan).astype(np.float64)
+
+
+def episode_metrics(
+    initial_rate: np.ndarray,
+    rates: np.ndarray,
+    actions: np.ndarray,
+    collision: np.ndarray,
+    done: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """Per-episode metrics of the first episode of each of N copies.
+
+    Args:
+        initial_rate: float [N], the exploration rate after the reset scan.
+        rates: float [N, T], the rate after each step.
+        actions: int [N, T], the action taken at each step (0 left, 1 forward, 2 right).
+        collision: bool [N, T], the step was a move into an occupied cell.
+        done: bool [N, T], the episode ended at that step.
+
+    Returns arrays [N]: ``explore_rate`` (at the episode's end), ``steps_90``,
+    ``steps_95``, ``steps_99`` (NaN if never reached), ``path_length`` (forward moves that
+    did not collide, i.e. cells travelled), ``collision`` (1.0 if a collision ended the
+    episode) and ``length`` (steps).
+    """
+    rates = np.asarray(rates)
+    collision = np.asarray(collision, dtype=bool)
+    lengths = episode_lengths(done)
+    copies = np.arange(rates.shape[0])
+    in_episode = np.arange(rates.shape[1])[None] < lengths[:, None]
+    moved = (np.asarray(actions) == FORWARD) & ~collision & in_episode
+    metrics = {"explore_rate": rates[copies, lengths - 1].astype(np.float64)}
+    for name, threshold in REACH_THRESHOLDS.items():
+        metrics[f"steps_{name}"] = steps_to_reach(initial_rate, rates, lengths, threshold)
+    metrics["path_length"] = moved.sum(1).astype(np.float64)
+    metrics["collision"] = collision[copies, lengths - 1].astype(np.float64)
+    metrics["length"] = lengths.astype(np.float64)
+    return metrics
+
+
+def mean_std(values: Sequence[float]) -> tuple[float, float]:
+    """Mean and population std of the non-NaN values; (NaN, NaN) when there are none."""
+    values = np.asarray(values, dtype=np.float64)
+    values = values[~np.isnan(values)]
+    if not values.size:
+        return float("nan"), float("nan")
+    return float(values.mean()), float(values.std())
+
+
+def summarise(metrics: Mapping[str, Sequence[float]]) -> dict[str, float | int]:
+    """One row of statistics over episodes from :func:`episode_metrics`-style arrays.
+
+    ``<name>_mean`` / ``<name>_std`` for the exploration rate, steps and path length
+    (steps over the episodes that reached the threshold), ``reached_<thr>`` counts,
+    ``collision_rate`` (fraction of episodes ended by a collision) and ``episodes``.
+    """
+    row: dict[str, float | int] = {"episodes": len(metrics["explore_rate"])}
+    for name in ("explore_rate", *(f"steps_{t}" for t in REACH_THRESHOLDS), "path_length"):
+        row[f"{name}_mean"], row[f"{name}_std"] = mean_std(metrics[name])
+    for name in REACH_THRESHOLDS:
+        row[f"reached_{name}"] = int(np.count_nonzero(~np.isnan(np.asarray(
+            metrics[f"steps_{name}"], dtype=np.float64))))
+    row["collision_rate"] = float(np.mean(metrics["collision"])) if row["episodes"] else float("nan")
+    return row

@@ -1,0 +1,19 @@
+# ccrl-train: the paper's curriculum training (CCPPO by default).
+# Every key, its default (the paper's value) and its range are in ccrl/config.py;
+# `ccrl-train --cfg job` prints the composed config.
+#
+#   ccrl-train algorithm=ppo seed=11
+#   ccrl-train -m seed=1,11,30,80,90 algorithm=ccppo,cppo,ppo            # the paper's sweep
+#   ccrl-train -m hydra/launcher=parallel train.num_threads=1 seed=1,11,30,80,90 \
+#       algorithm=ccppo,cppo,ppo                                          # one job per core
+defaults:
+  - base_config
+  - algorithm: ccppo
+  - _self_
+
+hydra:
+  run:
+    dir: outputs/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}_seed${seed}
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${algorithm.name}_seed${seed}

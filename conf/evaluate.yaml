@@ -1,0 +1,19 @@
+# ccrl-evaluate: learned policies and baselines on the test maps (see ccrl/evaluate.py).
+# Every key, its default and its range are in ccrl.evaluate.EvaluateConfig;
+# `ccrl-evaluate --cfg job` prints the composed config.
+#
+#   ccrl-evaluate checkpoint=outputs/multirun/SWEEP eval.episodes=20   # every run of a sweep
+#   ccrl-evaluate policy=frontier                                      # baselines
+#   ccrl-evaluate policy=random maps.test=[test/t3_maze,my_map.png]
+defaults:
+  - evaluate_base
+  - _self_
+
+hydra:
+  run:
+    dir: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    name: evaluate
+  sweep:
+    dir: outputs/evaluate/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}

@@ -1,0 +1,104 @@
+import subprocess
+import sys
+
+import pytest
+from hydra.errors import HydraException
+from omegaconf.errors import OmegaConfBaseException
+
+from ccrl.config import TRAIN_MAPS, ConfigError, Logger, load_config
+from ccrl.curriculum import Schedule
+
+
+def test_defaults_are_the_papers():
+    config = load_config()
+    assert config.algorithm.name == "ccppo" and config.algorithm.schedule is Schedule.cumulative
+    assert config.maps.train == TRAIN_MAPS
+    assert config.env.num_envs_per_map == 4
+    assert (config.train.max_steps, config.train.rollout_steps) == (300_000, 256)
+    assert (config.eval.every, config.eval.episodes) == (1000, 3)
+    assert config.eval.success_threshold == 1.0
+    assert (config.curriculum.window, config.curriculum.threshold) == (10, 0.95)
+    loss = config.loss
+    assert (loss.epochs, loss.minibatches, loss.gamma, loss.lmbda, loss.clip_epsilon) == (
+        10, 8, 0.995, 0.95, 0.2)
+    assert (loss.entropy_coeff, loss.critic_coeff, loss.max_grad_norm, loss.drac_coeff) == (
+        0.01, 1.0, 0.5, 0.1)
+    assert (config.optim.lr, config.optim.eps, config.optim.weight_decay) == (3e-4, 1e-5, 1e-3)
+    assert config.logger is Logger.csv
+    assert config.model.channels == [8, 16] and config.model.hidden_size == 32
+
+
+@pytest.mark.parametrize("name, schedule", [
+    ("ccppo", Schedule.cumulative), ("cppo", Schedule.sequential), ("ppo", Schedule.none),
+])
+def test_each_algorithm_file_selects_its_schedule(name, schedule):
+    config = load_config([f"algorithm={name}"])
+    assert (config.algorithm.name, config.algorithm.schedule) == (name, schedule)
+
+
+def test_documented_keys_accept_overrides():
+    config = load_config([
+        "seed=11", "device=cpu", "maps.train=[tiny/box,tiny/corridor]", "maps.test=[tiny/box]",
+        "env.num_envs_per_map=2", "train.max_steps=100", "train.rollout_steps=16",
+        "eval.every=32", "eval.episodes=1", "curriculum.window=3", "curriculum.threshold=0.5",
+        "logger=tensorboard",
+    ])
+    assert config.seed == 11 and config.maps.train == ["tiny/box", "tiny/corridor"]
+    assert config.logger is Logger.tensorboard and config.curriculum.window == 3
+
+
+@pytest.mark.parametrize("override, key", [
+    ("foo=1", "foo"),
+    ("train.max_stepz=5", "train.max_stepz"),
+    ("train.max_steps=abc", "train.max_steps"),
+    ("algorithm.schedule=reverse", "algorithm.schedule"),
+    ("logger=wandb", "logger"),
+    ("algorithm=sac", "algorithm"),
+])
+def test_unknown_keys_and_wrong_types_fail_naming_the_key(override, key):
+    with pytest.raises((HydraException, OmegaConfBaseException), match=key.replace(".", r"\.")):
+        load_config([override])
+
+
+@pytest.mark.parametrize("override, message", [
+    ("train.max_steps=0", "train.max_steps must be >= 1, got 0"),
+    ("env.num_envs_per_map=0", "env.num_envs_per_map must be >= 1"),
+    ("eval.every=0", "eval.every must be >= 1"),
+    ("eval.episodes=0", "eval.episodes must be >= 1"),
+    ("curriculum.threshold=1.5", "curriculum.threshold must be <= 1.0"),
+    ("curriculum.window=0", "curriculum.window must be >= 1"),
+    ("loss.clip_epsilon=0", "loss.clip_epsilon must be > 0.0"),
+    ("loss.gamma=1.1", "loss.gamma must be <= 1.0"),
+    ("optim.lr=-1", "optim.lr must be > 0.0"),
+    ("seed=-3", "seed must be >= 0"),
+    ("maps.train=[]", "maps.train must name at least one map"),
+    ("model.channels=[8]", "model.channels must be two positive widths"),
+    ("loss.minibatches=7", r"loss.minibatches \(7\) must divide"),
+    ("device=quantum", "device: "),
+])
+def test_out_of_range_values_fail_naming_the_key(override, message):
+    with pytest.raises(ConfigError, match=message):
+        load_config([override])
+
+
+def _cli(*overrides, cwd):
+    return subprocess.run(
+        [sys.executable, "-m", "ccrl.train", *overrides, "progress=false"],
+        capture_output=True, text=True, cwd=cwd, timeout=120,
+    )
+
+
+def test_command_line_reports_a_bad_value_in_one_line_before_any_work(tmp_path):
+    result = _cli("train.max_steps=0", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        "ccrl-train: error: train.max_steps must be >= 1, got 0"
+    ]
+    assert not (tmp_path / "run" / "metrics.csv").exists()
+
+
+def test_command_line_reports_a_missing_checkpoint_naming_its_path(tmp_path):
+    missing = tmp_path / "nowhere" / "last.pt"
+    result = _cli(f"resume={missing}", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [f"ccrl-train: error: no checkpoint at {missing}"]

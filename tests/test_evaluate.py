@@ -1,0 +1,209 @@
+"""``ccrl-evaluate``: batched episodes, baselines, a tiny checkpoint, files and errors."""
+
+import csv
+import json
+import sys
+
+import pytest
+import torch
+import yaml
+
+from ccrl.checkpoint import CheckpointError, save_checkpoint
+from ccrl.config import ConfigError
+from ccrl.evaluate import (
+    EpisodesConfig,
+    EvalMapsConfig,
+    EvaluateConfig,
+    PolicyKind,
+    baseline,
+    check_overrides,
+    checkpoint_subjects,
+    evaluate_on_map,
+    main,
+    run,
+    write_results,
+)
+from ccrl.models import make_agent
+
+TINY = EpisodesConfig(episodes=4, max_steps=25)
+
+
+def make_run(root, algorithm="ccppo", seed=1, agent=None, model=None):
+    """A training run directory as ccrl-train leaves it, with an untrained agent."""
+    run_dir = root / f"{algorithm}_seed{seed}"
+    (run_dir / ".hydra").mkdir(parents=True)
+    (run_dir / ".hydra" / "config.yaml").write_text(
+        yaml.safe_dump({"algorithm": {"name": algorithm}, "seed": seed}))
+    (run_dir / "metrics.csv").write_text("vector_step,stage,level,level_transitions,explore_rate\n")
+    config = {"algorithm": {"name": algorithm}, "seed": seed}
+    if model:
+        config["model"] = model
+    save_checkpoint(run_dir / "checkpoints" / "last.pt",
+                    {"agent": (agent or make_agent()).state_dict(), "config": config})
+    return run_dir
+
+
+def config(**overrides) -> EvaluateConfig:
+    base = EvaluateConfig(maps=EvalMapsConfig(test=["tiny/box"]), eval=TINY)
+    for key, value in overrides.items():
+        setattr(base, key, value)
+    return base
+
+
+# -- episodes ------------------------------------------------------------------------------
+def test_each_copy_counts_only_its_first_episode():
+    metrics, rollout, _ = evaluate_on_map(baseline(PolicyKind.random), "tiny/box", TINY, seed=0)
+    done = rollout["next", "done"].squeeze(-1)
+    lengths = metrics["length"].astype(int)
+    # Random walks collide early; after its end a copy's entries repeat its last step.
+    assert (lengths < TINY.max_steps).any() and metrics["collision"].sum() > 0
+    for copy, length in enumerate(lengths.tolist()):
+        assert done[copy, length - 1] and not done[copy, : length - 1].any()
+        assert metrics["explore_rate"][copy] == rollout["next", "explore_rate"][copy, length - 1]
+
+
+def test_every_policy_meets_the_same_episodes_for_one_seed():
+    _, random_rollout, _ = evaluate_on_map(baseline(PolicyKind.random), "tiny/box", TINY, seed=5)
+    _, frontier_rollout, _ = evaluate_on_map(baseline(PolicyKind.frontier), "tiny/box", TINY, seed=5)
+    for key in ("position", "orientation"):
+        assert torch.equal(random_rollout[key][:, 0], frontier_rollout[key][:, 0])
+
+
+def test_the_frontier_baseline_explores_a_tiny_map_without_collisions():
+    metrics = evaluate_on_map(baseline(PolicyKind.frontier), "tiny/box",
+                              EpisodesConfig(episodes=4, max_steps=100), seed=0)[0]
+    assert (metrics["explore_rate"] == 1.0).all()
+    assert (metrics["collision"] == 0).all()
+    assert (metrics["steps_90"] <= metrics["steps_95"]).all()
+    assert (metrics["steps_95"] <= metrics["steps_99"]).all()
+
+
+def test_greedy_actions_repeat_and_sampled_ones_follow_the_seed(tmp_path):
+    subject = checkpoint_subjects(str(make_run(tmp_path)), "cpu")[0]
+    greedy = EpisodesConfig(episodes=3, max_steps=10, greedy=True)
+    first = evaluate_on_map(subject, "tiny/box", greedy, seed=1)[1]["action"]
+    second = evaluate_on_map(subject, "tiny/box", greedy, seed=1)[1]["action"]
+    assert torch.equal(first, second)
+    sampled = EpisodesConfig(episodes=3, max_steps=10)
+    a = evaluate_on_map(subject, "tiny/box", sampled, seed=2)[1]["action"]
+    b = evaluate_on_map(subject, "tiny/box", sampled, seed=2)[1]["action"]
+    assert torch.equal(a, b)
+
+
+# -- a tiny checkpoint ---------------------------------------------------------------------
+def test_evaluating_a_training_run_writes_into_the_run_directory(tmp_path, capsys):
+    run_dir = make_run(tmp_path / "sweep")
+    out = tmp_path / "hydra_out"
+    results = run(config(checkpoint=str(run_dir)), out)
+    assert [row["policy"] for row in results] == ["ccppo seed=1"]
+    for directory in (run_dir, out):
+        with (directory / "evaluation.csv").open() as file:
+            rows = list(csv.DictReader(file))
+        assert len(rows) == 1 and rows[0]["map"] == "tiny/box"
+        for column in ("policy", "map", "explore_rate_mean", "explore_rate_std",
+                       "steps_95_mean", "steps_95_std", "reached_95"):
+            assert column in rows[0]
+        summary = json.loads((directory / "evaluation.json").read_text())
+        assert summary[0]["episodes"] == TINY.episodes
+        with (directory / "evaluation_episodes.csv").open() as file:
+            assert len(list(csv.DictReader(file))) == TINY.episodes
+    assert "ccppo seed=1" in capsys.readouterr().out
+
+
+def test_a_sweep_directory_evaluates_every_run(tmp_path):
+    sweep = tmp_path / "sweep"
+    for algorithm in ("ccppo", "ppo"):
+        make_run(sweep, algorithm)
+    results = run(config(checkpoint=str(sweep)), tmp_path / "out")
+    assert sorted(row["policy"] for row in results) == ["ccppo seed=1", "ppo seed=1"]
+    assert (sweep / "ppo_seed1" / "evaluation.csv").is_file()
+
+
+def test_results_merge_by_policy_and_map(tmp_path):
+    def rows(policy, value):
+        return [{"policy": policy, "algorithm": policy, "seed": "", "checkpoint": "",
+                 "map": "m", "eval_seed": 0, "episodes": 1, "explore_rate_mean": value}]
+
+    write_results(tmp_path, rows("frontier", 0.5), [])
+    write_results(tmp_path, rows("random", 0.1), [])
+    write_results(tmp_path, rows("frontier", 0.9), [])
+    summary = {row["policy"]: row["explore_rate_mean"]
+               for row in json.loads((tmp_path / "evaluation.json").read_text())}
+    assert summary == {"frontier": 0.9, "random": 0.1}
+
+
+# -- errors ---------------------------------------------------------------------------------
+def one_line(error) -> str:
+    message = str(error.value)
+    assert "\n" not in message
+    return message
+
+
+def test_a_missing_checkpoint_is_a_one_line_error_naming_the_path(tmp_path):
+    with pytest.raises(CheckpointError) as error:
+        checkpoint_subjects(str(tmp_path / "nope.pt"), "cpu")
+    assert str(tmp_path / "nope.pt") in one_line(error)
+
+
+def test_a_file_that_is_not_a_checkpoint_is_a_one_line_error(tmp_path):
+    path = tmp_path / "notes.pt"
+    path.write_text("not a checkpoint\n")
+    with pytest.raises(CheckpointError) as error:
+        checkpoint_subjects(str(path), "cpu")
+    assert str(path) in one_line(error)
+    torch.save({"something": 1}, tmp_path / "other.pt")
+    with pytest.raises(CheckpointError) as error:
+        checkpoint_subjects(str(tmp_path / "other.pt"), "cpu")
+    assert "not a ccrl training checkpoint" in one_line(error)
+
+
+def test_weights_of_another_model_shape_are_a_one_line_error(tmp_path):
+    run_dir = make_run(tmp_path, agent=make_agent(hidden_size=16))  # config says 32
+    with pytest.raises(CheckpointError) as error:
+        checkpoint_subjects(str(run_dir), "cpu")
+    assert "do not fit" in one_line(error) and "size mismatch" in one_line(error)
+
+
+def test_the_model_is_built_from_the_checkpoint_config(tmp_path):
+    run_dir = make_run(tmp_path, agent=make_agent(hidden_size=16), model={"hidden_size": 16})
+    assert len(checkpoint_subjects(str(run_dir), "cpu")) == 1
+
+
+@pytest.mark.parametrize("override, key", [
+    ("foo=1", "foo"),
+    ("eval.episodes=abc", "eval.episodes"),
+    ("policy=greedy", "policy"),
+    ("eval.episodes=0", "eval.episodes"),
+    ("eval.success_threshold=1.5", "eval.success_threshold"),
+])
+def test_bad_keys_and_values_are_one_line_errors_naming_the_key(override, key):
+    with pytest.raises(ConfigError) as error:
+        check_overrides(["policy=frontier", override])
+    assert one_line(error).startswith(key) or f" {key}" in one_line(error)
+
+
+def test_the_checkpoint_policy_needs_a_checkpoint():
+    with pytest.raises(ConfigError) as error:
+        check_overrides([])
+    assert "checkpoint" in one_line(error)
+
+
+def test_the_command_runs_a_baseline_and_writes_its_files(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", [
+        "ccrl-evaluate", "policy=frontier", "maps.test=[tiny/box]", "eval.episodes=2",
+        "eval.max_steps=30", f"hydra.run.dir={tmp_path / 'run'}"])
+    main()
+    assert (tmp_path / "run" / "evaluation.csv").is_file()
+    assert "frontier" in capsys.readouterr().out
+
+
+def test_the_command_reports_a_missing_checkpoint_in_one_line(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["ccrl-evaluate", f"checkpoint={tmp_path / 'x.pt'}",
+                                      f"hydra.run.dir={tmp_path / 'run'}"])
+    with pytest.raises(SystemExit) as exit_:
+        main()
+    assert exit_.value.code == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and str(tmp_path / "x.pt") in error

@@ -1,0 +1,151 @@
+"""``ccrl-report`` on a tiny synthetic sweep: Table I numbers, and every file written."""
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from ccrl.checkpoint import save_checkpoint
+from ccrl.evaluate import write_results
+from ccrl.models import make_agent
+from ccrl.report import find_episodes, find_runs, main, sample_efficiency
+
+METRIC_COLUMNS = ("vector_step", "transitions", "stage", "level", "map", "level_transitions",
+                  "explore_rate", "return", "episode_steps")
+COPIES, EVERY = 4, 1000
+
+
+def simulated_rows(algorithm: str, seed: int, num_levels: int, max_steps: int) -> list[dict]:
+    """metrics.csv rows of a made-up run that follows ccrl-train's curriculum rules:
+    stage switch when the mean of the last 10 evaluations of the newest level >= 0.95,
+    per-level transition counters from the moment the level joins."""
+    rng = np.random.default_rng(seed)
+    stage = 1 if algorithm != "ppo" else num_levels
+    transitions = [0] * num_levels
+    history: list[list[float]] = [[] for _ in range(num_levels)]
+    rows, total = [], 0
+    for step in range(EVERY, max_steps + 1, EVERY):
+        if algorithm == "cppo":
+            trained = {stage - 1: COPIES * stage}
+        else:
+            trained = {level: COPIES for level in range(stage)}
+        for level, copies in trained.items():
+            transitions[level] += copies * EVERY
+            total += copies * EVERY
+        for level in range(stage):
+            rate = 1 - 0.7 * math.exp(-transitions[level] / (15_000 * (level + 1)))
+            rate = float(np.clip(rate + rng.normal(0, 0.02), 0, 1))
+            history[level].append(rate)
+            rows.append({"vector_step": step, "transitions": total, "stage": stage if
+                         algorithm != "ppo" else 1, "level": level + 1,
+                         "map": f"train/l{level + 1}", "level_transitions": transitions[level],
+                         "explore_rate": round(rate, 6), "return": 1.0, "episode_steps": 300})
+        if algorithm != "ppo" and stage < num_levels and np.mean(history[stage - 1][-10:]) >= 0.95:
+            stage += 1
+    return rows
+
+
+def make_run(root: Path, algorithm: str, seed: int, num_levels: int = 2,
+             max_steps: int = 60_000, checkpoint: bool = False) -> Path:
+    run = root / f"{algorithm}_seed{seed}"
+    (run / ".hydra").mkdir(parents=True)
+    (run / ".hydra" / "config.yaml").write_text(
+        yaml.safe_dump({"algorithm": {"name": algorithm, "schedule": "x"}, "seed": seed}))
+    with (run / "metrics.csv").open("w", newline="") as file:
+        writer = csv.DictWriter(file, METRIC_COLUMNS)
+        writer.writeheader()
+        writer.writerows(simulated_rows(algorithm, seed, num_levels, max_steps))
+    if checkpoint:
+        save_checkpoint(run / "checkpoints" / "last.pt", {
+            "agent": make_agent().state_dict(),
+            "config": {"algorithm": {"name": algorithm}, "seed": seed},
+        })
+    return run
+
+
+def fake_evaluation(directory: Path, algorithm: str, seed, maps=("test/a", "test/b")) -> None:
+    """Evaluation files as ccrl-evaluate writes them, with made-up episodes."""
+    policy = f"{algorithm} seed={seed}" if seed != "" else algorithm
+    episodes = [
+        {"policy": policy, "algorithm": algorithm, "seed": seed, "checkpoint": "", "map": m,
+         "eval_seed": 0, "episode": e, "explore_rate": 0.9 + 0.01 * e,
+         "steps_90": 100.0, "steps_95": 150.0 + e if e else float("nan"),
+         "steps_99": float("nan"), "path_length": 80.0, "collision": 0.0, "length": 300.0}
+        for m in maps for e in range(3)
+    ]
+    results = [{"policy": policy, "algorithm": algorithm, "seed": seed, "checkpoint": "",
+                "map": m, "eval_seed": 0, "episodes": 3} for m in maps]
+    write_results(directory, results, episodes)
+
+
+@pytest.fixture
+def sweep(tmp_path):
+    for algorithm in ("ccppo", "ppo"):
+        for seed in (1, 11):
+            run = make_run(tmp_path, algorithm, seed, checkpoint=(algorithm, seed) == ("ccppo", 1))
+            fake_evaluation(run, algorithm, seed)
+    fake_evaluation(tmp_path / "baselines", "frontier", "")
+    return tmp_path
+
+
+def test_runs_are_found_with_algorithm_seed_and_stage_switches(sweep):
+    runs = find_runs(sweep)
+    assert [(run.algorithm, run.seed) for run in runs] == [
+        ("ccppo", 1), ("ccppo", 11), ("ppo", 1), ("ppo", 11)]
+    assert len(runs[0].switches) == 1  # two levels: one switch
+    assert runs[2].switches == []  # no curriculum
+
+
+def test_table_one_takes_the_level_transitions_at_the_first_ema_crossing(sweep):
+    runs = find_runs(sweep)
+    table = {(row["algorithm"], row["level"]): row for row in sample_efficiency(runs)}
+    for run in runs:
+        for level, curve in run.levels.items():
+            smoothed = curve.explore_rate.copy()
+            for i in range(1, len(smoothed)):
+                smoothed[i] = 0.9 * smoothed[i - 1] + 0.1 * curve.explore_rate[i]
+            hits = np.flatnonzero(smoothed >= 0.95)
+            expected = curve.level_transitions[hits[0]] if hits.size else math.nan
+            assert f"{run.seed}:{expected:g}" in table[(run.algorithm, level)]["per_seed"]
+    row = table[("ccppo", 1)]
+    assert row["runs"] == 2
+
+
+def test_a_level_never_reached_is_counted_and_shown(tmp_path):
+    make_run(tmp_path, "ccppo", 1, max_steps=5_000)  # far too short to reach 0.95
+    assert main([str(tmp_path), "--no-mapping"]) == 0
+    row = sample_efficiency(find_runs(tmp_path))[0]
+    assert row["reached"] == 0 and row["runs"] == 1 and math.isnan(row["transitions_mean"])
+    assert "never (0/1)" in (tmp_path / "report" / "sample_efficiency.md").read_text()
+
+
+def test_episodes_found_twice_count_once(sweep):
+    before = len(find_episodes(sweep))
+    fake_evaluation(sweep / "combined", "ccppo", 1)  # the same episodes in a second file
+    assert len(find_episodes(sweep)) == before
+
+
+def test_report_writes_every_file(sweep, capsys):
+    assert main([str(sweep), "--maps", "tiny/box", "--max-steps", "20"]) == 0
+    out = sweep / "report"
+    for name in ("sample_efficiency.md", "sample_efficiency.csv", "training_curves.png",
+                 "generalization.png", "mapping_box.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    table = (out / "sample_efficiency.md").read_text()
+    assert "| CCPPO |" in table and "| PPO |" in table
+    assert str(out / "mapping_box.png") in capsys.readouterr().out
+
+
+def test_mapping_can_draw_a_baseline(sweep):
+    assert main([str(sweep), "--mapping-policy", "frontier", "--maps", "tiny/corridor",
+                 "--max-steps", "30"]) == 0
+    assert (sweep / "report" / "mapping_corridor.png").is_file()
+
+
+def test_a_directory_without_runs_is_a_one_line_error(tmp_path, capsys):
+    assert main([str(tmp_path)]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and str(tmp_path) in error

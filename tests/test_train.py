@@ -1,0 +1,148 @@
+import csv
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from ccrl.checkpoint import load_checkpoint
+from ccrl.config import ConfigError, load_config
+from ccrl.envs import make_parallel_env
+from ccrl.models import make_agent
+from ccrl.train import evaluate, train
+
+#: A few seconds per run: one copy per level, 8-step rollouts, an evaluation after each,
+#: 10-step episodes, one minibatch step per update.
+TINY = [
+    "env.num_envs_per_map=1", "train.rollout_steps=8", "eval.every=8", "eval.episodes=1",
+    "env.max_episode_steps=10", "loss.epochs=1", "loss.minibatches=1", "loss.compile=false",
+    "progress=false",
+]
+
+
+def _run(run_dir, *overrides):
+    return train(load_config([*TINY, *overrides]), run_dir)
+
+
+def _metrics(run_dir):
+    with open(run_dir / "metrics.csv", newline="") as file:
+        return list(csv.DictReader(file))
+
+
+def test_ppo_learns_to_explore_the_tiny_box(tmp_path):
+    # CI-sized: 8 copies of the 8x8 room, lr 1e-3 and no DrAC to learn in a few thousand
+    # transitions; a random policy scores about 0.78 here.
+    summary = train(load_config([
+        "algorithm=ppo", "maps.train=[tiny/box]", "seed=1", "logger=none", "progress=false",
+        "env.num_envs_per_map=8", "env.max_episode_steps=60", "train.rollout_steps=32",
+        "train.max_steps=2048", "eval.every=64", "eval.episodes=8", "loss.minibatches=4",
+        "loss.drac_coeff=0", "loss.compile=false", "optim.lr=1e-3", "curriculum.window=2",
+        "curriculum.threshold=0.9", "curriculum.stop_when_converged=true",
+    ]), tmp_path)
+    rates = [float(row["explore_rate"]) for row in _metrics(tmp_path)]
+    assert summary["finished"], f"no convergence within 2048 steps: {rates}"
+    assert sum(rates[-2:]) / 2 >= 0.9
+    assert summary["vector_step"] <= 2048
+
+
+@pytest.mark.parametrize("algorithm", ["ccppo", "cppo", "ppo"])
+def test_each_variant_covers_all_five_levels_when_switching_at_every_evaluation(
+    tmp_path, algorithm
+):
+    summary = _run(tmp_path, f"algorithm={algorithm}", "train.max_steps=40",
+                   "curriculum.threshold=0")
+    rows = _metrics(tmp_path)
+    assert {int(row["level"]) for row in rows} == {1, 2, 3, 4, 5}
+    assert sorted({int(row["vector_step"]) for row in rows}) == [8, 16, 24, 32, 40]
+    stages = [int(row["stage"]) for row in rows]
+    if algorithm == "ppo":
+        assert set(stages) == {1} and len(rows) == 5 * 5
+    else:
+        # One stage per evaluation, each evaluating the levels met so far.
+        assert [(int(r["stage"]), int(r["level"])) for r in rows] == [
+            (stage, level) for stage in range(1, 6) for level in range(1, stage + 1)
+        ]
+    assert summary["vector_step"] == 40
+
+
+def _level_transitions(rows):
+    return {(int(r["vector_step"]), int(r["level"])): int(r["level_transitions"]) for r in rows}
+
+
+@pytest.mark.parametrize("algorithm, expected", [
+    # At evaluation e (vector step 8e), level l has been trained since stage l ...
+    ("ccppo", lambda e, l: 8 * (e - l + 1)),      # ... on 1 copy per stage,
+    ("cppo", lambda e, l: 8 * l),                 # ... only in stage l, on l copies,
+    ("ppo", lambda e, l: 8 * e),                  # ... from the start, on 1 copy.
+])
+def test_level_transition_counters_in_metrics(tmp_path, algorithm, expected):
+    _run(tmp_path, f"algorithm={algorithm}", "maps.train=[tiny/box,tiny/corridor,tiny/box]",
+         "train.max_steps=24", "curriculum.threshold=0", "logger=none")
+    counters = _level_transitions(_metrics(tmp_path))
+    assert counters == {(8 * e, l): expected(e, l) for (_, l), e in
+                        ((key, key[0] // 8) for key in counters)}
+    assert len(counters) == (9 if algorithm == "ppo" else 6)
+
+
+def test_outputs_metrics_checkpoint_summary_and_logger_files(tmp_path):
+    _run(tmp_path, "maps.train=[tiny/box,tiny/corridor]", "train.max_steps=16")
+    header = (tmp_path / "metrics.csv").read_text().splitlines()[0].split(",")
+    assert {"vector_step", "stage", "level", "level_transitions", "explore_rate", "return"} <= set(
+        header)
+    state = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert {"agent", "optimizer", "curriculum", "counters", "rng", "metrics"} <= set(state)
+    assert state["counters"]["vector_step"] == 16 and state["counters"]["evaluations"] == 2
+    assert (tmp_path / "summary.json").is_file()
+    assert (tmp_path / "logs" / "scalars" / "train" / "loss_objective.csv").is_file()
+
+
+def test_stop_when_converged_ends_the_run_early(tmp_path):
+    summary = _run(tmp_path, "maps.train=[tiny/box]", "train.max_steps=800",
+                   "curriculum.threshold=0", "curriculum.stop_when_converged=true")
+    assert summary["finished"] and summary["vector_step"] == 8
+
+
+def test_resumed_run_repeats_the_uninterrupted_run(tmp_path):
+    common = ["maps.train=[tiny/box,tiny/corridor]", "env.num_envs_per_map=2",
+              "eval.every=16", "curriculum.threshold=0.5", "seed=7", "logger=none"]
+    _run(tmp_path / "whole", *common, "train.max_steps=64")
+    _run(tmp_path / "first", *common, "train.max_steps=32")
+    _run(tmp_path / "rest", *common, "train.max_steps=64", f"resume={tmp_path / 'first'}")
+
+    whole, rest = _metrics(tmp_path / "whole"), _metrics(tmp_path / "rest")
+    assert [int(r["vector_step"]) for r in rest] == [int(r["vector_step"]) for r in whole]
+    assert rest == whole
+    weights = [load_checkpoint(tmp_path / run)["agent"] for run in ("whole", "rest")]
+    for name, value in weights[0].items():
+        torch.testing.assert_close(weights[1][name], value, rtol=0, atol=0)
+
+
+def test_resume_refuses_a_checkpoint_of_another_setup(tmp_path):
+    _run(tmp_path / "first", "maps.train=[tiny/box]", "train.max_steps=8", "logger=none")
+    with pytest.raises(ConfigError, match="resume: seed is 1 in the checkpoint, 2 now"):
+        _run(tmp_path / "rest", "maps.train=[tiny/box]", "seed=2",
+             f"resume={tmp_path / 'first' / 'checkpoints' / 'last.pt'}")
+
+
+def test_evaluation_counts_only_each_copys_first_episode():
+    env = make_parallel_env(["tiny/box", "tiny/corridor"], 3, num_workers=0, seed=0,
+                            success_threshold=1.0, max_steps=12)
+    result = evaluate(env, make_agent().get_policy_operator(), max_steps=30)
+    assert result["explore_rate"].shape == (2,)
+    assert ((result["explore_rate"] > 0) & (result["explore_rate"] <= 1)).all()
+    # Episodes are at most 12 steps long even though the rollout ran 30.
+    assert (result["episode_steps"] <= 12).all() and (result["episode_steps"] >= 1).all()
+
+
+def test_multirun_of_two_seeds(tmp_path):
+    sweep = tmp_path / "sweep"
+    result = subprocess.run(
+        [sys.executable, "-m", "ccrl.train", "-m", "seed=1,2", *TINY,
+         "maps.train=[tiny/box]", "train.max_steps=16", "logger=none",
+         f"hydra.sweep.dir={sweep}"],
+        capture_output=True, text=True, cwd=tmp_path, timeout=300,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    runs = {seed: _metrics(sweep / f"ccppo_seed{seed}") for seed in (1, 2)}
+    assert all(len(rows) == 2 for rows in runs.values())
+    assert runs[1] != runs[2]
