@@ -12,8 +12,9 @@ then ``--epochs`` x ``--minibatches`` optimiser steps with the DrAC term.
   GAE loop), standing in for the authors' learner.
 
 The rounds alternate between the two so that a busy machine slows both alike; the main
-figures are medians over the rounds (``best_*``: the fastest round). Round 0 warms up and
-compiles, untimed. The last line printed is one JSON object.
+figures are medians over the rounds (``speedup``: the median of the per-round ratios;
+``best_*``: the fastest round). Round 0 warms up and compiles, untimed. The last line
+printed is one JSON object.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ def add_learner_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser
     parser.add_argument("--no-compile", action="store_true", help="eager loss (loss.compile=false)")
     parser.add_argument("--precision", default="float32", choices=["float32", "bfloat16"],
                         help="map encoder precision (model.precision)")
-    parser.add_argument("--rounds", type=int, default=5, help="timed updates per learner")
+    parser.add_argument("--rounds", type=int, default=7, help="timed updates per learner")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
     parser.add_argument("--seed", type=int, default=0)
     return parser
@@ -134,7 +135,8 @@ def _rollout(args, agent):
 
 
 def run_learner_bench(args: argparse.Namespace) -> dict:
-    """Times both learners on one rollout; returns the figures (also printed as JSON)."""
+    """Times both learners on one rollout; returns the figures (the CLI prints them as
+    one JSON line)."""
     from ccrl.config import load_config
     from ccrl.train import make_agent_for, make_update
 
@@ -169,7 +171,9 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
         "bench": "learner",
         "transitions_per_s": round(rate["ccrl"], 1),
         "plain_pytorch_transitions_per_s": round(rate["plain"], 1),
-        "speedup": round(rate["ccrl"] / rate["plain"], 2),
+        # Per-round ratios: the two learners of a round share the machine's state.
+        "speedup": round(statistics.median(
+            plain / ours for ours, plain in zip(seconds["ccrl"], seconds["plain"])), 2),
         "best_transitions_per_s": round(frames / min(seconds["ccrl"]), 1),
         "best_plain_pytorch_transitions_per_s": round(frames / min(seconds["plain"]), 1),
         "frames": frames,
@@ -181,14 +185,13 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
         "rounds": args.rounds,
         "threads": torch.get_num_threads(),
     }
-    print(json.dumps(result))
     return result
 
 
 def main(argv: list[str] | None = None) -> None:
     """Stand-alone entry (``python -m ccrl.learner_bench``); ``ccrl-bench learner`` too."""
     parser = add_learner_args(argparse.ArgumentParser(description=__doc__))
-    run_learner_bench(parser.parse_args(argv))
+    print(json.dumps(run_learner_bench(parser.parse_args(argv))))
 
 
 if __name__ == "__main__":

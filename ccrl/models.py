@@ -37,11 +37,9 @@ import math
 from collections.abc import Callable, Sequence
 
 import torch
-from tensordict import TensorDictBase
-from tensordict.nn import (
-    InteractionType, TensorDictModule, TensorDictModuleBase,
-)
 import torch.nn.functional as F
+from tensordict import TensorDictBase
+from tensordict.nn import InteractionType, TensorDictModule, TensorDictModuleBase
 from torch import nn
 from torchrl.envs.utils import exploration_type
 from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperator

@@ -210,6 +210,8 @@ def make_update(agent, config: Config) -> PPOUpdate:
         drac_coeff=config.loss.drac_coeff,
     )
     if config.loss.compile:
+        # Where compiling fails (no C++ compiler, say) run eagerly rather than stop.
+        torch._dynamo.config.suppress_errors = True
         loss_module.heads_loss = torch.compile(loss_module.heads_loss)
     optimizer = torch.optim.AdamW(
         agent.parameters(), lr=config.optim.lr, eps=config.optim.eps,

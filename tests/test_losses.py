@@ -143,3 +143,17 @@ def test_total_loss_sums_only_the_loss_terms():
     losses = TensorDict({"loss_a": torch.tensor(1.0), "loss_b": torch.tensor(2.0),
                          "entropy": torch.tensor(5.0)}, [])
     assert float(total_loss(losses)) == 3.0
+
+
+def test_compiled_heads_give_the_eager_losses():
+    agent = make_agent()
+    eager = PPODrACLoss(agent)
+    compiled = PPODrACLoss(agent)
+    compiled.heads_loss = torch.compile(compiled.heads_loss)
+    batch = _batch()
+    torch.manual_seed(5)
+    expected = eager(batch)
+    torch.manual_seed(5)
+    got = compiled(batch)
+    for key in ("loss_objective", "loss_critic", "loss_entropy", "loss_drac"):
+        torch.testing.assert_close(got[key], expected[key], rtol=1e-4, atol=1e-5)
