@@ -125,7 +125,6 @@ class RayTable:
         self.distances = np.hypot(self.offsets[..., 0], self.offsets[..., 1]).astype(np.float32)
         last = self.lengths - 1
         self.free_distance = np.take_along_axis(self.distances, last[..., None], axis=-1)[..., 0]
-        self.reach = int(np.abs(self.offsets).max())
         self.to(device)
 
     def to(self, device: torch.device | str) -> "RayTable":

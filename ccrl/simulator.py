@@ -25,6 +25,7 @@ from torchrl.envs import EnvBase
 
 from ccrl.lidar import LidarConfig, RayTable, scan_torch
 from ccrl.maps import FREE, OCCUPIED, UNKNOWN, GridMap, check_room, load_map, obstacle_candidates
+from ccrl.transforms import explored_box
 
 TURN_LEFT, FORWARD, TURN_RIGHT = 0, 1, 2
 #: Unit step (d_row, d_col) for each orientation.
@@ -55,17 +56,6 @@ def _pick_allowed(allowed: torch.Tensor, draw: torch.Tensor) -> torch.Tensor:
     count = allowed.sum(-1)
     rank = (draw * count).long().clamp(max=count - 1)
     return (allowed.cumsum(-1) > rank.unsqueeze(-1)).byte().argmax(-1)
-
-
-def _bounding_box(mask: torch.Tensor) -> torch.Tensor:
-    """(top, left, bottom, right) of the True cells of each [H, W] mask; long [N, 4]."""
-    rows, cols = mask.any(-1).byte(), mask.any(-2).byte()
-    height, width = mask.shape[-2:]
-    return torch.stack(
-        [rows.argmax(-1), cols.argmax(-1), height - 1 - rows.flip(-1).argmax(-1),
-         width - 1 - cols.flip(-1).argmax(-1)],
-        dim=-1,
-    )
 
 
 class ExplorationEnv(EnvBase):
@@ -211,15 +201,20 @@ class ExplorationEnv(EnvBase):
                                 self.readings.numpy(), self.known_cells.numpy(),
                                 self.explored_box.numpy())
             return
+        if copies.numel() == self.num_envs:  # every copy (a step): no gather and scatter back
+            self.readings = scan_torch(self.rays, self.ground_truth, self.known, self.position,
+                                       self.orientation)
+            self.known_cells = (self.known != UNKNOWN).flatten(1).sum(-1)
+            self.explored_box = explored_box(self.known)
+            return
         known = self.known[copies]
         self.readings[copies] = scan_torch(
             self.rays, self.ground_truth[copies], known, self.position[copies],
             self.orientation[copies],
         )
         self.known[copies] = known
-        explored = known != UNKNOWN
-        self.known_cells[copies] = explored.flatten(1).sum(-1)
-        self.explored_box[copies] = _bounding_box(explored)
+        self.known_cells[copies] = (known != UNKNOWN).flatten(1).sum(-1)
+        self.explored_box[copies] = explored_box(known)
 
     def _numba_state(self):
         return (self.ground_truth.numpy(), self.known.numpy(), self.position.numpy(),
