@@ -63,9 +63,10 @@ class Logger(Enum):
     none = "none"
 
 
-def _bounded(default: Any, *, ge: float | None = None, gt: float | None = None,
-             le: float | None = None) -> Any:
-    """A dataclass field whose value :func:`to_config` keeps within the given bounds."""
+def bounded(default: Any, *, ge: float | None = None, gt: float | None = None,
+            le: float | None = None) -> Any:
+    """A dataclass field whose value :func:`check_bounds` keeps within the given bounds
+    (other commands' configs, such as ``ccrl-evaluate``'s, declare their fields with it)."""
     return field(default=default, metadata={"ge": ge, "gt": gt, "le": le})
 
 
@@ -87,42 +88,42 @@ class MapsConfig:
 
 @dataclass
 class EnvConfig:
-    num_envs_per_map: int = _bounded(4, ge=1)
+    num_envs_per_map: int = bounded(4, ge=1)
     #: 0 or 1: all maps stepped in this process (SerialEnv); more: one process per map.
-    num_workers: int = _bounded(0, ge=0)
-    max_episode_steps: int = _bounded(300, ge=1)
-    num_obstacles: int = _bounded(4, ge=0)
-    success_threshold: float = _bounded(0.99, gt=0.0, le=1.0)
+    num_workers: int = bounded(0, ge=0)
+    max_episode_steps: int = bounded(300, ge=1)
+    num_obstacles: int = bounded(4, ge=0)
+    success_threshold: float = bounded(0.99, gt=0.0, le=1.0)
 
 
 @dataclass
 class TrainConfig:
     #: Budget in vectorised steps, over all stages.
-    max_steps: int = _bounded(300_000, ge=1)
+    max_steps: int = bounded(300_000, ge=1)
     #: Vectorised steps per rollout (per env copy); one PPO update follows each.
-    rollout_steps: int = _bounded(256, ge=1)
+    rollout_steps: int = bounded(256, ge=1)
     #: Start fresh training episodes after each evaluation, so that a run resumed from a
     #: checkpoint repeats the uninterrupted run exactly; false keeps episodes running
     #: across evaluations (the authors' loop) and a resume restarts them once.
     restart_envs_at_eval: bool = True
     #: torch threads (0: torch's default, all cores); set it in parallel sweeps.
-    num_threads: int = _bounded(0, ge=0)
+    num_threads: int = bounded(0, ge=0)
 
 
 @dataclass
 class LossConfig:
-    epochs: int = _bounded(10, ge=1)
-    minibatches: int = _bounded(8, ge=1)
-    gamma: float = _bounded(0.995, ge=0.0, le=1.0)
-    lmbda: float = _bounded(0.95, ge=0.0, le=1.0)
-    clip_epsilon: float = _bounded(0.2, gt=0.0)
-    entropy_coeff: float = _bounded(0.01, ge=0.0)
+    epochs: int = bounded(10, ge=1)
+    minibatches: int = bounded(8, ge=1)
+    gamma: float = bounded(0.995, ge=0.0, le=1.0)
+    lmbda: float = bounded(0.95, ge=0.0, le=1.0)
+    clip_epsilon: float = bounded(0.2, gt=0.0)
+    entropy_coeff: float = bounded(0.01, ge=0.0)
     #: Weight of 0.5 * MSE(value, target).
-    critic_coeff: float = _bounded(1.0, ge=0.0)
+    critic_coeff: float = bounded(1.0, ge=0.0)
     normalize_advantage: bool = True
-    max_grad_norm: float = _bounded(0.5, gt=0.0)
+    max_grad_norm: float = bounded(0.5, gt=0.0)
     #: DrAC rotation term; 0 turns it off.
-    drac_coeff: float = _bounded(0.1, ge=0.0)
+    drac_coeff: float = bounded(0.1, ge=0.0)
     #: torch.compile the loss after the encoder (heads, ClipPPOLoss, DrAC): faster updates
     #: after a compile of some seconds (again when a stage changes the minibatch size).
     #: Needs a C++ compiler.
@@ -131,9 +132,9 @@ class LossConfig:
 
 @dataclass
 class OptimConfig:
-    lr: float = _bounded(3e-4, gt=0.0)
-    eps: float = _bounded(1e-5, gt=0.0)
-    weight_decay: float = _bounded(1e-3, ge=0.0)
+    lr: float = bounded(3e-4, gt=0.0)
+    eps: float = bounded(1e-5, gt=0.0)
+    weight_decay: float = bounded(1e-3, ge=0.0)
 
 
 @dataclass
@@ -142,7 +143,7 @@ class ModelConfig:
     map_encoder: str = "conv"
     sensor_encoder: str = "mlp"
     channels: list[int] = field(default_factory=lambda: [8, 16])
-    hidden_size: int = _bounded(32, ge=1)
+    hidden_size: int = bounded(32, ge=1)
     #: Compute precision of the map encoder: float32, or bfloat16 (autocast; float32
     #: weights), about 1.2x faster updates on CPUs with bf16 units (AMX, AVX512-BF16).
     precision: Precision = Precision.float32
@@ -152,15 +153,15 @@ class ModelConfig:
 class EvalConfig:
     #: Evaluate after the rollout that reaches or crosses each multiple of this many
     #: vectorised steps.
-    every: int = _bounded(1000, ge=1)
-    episodes: int = _bounded(3, ge=1)
-    success_threshold: float = _bounded(1.0, gt=0.0, le=1.0)
+    every: int = bounded(1000, ge=1)
+    episodes: int = bounded(3, ge=1)
+    success_threshold: float = bounded(1.0, gt=0.0, le=1.0)
 
 
 @dataclass
 class CurriculumConfig:
-    window: int = _bounded(10, ge=1)
-    threshold: float = _bounded(0.95, ge=0.0, le=1.0)
+    window: int = bounded(10, ge=1)
+    threshold: float = bounded(0.95, ge=0.0, le=1.0)
     #: End the run once the last stage meets the switch rule, before train.max_steps.
     stop_when_converged: bool = False
 
@@ -168,7 +169,7 @@ class CurriculumConfig:
 @dataclass
 class Config:
     algorithm: AlgorithmConfig = field(default_factory=AlgorithmConfig)
-    seed: int = _bounded(1, ge=0)
+    seed: int = bounded(1, ge=0)
     #: Device of the network and the learner; the simulator runs on the CPU.
     device: str = "cpu"
     maps: MapsConfig = field(default_factory=MapsConfig)
@@ -191,11 +192,13 @@ def register_configs() -> None:
     ConfigStore.instance().store(name="base_config", node=Config)
 
 
-def _check_bounds(node: Any, prefix: str = "") -> None:
+def check_bounds(node: Any, prefix: str = "") -> None:
+    """Raises :class:`ConfigError` naming the first field of the dataclass ``node`` (or of
+    a dataclass inside it) whose value lies outside its :func:`bounded` range."""
     for spec in dataclasses.fields(node):
         value, key = getattr(node, spec.name), f"{prefix}{spec.name}"
         if dataclasses.is_dataclass(value):
-            _check_bounds(value, f"{key}.")
+            check_bounds(value, f"{key}.")
             continue
         ge, gt, le = (spec.metadata.get(bound) for bound in ("ge", "gt", "le"))
         if ge is not None and not value >= ge:
@@ -228,7 +231,7 @@ def _check_rules(config: Config) -> None:
 def to_config(cfg: DictConfig) -> Config:
     """The composed Hydra config as a checked :class:`Config`."""
     config = OmegaConf.to_object(cfg)
-    _check_bounds(config)
+    check_bounds(config)
     _check_rules(config)
     return config
 

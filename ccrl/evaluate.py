@@ -54,12 +54,12 @@ from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.envs.utils import RandomPolicy
 
 from ccrl.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
-from ccrl.config import TEST_MAPS, ConfigError, ModelConfig, _bounded, _check_bounds
+from ccrl.config import TEST_MAPS, ConfigError, ModelConfig, bounded, check_bounds
 from ccrl.envs import make_env
 from ccrl.frontier import FrontierPolicy
 from ccrl.maps import MapError
 from ccrl.metrics import REACH_THRESHOLDS, episode_metrics, summarise
-from ccrl.models import make_agent
+from ccrl.models import ActingPolicy, make_agent
 
 RESULTS_CSV, RESULTS_JSON, EPISODES_CSV = (
     "evaluation.csv", "evaluation.json", "evaluation_episodes.csv")
@@ -81,10 +81,10 @@ class PolicyKind(Enum):
 @dataclass
 class EpisodesConfig:
     #: Copies per map, one episode each (the paper: 20 per training seed).
-    episodes: int = _bounded(20, ge=1)
-    max_steps: int = _bounded(300, ge=1)
-    success_threshold: float = _bounded(1.0, gt=0.0, le=1.0)
-    num_obstacles: int = _bounded(4, ge=0)
+    episodes: int = bounded(20, ge=1)
+    max_steps: int = bounded(300, ge=1)
+    success_threshold: float = bounded(1.0, gt=0.0, le=1.0)
+    num_obstacles: int = bounded(4, ge=0)
     #: The most likely action instead of a sample (learned policies only).
     greedy: bool = False
 
@@ -110,7 +110,7 @@ class EvaluateConfig:
     #: torch threads (0: torch's default, all cores). Evaluation steps small batches, where
     #: more threads mostly wait on each other: on a shared 2-core machine 1 thread ran the
     #: frontier baseline 8x faster than 2.
-    num_threads: int = _bounded(1, ge=0)
+    num_threads: int = bounded(1, ge=0)
     #: Where all results go besides the runs' own directories (default: Hydra's run dir).
     out_dir: str | None = None
 
@@ -199,8 +199,8 @@ def find_checkpoints(spec: str | Path) -> list[Path]:
 
 
 def load_actor(path: Path, device: str = "cpu") -> tuple[torch.nn.Module, dict]:
-    """The policy operator of a training checkpoint (built from the checkpoint's own
-    ``model`` config) and the checkpoint's config dict."""
+    """The acting policy of a training checkpoint (built from the checkpoint's own
+    ``model`` config, precision included) and the checkpoint's config dict."""
     try:
         state = load_checkpoint(path)
     except CheckpointError as error:
@@ -210,15 +210,17 @@ def load_actor(path: Path, device: str = "cpu") -> tuple[torch.nn.Module, dict]:
         raise CheckpointError(f"{path}: not a ccrl training checkpoint (no 'agent' weights)")
     config = state.get("config") or {}
     model = {**vars(ModelConfig()), **config.get("model", {})}
+    precision = getattr(model["precision"], "value", model["precision"])
     agent = make_agent(map_encoder=model["map_encoder"], sensor_encoder=model["sensor_encoder"],
-                       channels=model["channels"], hidden_size=model["hidden_size"])
+                       channels=model["channels"], hidden_size=model["hidden_size"],
+                       precision=precision)
     try:
         agent.load_state_dict(state["agent"])
     except (RuntimeError, KeyError, TypeError) as error:
         detail = " ".join(str(error).split("\n\t")[1:2] or [str(error)]).strip()
         raise CheckpointError(f"{path}: the weights do not fit the model of its config "
                               f"({detail})") from None
-    return agent.get_policy_operator().to(device).eval(), config
+    return ActingPolicy(agent.to(device).eval()), config
 
 
 def checkpoint_subjects(spec: Any, device: str) -> list[Subject]:
@@ -325,7 +327,7 @@ def evaluate(subjects: list[Subject], config: EvaluateConfig) -> tuple[list[dict
 
 def check_config(config: EvaluateConfig) -> None:
     """Ranges and the rules between keys; :class:`ConfigError` naming the key."""
-    _check_bounds(config)
+    check_bounds(config)
     if not config.maps.test:
         raise ConfigError("maps.test must name at least one map")
     if config.policy is PolicyKind.checkpoint and config.checkpoint in (None, "", []):

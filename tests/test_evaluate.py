@@ -169,6 +169,14 @@ def test_the_model_is_built_from_the_checkpoint_config(tmp_path):
     assert len(checkpoint_subjects(str(run_dir), "cpu")) == 1
 
 
+def test_the_policy_computes_in_the_checkpoint_precision(tmp_path):
+    bf16_run = make_run(tmp_path, "bf16", model={"precision": "bfloat16"})
+    f32_run = make_run(tmp_path, "f32")
+    [bf16], [f32] = (checkpoint_subjects(str(run), "cpu") for run in (bf16_run, f32_run))
+    assert bf16.make_policy(None).encoder.map_dtype is torch.bfloat16
+    assert f32.make_policy(None).encoder.map_dtype is None
+
+
 @pytest.mark.parametrize("override, key", [
     ("foo=1", "foo"),
     ("eval.episodes=abc", "eval.episodes"),
