@@ -35,7 +35,7 @@ import csv
 import math
 import sys
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -181,14 +181,51 @@ def sample_efficiency(runs: list[Run], threshold: float = SAMPLE_EFFICIENCY_THRE
                                                       threshold, tau)
                        if level in run.levels else float("nan")) for run in group]
             mean, std = mean_std([value for _, value in values])
+            # Where the runs stood at their last evaluation, so that a budget too short
+            # to reach the threshold shows how far from it each level was.
+            curves = [run.levels[level] for run in group if level in run.levels]
+            trained, _ = mean_std([curve.level_transitions[-1] for curve in curves])
+            final_mean, final_std = mean_std([ema(curve.explore_rate, tau)[-1]
+                                              for curve in curves])
             table.append({
                 "algorithm": algorithm, "level": level, "map": name,
                 "runs": len(values),
                 "reached": sum(not math.isnan(value) for _, value in values),
                 "transitions_mean": mean, "transitions_std": std,
                 "per_seed": ";".join(f"{seed}:{value:g}" for seed, value in values),
+                "trained_runs": len(curves), "trained_transitions_mean": trained,
+                "final_ema_mean": final_mean, "final_ema_std": final_std,
             })
     return table
+
+
+def _level_table(table: list[dict], cell: Callable[[dict], str]) -> list[str]:
+    """Markdown lines of one row per algorithm and one column per level of ``table``;
+    ``cell`` writes a (algorithm, level) row of it, "-" where the algorithm has none."""
+    levels = list(dict.fromkeys((row["level"], row["map"]) for row in table))
+    lines = ["| algorithm | " + " | ".join(name for _, name in levels) + " |",
+             "|---" * (len(levels) + 1) + "|"]
+    for algorithm in dict.fromkeys(row["algorithm"] for row in table):
+        rows = {row["level"]: row for row in table if row["algorithm"] == algorithm}
+        cells = [cell(rows[level]) if level in rows else "-" for level, _ in levels]
+        lines.append(f"| {display_name(algorithm)} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _reached_cell(row: dict) -> str:
+    if not row["runs"]:
+        return "-"
+    if not row["reached"]:
+        return f"never (0/{row['runs']})"
+    return (f"{row['transitions_mean'] / 1e3:.1f} +- {row['transitions_std'] / 1e3:.1f} "
+            f"({row['reached']}/{row['runs']})")
+
+
+def _stopped_cell(row: dict) -> str:
+    if not row["trained_runs"]:
+        return "-"
+    return (f"{row['final_ema_mean']:.2f} +- {row['final_ema_std']:.2f} after "
+            f"{row['trained_transitions_mean'] / 1e3:.0f} ({row['trained_runs']}/{row['runs']})")
 
 
 def write_sample_efficiency(table: list[dict], out_dir: Path, threshold: float, tau: float):
@@ -196,29 +233,20 @@ def write_sample_efficiency(table: list[dict], out_dir: Path, threshold: float, 
         writer = csv.DictWriter(file, list(table[0]))
         writer.writeheader()
         writer.writerows(table)
-    levels = list(dict.fromkeys((row["level"], row["map"]) for row in table))
     lines = [
         "# Sample efficiency (the paper's Table I)", "",
         f"Transitions sampled on a level (x10^3) when the EMA (tau = {tau}) of its "
         f"evaluation exploration rate first reaches {threshold}: mean +- std over the seeds "
         "that reach it, and (seeds that reach it / runs); a run that never trained on the "
         "level counts as not reaching it. \"never\": no run reached it.", "",
-        "| algorithm | " + " | ".join(name for _, name in levels) + " |",
-        "|---" * (len(levels) + 1) + "|",
+        *_level_table(table, _reached_cell),
+        "", "## Where the runs stopped", "",
+        f"EMA (tau = {tau}) of each level's evaluation exploration rate at the last "
+        "evaluation, mean +- std over the runs that trained on the level, after the "
+        "transitions sampled on it by then (x10^3, mean), and (runs that trained on it / "
+        "runs).", "",
+        *_level_table(table, _stopped_cell),
     ]
-    for algorithm in dict.fromkeys(row["algorithm"] for row in table):
-        cells = []
-        for level, _ in levels:
-            row = next((r for r in table if r["algorithm"] == algorithm and r["level"] == level),
-                       None)
-            if row is None or not row["runs"]:
-                cells.append("-")
-            elif not row["reached"]:
-                cells.append(f"never (0/{row['runs']})")
-            else:
-                cells.append(f"{row['transitions_mean'] / 1e3:.1f} +- "
-                             f"{row['transitions_std'] / 1e3:.1f} ({row['reached']}/{row['runs']})")
-        lines.append(f"| {display_name(algorithm)} | " + " | ".join(cells) + " |")
     (out_dir / "sample_efficiency.md").write_text("\n".join(lines) + "\n")
 
 

@@ -122,6 +122,21 @@ def test_a_level_never_reached_is_counted_and_shown(tmp_path):
     assert "never (0/1)" in (tmp_path / "report" / "sample_efficiency.md").read_text()
 
 
+def test_the_table_shows_where_runs_that_stopped_short_stood(tmp_path):
+    make_run(tmp_path, "ccppo", 1, max_steps=5_000)
+    assert main([str(tmp_path), "--no-mapping"]) == 0
+    [run] = find_runs(tmp_path)
+    curve = run.levels[1]
+    smoothed = curve.explore_rate[0]
+    for rate in curve.explore_rate[1:]:
+        smoothed = 0.9 * smoothed + 0.1 * rate
+    [row] = sample_efficiency([run])
+    assert row["final_ema_mean"] == pytest.approx(smoothed)
+    assert row["trained_transitions_mean"] == curve.level_transitions[-1] == 20_000
+    text = (tmp_path / "report" / "sample_efficiency.md").read_text()
+    assert f"{smoothed:.2f} +- 0.00 after 20 (1/1)" in text.split("Where the runs stopped")[1]
+
+
 def test_episodes_found_twice_count_once(sweep):
     before = len(find_episodes(sweep))
     fake_evaluation(sweep / "combined", "ccppo", 1)  # the same episodes in a second file
