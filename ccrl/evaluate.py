@@ -287,14 +287,16 @@ def write_results(out_dir: Path, results: list[dict], episodes: list[dict]) -> N
     (out_dir / RESULTS_JSON).write_text(json.dumps(merged, indent=2) + "\n")
 
 
+def mean_std_text(row: dict, name: str, digits: int) -> str:
+    """``"mean +- std"`` of a summary row's ``name``; "-" where nothing was measured."""
+    mean, std = row[f"{name}_mean"], row[f"{name}_std"]
+    return "-" if math.isnan(mean) else f"{mean:.{digits}f} +- {std:.{digits}f}"
+
+
 def format_table(results: list[dict]) -> str:
     """The summary rows as a fixed-width text table: mean +- std; steps over the episodes
     that reached the rate, with (reached / episodes)."""
-
-    def pm(row, name, digits):
-        mean, std = row[f"{name}_mean"], row[f"{name}_std"]
-        return "-" if math.isnan(mean) else f"{mean:.{digits}f} +- {std:.{digits}f}"
-
+    pm = mean_std_text
     header = ["policy", "map", "explore rate",
               *(f"steps to 0.{t}" for t in ("95", "90", "99")), "path length", "collisions"]
     lines = [header]

@@ -12,12 +12,16 @@ seed come from its ``.hydra/config.yaml``) and, optionally, ``ccrl-evaluate`` re
 ``sample_efficiency.md`` / ``.csv``
     Table I: per algorithm and level, the transitions sampled on the level when the EMA
     (tau 0.9) of its evaluation exploration rate first reaches 0.95; mean +- std over the
-    seeds that reach it, with how many did.
+    seeds that reach it, with how many did; and where each level's EMA stood at the runs'
+    last evaluation (for runs stopped before the threshold).
 ``training_curves.png``
     Fig. 4(a), one panel per algorithm for one seed: each level's EMA exploration rate
     against total vectorised steps, stage switches as vertical lines and each new level's
     first rate as a dotted horizontal line; Fig. 4(b), one panel per level: mean +- std over
     seeds against the transitions sampled on the level.
+``generalization.md`` / ``.csv``
+    When evaluation results exist: per test map and algorithm (episodes of all seeds
+    pooled), the final exploration rate, steps to 0.95 and 0.99, path length, collisions.
 ``generalization.png``
     Fig. 5, when evaluation results exist: final exploration rate and steps to 0.95 per
     test map and algorithm (episodes of all seeds pooled), mean with std error bars.
@@ -48,15 +52,19 @@ from omegaconf import OmegaConf
 from ccrl.checkpoint import CHECKPOINT_NAME, CheckpointError
 from ccrl.config import TEST_MAPS
 from ccrl.evaluate import (
+    EPISODE_METRICS,
     EPISODES_CSV,
     EpisodesConfig,
     PolicyKind,
     baseline,
     checkpoint_subjects,
     evaluate_on_map,
+    mean_std_text,
 )
 from ccrl.maps import MapError
-from ccrl.metrics import EMA_TAU, SAMPLE_EFFICIENCY_THRESHOLD, ema, mean_std, transitions_to_reach
+from ccrl.metrics import (
+    EMA_TAU, SAMPLE_EFFICIENCY_THRESHOLD, ema, mean_std, summarise, transitions_to_reach,
+)
 from ccrl.rendering import AGENT_COLOUR, OBSTACLE_COLOUR, TRAIL_COLOUR, UNSEEN_COLOURS
 
 REPORT_DIR = "report"
@@ -336,6 +344,49 @@ def plot_training_curves(runs: list[Run], out: Path, curve_seed: int | None, tau
 
 
 # -- Fig. 5 --------------------------------------------------------------------------------
+def generalization_table(episodes: list[dict]) -> list[dict]:
+    """Per algorithm and test map, :func:`ccrl.metrics.summarise` of its episodes pooled
+    over the seeds (the paper's 100 episodes per map: 20 per seed), map by map."""
+    maps = list(dict.fromkeys(row["map"] for row in episodes))
+    algorithms = sorted({row["algorithm"] for row in episodes}, key=_algorithm_key)
+    table = []
+    for name in maps:
+        for algorithm in algorithms:
+            rows = [r for r in episodes if r["algorithm"] == algorithm and r["map"] == name]
+            if not rows:
+                continue
+            pooled = {key: [float(r[key]) for r in rows] for key in EPISODE_METRICS}
+            seeds = {r.get("seed", "") for r in rows} - {""}
+            table.append({"algorithm": algorithm, "map": name, "seeds": len(seeds),
+                          **summarise(pooled)})
+    return table
+
+
+def write_generalization(table: list[dict], out_dir: Path) -> None:
+    with (out_dir / "generalization.csv").open("w", newline="") as file:
+        writer = csv.DictWriter(file, list(table[0]))
+        writer.writeheader()
+        writer.writerows(table)
+    pm = mean_std_text
+    lines = [
+        "# Generalisation to the test maps (the paper's Fig. 5)", "",
+        "Per test map and algorithm, over the episodes of all its seeds pooled: final "
+        "exploration rate, steps to 0.95 (the paper's exploration steps) and to 0.99 over "
+        "the episodes that reached them (reached / episodes), path length in cells and the "
+        "fraction of episodes ended by a collision.", "",
+        "| map | algorithm | seeds | exploration rate | steps to 0.95 | steps to 0.99 | "
+        "path length | collisions |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for row in table:
+        steps = [f"{pm(row, f'steps_{t}', 1)} ({row[f'reached_{t}']}/{row['episodes']})"
+                 for t in ("95", "99")]
+        lines.append(f"| {Path(row['map']).name} | {display_name(row['algorithm'])} | "
+                     f"{row['seeds'] or '-'} | {pm(row, 'explore_rate', 3)} | {steps[0]} | "
+                     f"{steps[1]} | {pm(row, 'path_length', 1)} | {row['collision_rate']:.2f} |")
+    (out_dir / "generalization.md").write_text("\n".join(lines) + "\n")
+
+
 def plot_generalization(episodes: list[dict], out: Path) -> None:
     """Bars of final exploration rate and steps to 0.95, per test map and algorithm."""
     maps = list(dict.fromkeys(row["map"] for row in episodes))
@@ -473,8 +524,10 @@ def report(args: argparse.Namespace) -> list[Path]:
                              args.threshold)
         written.append(out_dir / "training_curves.png")
     if episodes:
+        write_generalization(generalization_table(episodes), out_dir)
         plot_generalization(episodes, out_dir / "generalization.png")
-        written.append(out_dir / "generalization.png")
+        written += [out_dir / name for name in
+                    ("generalization.md", "generalization.csv", "generalization.png")]
     if not args.no_mapping:
         if args.mapping_policy:
             subject = baseline(PolicyKind(args.mapping_policy))

@@ -137,6 +137,21 @@ def test_the_table_shows_where_runs_that_stopped_short_stood(tmp_path):
     assert f"{smoothed:.2f} +- 0.00 after 20 (1/1)" in text.split("Where the runs stopped")[1]
 
 
+def test_the_generalisation_table_pools_the_episodes_of_all_seeds(sweep):
+    assert main([str(sweep), "--no-mapping"]) == 0
+    with (sweep / "report" / "generalization.csv").open(newline="") as file:
+        rows = {(r["algorithm"], r["map"]): r for r in csv.DictReader(file)}
+    assert set(rows) == {(a, m) for a in ("ccppo", "ppo", "frontier") for m in ("test/a", "test/b")}
+    ccppo = rows[("ccppo", "test/a")]
+    # two seeds x three made-up episodes: rates 0.90, 0.91, 0.92 each; steps_95 NaN, 151, 152
+    assert (int(ccppo["seeds"]), int(ccppo["episodes"]), int(ccppo["reached_95"])) == (2, 6, 4)
+    assert float(ccppo["explore_rate_mean"]) == pytest.approx(0.91)
+    assert float(ccppo["steps_95_mean"]) == pytest.approx(151.5)
+    text = (sweep / "report" / "generalization.md").read_text()
+    assert "| a | CCPPO | 2 | 0.910 +- 0.008 | 151.5 +- 0.5 (4/6) |" in text
+    assert "| a | Frontier | - |" in text
+
+
 def test_episodes_found_twice_count_once(sweep):
     before = len(find_episodes(sweep))
     fake_evaluation(sweep / "combined", "ccppo", 1)  # the same episodes in a second file
@@ -147,7 +162,8 @@ def test_report_writes_every_file(sweep, capsys):
     assert main([str(sweep), "--maps", "tiny/box", "--max-steps", "20"]) == 0
     out = sweep / "report"
     for name in ("sample_efficiency.md", "sample_efficiency.csv", "training_curves.png",
-                 "generalization.png", "mapping_box.png"):
+                 "generalization.md", "generalization.csv", "generalization.png",
+                 "mapping_box.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     table = (out / "sample_efficiency.md").read_text()
     assert "| CCPPO |" in table and "| PPO |" in table
