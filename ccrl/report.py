@@ -285,7 +285,8 @@ def plot_training_curves(runs: list[Run], out: Path, curve_seed: int | None, tau
                  "of each level that joins (horizontal)")
     bottom.suptitle("Fig. 4(b): exploration rate against the transitions sampled on each "
                     f"level, mean +- std over seeds (EMA, tau = {tau})\na curve ends where "
-                    "its level leaves the training set")
+                    "its level leaves the training set; thin past the shortest run's end "
+                    "(fewer seeds)")
     level_colour = {level: f"C{i % 10}" for i, level in enumerate(names)}
 
     axes = top.subplots(1, len(algorithms), sharey=True, squeeze=False)[0]
@@ -309,7 +310,8 @@ def plot_training_curves(runs: list[Run], out: Path, curve_seed: int | None, tau
                 end = run.switches[i + 1] if i + 1 < len(run.switches) else curve.vector_step[-1]
                 ax.hlines(curve.explore_rate[0], step / 1e3, end / 1e3,
                           color=level_colour[curve.level], linestyle=":", linewidth=1)
-        ax.legend(fontsize="small", loc="lower right")
+        if ax.get_legend_handles_labels()[0]:  # a run with no evaluation yet draws nothing
+            ax.legend(fontsize="small", loc="lower right")
     axes[0].set_ylabel("exploration rate")
     axes[0].set_ylim(-0.02, 1.02)
 
@@ -333,7 +335,10 @@ def plot_training_curves(runs: list[Run], out: Path, curve_seed: int | None, tau
             mean = np.where(covered, curves, 0).sum(0) / count
             std = np.sqrt(np.where(covered, (curves - mean) ** 2, 0).sum(0) / count)
             c = colour(algorithm, algorithms)
-            ax.plot(grid / 1e3, mean, color=c, label=f"{display_name(algorithm)} "
+            # Past the end of the shortest run the mean covers fewer seeds: a thin line.
+            every_seed = np.where(count == len(points), mean, np.nan)
+            ax.plot(grid / 1e3, mean, color=c, linewidth=0.7, alpha=0.6)
+            ax.plot(grid / 1e3, every_seed, color=c, label=f"{display_name(algorithm)} "
                     f"({len(points)} seed{'s' if len(points) > 1 else ''})")
             ax.fill_between(grid / 1e3, mean - std, mean + std, color=c, alpha=0.2)
         ax.legend(fontsize="small", loc="lower right")
