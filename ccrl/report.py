@@ -433,6 +433,7 @@ def plot_generalization(episodes: list[dict], out: Path) -> None:
     steps_ax.set_xticks(positions, [Path(name).name for name in maps])
     steps_ax.set_xlabel("test map")
     steps_ax.margins(y=0.2)
+    steps_ax.set_ylim(bottom=0)  # an error bar below zero steps means nothing
     for ax in (rate_ax, steps_ax):
         ax.grid(axis="y", alpha=0.3)
     figure.savefig(out, dpi=110)

@@ -1,0 +1,4 @@
+- train.num_threads=1
+- progress=False
+- seed=1
+- algorithm=ppo
