@@ -54,7 +54,7 @@ from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.envs.utils import RandomPolicy
 
 from ccrl.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
-from ccrl.config import TEST_MAPS, ConfigError, ModelConfig, bounded, check_bounds
+from ccrl.config import TEST_MAPS, ConfigError, ModelConfig, Precision, bounded, check_bounds
 from ccrl.envs import make_env
 from ccrl.frontier import FrontierPolicy
 from ccrl.maps import MapError
@@ -210,7 +210,7 @@ def load_actor(path: Path, device: str = "cpu") -> tuple[torch.nn.Module, dict]:
         raise CheckpointError(f"{path}: not a ccrl training checkpoint (no 'agent' weights)")
     config = state.get("config") or {}
     model = {**vars(ModelConfig()), **config.get("model", {})}
-    precision = getattr(model["precision"], "value", model["precision"])
+    precision = Precision(model["precision"]).value  # an enum default or a saved string
     agent = make_agent(map_encoder=model["map_encoder"], sensor_encoder=model["sensor_encoder"],
                        channels=model["channels"], hidden_size=model["hidden_size"],
                        precision=precision)
@@ -250,7 +250,8 @@ def _read_rows(path: Path) -> list[dict]:
         return list(csv.DictReader(file))
 
 
-def _write_csv(path: Path, rows: list[dict]) -> None:
+def write_csv(path: Path, rows: list[dict]) -> None:
+    """``rows`` as a CSV file whose columns are every key of any row, in first-seen order."""
     columns: list[str] = []
     for row in rows:
         columns += [key for key in row if key not in columns]
@@ -281,7 +282,7 @@ def write_results(out_dir: Path, results: list[dict], episodes: list[dict]) -> N
     for name, rows in ((RESULTS_CSV, results), (EPISODES_CSV, episodes)):
         kept = [row for row in _read_rows(out_dir / name)
                 if (row["policy"], row["map"]) not in new]
-        _write_csv(out_dir / name, kept + rows)
+        write_csv(out_dir / name, kept + rows)
     merged = [{key: _json_value(key, value) for key, value in row.items()}
               for row in _read_rows(out_dir / RESULTS_CSV)]
     (out_dir / RESULTS_JSON).write_text(json.dumps(merged, indent=2) + "\n")
@@ -293,18 +294,23 @@ def mean_std_text(row: dict, name: str, digits: int) -> str:
     return "-" if math.isnan(mean) else f"{mean:.{digits}f} +- {std:.{digits}f}"
 
 
+def steps_text(row: dict, threshold: str) -> str:
+    """Steps to exploration rate 0.<threshold> of a summary row: mean +- std over the
+    episodes that reached it, with (reached / episodes)."""
+    return (f"{mean_std_text(row, f'steps_{threshold}', 1)} "
+            f"({row[f'reached_{threshold}']}/{row['episodes']})")
+
+
 def format_table(results: list[dict]) -> str:
     """The summary rows as a fixed-width text table: mean +- std; steps over the episodes
     that reached the rate, with (reached / episodes)."""
-    pm = mean_std_text
     header = ["policy", "map", "explore rate",
               *(f"steps to 0.{t}" for t in ("95", "90", "99")), "path length", "collisions"]
     lines = [header]
     for row in results:
-        steps = [f"{pm(row, f'steps_{t}', 1)} ({row[f'reached_{t}']}/{row['episodes']})"
-                 for t in ("95", "90", "99")]
-        lines.append([row["policy"], row["map"], pm(row, "explore_rate", 3), *steps,
-                      pm(row, "path_length", 1), f"{row['collision_rate']:.2f}"])
+        steps = [steps_text(row, t) for t in ("95", "90", "99")]
+        lines.append([row["policy"], row["map"], mean_std_text(row, "explore_rate", 3), *steps,
+                      mean_std_text(row, "path_length", 1), f"{row['collision_rate']:.2f}"])
     widths = [max(len(str(line[i])) for line in lines) for i in range(len(header))]
     return "\n".join("  ".join(str(cell).ljust(width) for cell, width in zip(line, widths))
                      .rstrip() for line in lines)

@@ -60,6 +60,8 @@ from ccrl.evaluate import (
     checkpoint_subjects,
     evaluate_on_map,
     mean_std_text,
+    steps_text,
+    write_csv,
 )
 from ccrl.maps import MapError
 from ccrl.metrics import (
@@ -237,10 +239,7 @@ def _stopped_cell(row: dict) -> str:
 
 
 def write_sample_efficiency(table: list[dict], out_dir: Path, threshold: float, tau: float):
-    with (out_dir / "sample_efficiency.csv").open("w", newline="") as file:
-        writer = csv.DictWriter(file, list(table[0]))
-        writer.writeheader()
-        writer.writerows(table)
+    write_csv(out_dir / "sample_efficiency.csv", table)
     lines = [
         "# Sample efficiency (the paper's Table I)", "",
         f"Transitions sampled on a level (x10^3) when the EMA (tau = {tau}) of its "
@@ -368,11 +367,7 @@ def generalization_table(episodes: list[dict]) -> list[dict]:
 
 
 def write_generalization(table: list[dict], out_dir: Path) -> None:
-    with (out_dir / "generalization.csv").open("w", newline="") as file:
-        writer = csv.DictWriter(file, list(table[0]))
-        writer.writeheader()
-        writer.writerows(table)
-    pm = mean_std_text
+    write_csv(out_dir / "generalization.csv", table)
     lines = [
         "# Generalisation to the test maps (the paper's Fig. 5)", "",
         "Per test map and algorithm, over the episodes of all its seeds pooled: final "
@@ -384,11 +379,10 @@ def write_generalization(table: list[dict], out_dir: Path) -> None:
         "|---|---|---|---|---|---|---|---|",
     ]
     for row in table:
-        steps = [f"{pm(row, f'steps_{t}', 1)} ({row[f'reached_{t}']}/{row['episodes']})"
-                 for t in ("95", "99")]
         lines.append(f"| {Path(row['map']).name} | {display_name(row['algorithm'])} | "
-                     f"{row['seeds'] or '-'} | {pm(row, 'explore_rate', 3)} | {steps[0]} | "
-                     f"{steps[1]} | {pm(row, 'path_length', 1)} | {row['collision_rate']:.2f} |")
+                     f"{row['seeds'] or '-'} | {mean_std_text(row, 'explore_rate', 3)} | "
+                     f"{steps_text(row, '95')} | {steps_text(row, '99')} | "
+                     f"{mean_std_text(row, 'path_length', 1)} | {row['collision_rate']:.2f} |")
     (out_dir / "generalization.md").write_text("\n".join(lines) + "\n")
 
 
