@@ -33,6 +33,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from ccrl.curriculum import Schedule
+from ccrl.lidar import LidarConfig
 
 TRAIN_MAPS = [
     "train/l1_loop", "train/l2_corridor", "train/l3_rooms", "train/l4_corner",
@@ -53,6 +54,20 @@ class Precision(Enum):
 
     float32 = "float32"
     bfloat16 = "bfloat16"
+
+
+class LidarModelName(Enum):
+    """Lidar model (:mod:`ccrl.lidar`; member names are the config values)."""
+
+    exact = "exact"
+    sampled = "sampled"
+
+
+class AgentMark(Enum):
+    """Where the GEM marks the agent (:func:`ccrl.transforms.global_exploration_map`)."""
+
+    centre = "centre"
+    paper = "paper"
 
 
 class Logger(Enum):
@@ -87,6 +102,20 @@ class MapsConfig:
 
 
 @dataclass
+class LidarSettings:
+    """:class:`ccrl.lidar.LidarConfig` as config keys: the model and its beams."""
+
+    #: exact (cell-exact traversal, ccrl's default) or sampled (the authors' beams).
+    model: LidarModelName = LidarModelName.exact
+    num_beams: int = bounded(31, ge=1)
+    step_deg: float = 9.0
+    max_range: float = bounded(50.0, gt=0.0)
+
+    def to_lidar_config(self) -> LidarConfig:
+        return LidarConfig(self.model.value, self.num_beams, self.step_deg, self.max_range)
+
+
+@dataclass
 class EnvConfig:
     num_envs_per_map: int = bounded(4, ge=1)
     #: 0 or 1: all maps stepped in this process (SerialEnv); more: one process per map.
@@ -94,6 +123,16 @@ class EnvConfig:
     max_episode_steps: int = bounded(300, ge=1)
     num_obstacles: int = bounded(4, ge=0)
     success_threshold: float = bounded(0.99, gt=0.0, le=1.0)
+    lidar: LidarSettings = field(default_factory=LidarSettings)
+    #: The GEM's agent mark: centre (under the agent's cell centre) or paper (the
+    #: authors' formula, so that states equal theirs pixel for pixel).
+    agent_mark: AgentMark = AgentMark.centre
+
+    def simulator_kwargs(self) -> dict:
+        """Keyword arguments of :func:`ccrl.envs.make_env` that these keys set (the
+        success threshold aside: training and evaluation differ there)."""
+        return {"max_steps": self.max_episode_steps, "num_obstacles": self.num_obstacles,
+                "lidar": self.lidar.to_lidar_config(), "agent_mark": self.agent_mark.value}
 
 
 @dataclass
@@ -122,6 +161,9 @@ class LossConfig:
     critic_coeff: float = bounded(1.0, ge=0.0)
     normalize_advantage: bool = True
     max_grad_norm: float = bounded(0.5, gt=0.0)
+    #: Bootstrap the value at the step limit (a truncation); false treats it as terminal,
+    #: as the authors' code does.
+    bootstrap_truncation: bool = True
     #: DrAC rotation term; 0 turns it off.
     drac_coeff: float = bounded(0.1, ge=0.0)
     #: torch.compile the loss after the encoder (heads, ClipPPOLoss, DrAC): faster updates

@@ -29,8 +29,9 @@ def make_env(
     *,
     seed: int | None = None,
     state_size: tuple[int, int] = (24, 24),
-    agent_mark: int = 3,
+    mark_size: int = 3,
     resize: str = "floor",
+    agent_mark: str = "centre",
     rotation: bool = False,
     keep_raw: bool = False,
     **simulator_kwargs,
@@ -44,7 +45,7 @@ def make_env(
     ``max_steps``, ``num_obstacles``, ``lidar``, ``backend``, ``device``).
     """
     simulator = ExplorationEnv(map, num_envs, seed=seed, **simulator_kwargs)
-    transforms = [SizeAdaptiveState(state_size, agent_mark, resize)]
+    transforms = [SizeAdaptiveState(state_size, mark_size, resize, agent_mark=agent_mark)]
     if rotation:
         transforms.append(RandomRotation(seed=seed))
     env = TransformedEnv(simulator, transforms[0])

@@ -31,7 +31,9 @@ end the command with a one-line error naming it (exit status 2).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
+import logging
 import math
 import sys
 from collections.abc import Callable
@@ -54,12 +56,18 @@ from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.envs.utils import RandomPolicy
 
 from ccrl.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
-from ccrl.config import TEST_MAPS, ConfigError, ModelConfig, Precision, bounded, check_bounds
+from ccrl.config import (
+    TEST_MAPS, AgentMark, ConfigError, EnvConfig, LidarModelName, ModelConfig, Precision, bounded,
+    check_bounds,
+)
 from ccrl.envs import make_env
 from ccrl.frontier import FrontierPolicy
 from ccrl.maps import MapError
 from ccrl.metrics import REACH_THRESHOLDS, episode_metrics, summarise
+from ccrl.lidar import LidarConfig
 from ccrl.models import ActingPolicy, make_agent
+
+log = logging.getLogger(__name__)
 
 RESULTS_CSV, RESULTS_JSON, EPISODES_CSV = (
     "evaluation.csv", "evaluation.json", "evaluation_episodes.csv")
@@ -90,6 +98,25 @@ class EpisodesConfig:
 
 
 @dataclass
+class SensorOverrides:
+    """``env.lidar.*`` of the training config; unset keys keep the checkpoint's."""
+
+    model: LidarModelName | None = None
+    num_beams: int | None = None
+    step_deg: float | None = None
+    max_range: float | None = None
+
+
+@dataclass
+class EvalEnvConfig:
+    """The sensor and state a policy sees. Unset (null) keys: a checkpoint's own settings,
+    or ccrl's defaults for the baselines; a set key overrides the checkpoint's (logged)."""
+
+    lidar: SensorOverrides = field(default_factory=SensorOverrides)
+    agent_mark: AgentMark | None = None
+
+
+@dataclass
 class EvalMapsConfig:
     #: Bundled map names or map files.
     test: list[str] = field(default_factory=lambda: list(TEST_MAPS))
@@ -103,6 +130,7 @@ class EvaluateConfig:
     checkpoint: Any = None
     maps: EvalMapsConfig = field(default_factory=EvalMapsConfig)
     eval: EpisodesConfig = field(default_factory=EpisodesConfig)
+    env: EvalEnvConfig = field(default_factory=EvalEnvConfig)
     #: Seed of the episodes (obstacles, start poses) and of sampled actions.
     seed: int = 0
     #: Device of the learned network; the simulator runs on the CPU.
@@ -119,11 +147,12 @@ ConfigStore.instance().store(name="evaluate_base", node=EvaluateConfig)
 
 
 # -- episodes ---------------------------------------------------------------------------
-def make_eval_env(map_spec: str, config: EpisodesConfig, seed: int) -> EnvBase:
+def make_eval_env(map_spec: str, config: EpisodesConfig, seed: int,
+                  lidar: LidarConfig = LidarConfig(), agent_mark: str = "centre") -> EnvBase:
     """The batched evaluation env: the policy's state plus the raw keys planners read."""
     return make_env(map_spec, config.episodes, seed=seed, keep_raw=True,
                     success_threshold=config.success_threshold, max_steps=config.max_steps,
-                    num_obstacles=config.num_obstacles)
+                    num_obstacles=config.num_obstacles, lidar=lidar, agent_mark=agent_mark)
 
 
 def run_episodes(env: EnvBase, policy: Callable, max_steps: int) -> TensorDictBase:
@@ -154,7 +183,7 @@ def rollout_metrics(rollout: TensorDictBase) -> dict[str, np.ndarray]:
 def evaluate_on_map(subject: Subject, map_spec: str, config: EpisodesConfig, seed: int
                     ) -> tuple[dict[str, np.ndarray], TensorDictBase, EnvBase]:
     """Per-episode metrics of one policy on one map, with the rollout and its env."""
-    env = make_eval_env(map_spec, config, seed)
+    env = make_eval_env(map_spec, config, seed, subject.lidar, subject.agent_mark)
     torch.manual_seed(seed)  # sampled and random actions: the same whatever ran before
     exploration = ExplorationType.DETERMINISTIC if config.greedy else ExplorationType.RANDOM
     with set_exploration_type(exploration):
@@ -175,13 +204,55 @@ class Subject:
     checkpoint: str = ""
     #: The training run it comes from, whose directory receives its results.
     run_dir: Path | None = None
+    #: The sensor model and GEM agent mark it acts with.
+    lidar: LidarConfig = LidarConfig()
+    agent_mark: str = "centre"
 
 
-def baseline(kind: PolicyKind) -> Subject:
-    """The random (uniform over the 3 actions) or the nearest-frontier policy."""
+def sensor_settings(trained: dict, overrides: EvalEnvConfig, source: str
+                    ) -> tuple[LidarConfig, str]:
+    """The lidar and agent mark to evaluate with: a training config's ``env`` keys
+    (``trained``, a config dict; ccrl's defaults where it has none), each replaced by a set
+    key of ``overrides`` (logged when it differs from the training value)."""
+    env = OmegaConf.merge(OmegaConf.structured(EnvConfig), {
+        key: value for key, value in (trained.get("env") or {}).items()
+        if key in ("lidar", "agent_mark")})
+    settings = {f"lidar.{key}": value for key, value in env.lidar.items()}
+    settings["agent_mark"] = env.agent_mark
+    chosen = {f"lidar.{spec.name}": getattr(overrides.lidar, spec.name)
+              for spec in dataclasses.fields(SensorOverrides)}
+    chosen["agent_mark"] = overrides.agent_mark
+    for key, value in chosen.items():
+        if value is None:
+            continue
+        if value != settings[key] and trained:
+            log.warning("%s: evaluating with env.%s=%s; it was trained with %s", source, key,
+                        _plain(value), _plain(settings[key]))
+        settings[key] = value
+    if settings["lidar.num_beams"] != env.lidar.num_beams and trained:
+        raise ConfigError(f"env.lidar.num_beams={settings['lidar.num_beams']} does not fit "
+                          f"{source}: its network reads {env.lidar.num_beams} beams")
+    try:
+        lidar = LidarConfig(_plain(settings["lidar.model"]), settings["lidar.num_beams"],
+                            settings["lidar.step_deg"], settings["lidar.max_range"])
+    except ValueError as error:
+        raise ConfigError(f"env.{error}") from None
+    return lidar, _plain(settings["agent_mark"])
+
+
+def _plain(value):
+    return value.value if isinstance(value, Enum) else value
+
+
+def baseline(kind: PolicyKind, env: EvalEnvConfig | None = None) -> Subject:
+    """The random (uniform over the 3 actions) or the nearest-frontier policy, sensing with
+    ``env``'s lidar and agent mark (ccrl's defaults where unset)."""
+    lidar, agent_mark = sensor_settings({}, env or EvalEnvConfig(), kind.value)
     if kind is PolicyKind.frontier:
-        return Subject(lambda env: FrontierPolicy(), "frontier", "frontier")
-    return Subject(lambda env: RandomPolicy(env.full_action_spec), "random", "random")
+        return Subject(lambda env: FrontierPolicy(), "frontier", "frontier", lidar=lidar,
+                       agent_mark=agent_mark)
+    return Subject(lambda env: RandomPolicy(env.full_action_spec), "random", "random",
+                   lidar=lidar, agent_mark=agent_mark)
 
 
 def find_checkpoints(spec: str | Path) -> list[Path]:
@@ -223,8 +294,10 @@ def load_actor(path: Path, device: str = "cpu") -> tuple[torch.nn.Module, dict]:
     return ActingPolicy(agent.to(device).eval()), config
 
 
-def checkpoint_subjects(spec: Any, device: str) -> list[Subject]:
-    """One :class:`Subject` per checkpoint named by ``spec`` (see ``checkpoint``)."""
+def checkpoint_subjects(spec: Any, device: str, env: EvalEnvConfig | None = None
+                        ) -> list[Subject]:
+    """One :class:`Subject` per checkpoint named by ``spec`` (see ``checkpoint``), sensing
+    as it was trained unless ``env`` sets a key."""
     specs = [spec] if isinstance(spec, (str, Path)) else list(spec)
     paths = [path for item in specs for path in find_checkpoints(item)]
     subjects, names = [], set()
@@ -237,8 +310,9 @@ def checkpoint_subjects(spec: Any, device: str) -> list[Subject]:
             name = f"{name} ({path})"
         names.add(name)
         run_dir = path.parent.parent if path.parent.name == "checkpoints" else None
+        lidar, agent_mark = sensor_settings(config, env or EvalEnvConfig(), str(path))
         subjects.append(Subject(lambda env, actor=actor: actor, name, algorithm, seed,
-                                str(path.resolve()), run_dir))
+                                str(path.resolve()), run_dir, lidar, agent_mark))
     return subjects
 
 
@@ -355,9 +429,9 @@ def run(config: EvaluateConfig, default_out: str | Path) -> list[dict]:
     if config.num_threads:
         torch.set_num_threads(config.num_threads)
     if config.policy is PolicyKind.checkpoint:
-        subjects = checkpoint_subjects(config.checkpoint, config.device)
+        subjects = checkpoint_subjects(config.checkpoint, config.device, config.env)
     else:
-        subjects = [baseline(config.policy)]
+        subjects = [baseline(config.policy, config.env)]
     results, episodes = evaluate(subjects, config)
     out_dir = Path(config.out_dir) if config.out_dir else Path(default_out)
     write_results(out_dir, results, episodes)

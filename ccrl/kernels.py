@@ -13,10 +13,9 @@ import numba
 import numpy as np
 
 from ccrl.lidar import NO_STOP
-from ccrl.maps import FREE, UNKNOWN
+from ccrl.maps import FREE, OCCUPIED, UNKNOWN
 
 FORWARD = 1
-OCCUPIED = 255
 # (d_row, d_col) for orientations 0..3: +col, +row, -col, -row.
 _HEADING_ROW = np.array([0, 1, 0, -1], dtype=np.int64)
 _HEADING_COL = np.array([1, 0, -1, 0], dtype=np.int64)
@@ -24,8 +23,9 @@ _HEADING_COL = np.array([1, 0, -1, 0], dtype=np.int64)
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _scan_copy(n, ground_truth, known, position, orientation, rays, readings, known_cells, box):
-    offsets, groups, lengths, distances, free_distance, max_range = rays
+    offsets, groups, lengths, distances, free_distance, max_range, stop_on_unknown = rays
     row0, col0, o = position[n, 0], position[n, 1], orientation[n]
+    height, width = ground_truth.shape[1], ground_truth.shape[2]
     new_cells = 0
     top, left, bottom, right = box[n, 0], box[n, 1], box[n, 2], box[n, 3]
     for b in range(offsets.shape[1]):
@@ -37,13 +37,18 @@ def _scan_copy(n, ground_truth, known, position, orientation, rays, readings, kn
                 break
             r = row0 + offsets[o, b, k, 0]
             c = col0 + offsets[o, b, k, 1]
+            if r < 0 or r >= height or c < 0 or c >= width:
+                # Only a sampled beam that left the building gets here (k >= 1): it ends
+                # at the last cell inside the array.
+                reading = distances[o, b, k - 1]
+                break
             truth = ground_truth[n, r, c]
             if known[n, r, c] == UNKNOWN and truth != UNKNOWN:
                 known[n, r, c] = truth
                 new_cells += 1
                 top, bottom = min(top, r), max(bottom, r)
                 left, right = min(left, c), max(right, c)
-            if truth != FREE:
+            if truth == OCCUPIED or (stop_on_unknown and truth != FREE):
                 if stop == NO_STOP:
                     stop = group
                     reading = distances[o, b, k]
@@ -158,8 +163,15 @@ def _scaled_index(offset, extent, size):
     return max(0, min(size - 1, index))
 
 
+@numba.njit(cache=True, inline="always")
+def _mark_index(offset, extent, size, paper):
+    if paper and extent > 1:
+        return (offset * size) // (extent - 1)
+    return _scaled_index(offset, extent, size)
+
+
 @numba.njit(cache=True, nogil=True, parallel=False)
-def size_adaptive_state(known, position, box, mark, centred, out):
+def size_adaptive_state(known, position, box, mark, centred, paper_mark, out):
     """``out`` uint8 [N, 2, H, W] <- GEM (channel 0) and LEM (channel 1) of every copy."""
     height, width = out.shape[2], out.shape[3]
     map_h, map_w = known.shape[1], known.shape[2]
@@ -167,8 +179,8 @@ def size_adaptive_state(known, position, box, mark, centred, out):
         row0, col0 = position[n, 0], position[n, 1]
         top, left = box[n, 0], box[n, 1]
         box_h, box_w = box[n, 2] - top + 1, box[n, 3] - left + 1
-        agent_r = _scaled_index(row0 - top, box_h, height) - mark // 2
-        agent_c = _scaled_index(col0 - left, box_w, width) - mark // 2
+        agent_r = _mark_index(row0 - top, box_h, height, paper_mark) - mark // 2
+        agent_c = _mark_index(col0 - left, box_w, width, paper_mark) - mark // 2
         gem_cols = np.empty(width, dtype=np.int64)
         for j in range(width):
             gem_cols[j] = left + _resize_index(j, box_w, width, centred)

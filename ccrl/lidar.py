@@ -1,54 +1,68 @@
-"""The 2-D lidar model: cell-exact beam traversal, precomputed as ray tables.
+"""The 2-D lidar models, precomputed as ray tables: cell-exact (default) or the paper's sampled beams.
 
-The agent always stands at a cell centre, so the cells a beam passes through depend only
-on the beam's direction, never on the agent's position. :class:`RayTable` walks every beam
-once with an Amanatides-Woo grid traversal and stores, per orientation and beam, the
-ordered cell offsets ``(d_row, d_col)`` it crosses. Scanning is then a lookup along those
-offsets: :func:`scan_torch` here (batched indexing, any device) or the compiled CPU kernel
-in :mod:`ccrl.kernels`; both read the same table.
+The agent always stands at a cell centre, so the cells a beam visits depend only on the
+beam's direction, never on the agent's position. A :class:`LidarModel` traces every beam
+of every heading once into a :class:`RayTable` of ordered cell offsets ``(d_row, d_col)``;
+scanning is then a lookup along those offsets, with :meth:`LidarModel.scan` (batched torch
+indexing, any device) or the compiled CPU kernel in :mod:`ccrl.kernels`; both read the same
+table and give the same result bit for bit.
 
-Beam model (documented in the README):
+Common to both models (documented in the README):
 
 * Orientation ``o`` points at ``o * 90`` degrees, where 0 deg is +column and 90 deg is
   +row (down), so angles grow clockwise on screen. Beam ``b`` points at
   ``o * 90 + first_angle + b * step`` degrees: by default 31 beams from -135 to +135 deg.
-* A beam is the segment of length ``max_range`` cells from the agent's cell centre.
-  It makes known every cell whose closed square the segment meets, in order of entry,
-  up to and including the first occupied cell (anything that is not free blocks).
-* Where the segment passes exactly through a cell corner it meets the two side cells and
-  the diagonal cell at the same instant. If any of the three is occupied the beam stops
-  at that corner with all three known: it never passes between two wall cells that touch
-  at a corner, and it still sees the inside corner cell of a room, which no other beam
-  can reach.
-* Reading = Euclidean distance in cells from the agent's cell centre to the blocking
-  cell's centre (the nearest one when a corner meets two), or to the last cell reached
-  when nothing blocks, divided by ``max_range`` and clipped to ``[0, 1]``.
+* A beam makes known, with its true value, every cell it visits up to and including the
+  cell that stops it; the agent's own cell is known too.
+* Reading = Euclidean distance in cells from the agent's cell centre to the cell that
+  stopped the beam (or to the last cell visited), divided by ``max_range``, clipped to 1.
+
+``exact`` (:class:`ExactLidar`): a beam is the segment of length ``max_range`` from the
+agent's cell centre (Amanatides-Woo traversal). It visits every cell whose closed square the
+segment meets, in order of entry, and anything that is not free stops it. Where the segment
+passes exactly through a cell corner it meets the two side cells and the diagonal cell at
+once and stops there if any of them is occupied: it never slips between two wall cells that
+touch at a corner, and it still sees the inside corner cell of a room.
+
+``sampled`` (:class:`SampledLidar`), the authors' rule: a beam visits the cells
+``(round(r * sin(theta)), round(r * cos(theta)))`` for ``r = 1 .. max_range`` (round half
+to even), and only an occupied cell stops it; unknown (outside) cells do not. Consecutive
+samples can skip a cell, so a beam can pass diagonally between two wall cells that touch at
+a corner and see what lies behind. Should such a beam reach the edge of the padded map
+array, it ends at the last cell inside.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
 
-from ccrl.maps import FREE
+from ccrl.maps import FREE, OCCUPIED
 
 # Two boundary crossings closer than this (in cells along the beam) are one corner crossing.
 _CORNER_TOLERANCE = 1e-9
 NO_STOP = np.iinfo(np.int32).max
+#: The models :class:`LidarConfig` can name (classes in :data:`LIDAR_MODELS`).
+MODEL_NAMES = ("exact", "sampled")
 
 
 @dataclass(frozen=True)
 class LidarConfig:
-    """Beam layout: ``num_beams`` beams spaced ``step_deg`` apart, centred on the heading."""
+    """The lidar model (``"exact"`` or ``"sampled"``) and its beam layout: ``num_beams``
+    beams spaced ``step_deg`` apart, centred on the heading, ``max_range`` cells long."""
 
+    model: str = "exact"
     num_beams: int = 31
     step_deg: float = 9.0
     max_range: float = 50.0
 
     def __post_init__(self):
+        if self.model not in MODEL_NAMES:
+            raise ValueError(f"lidar model must be one of {MODEL_NAMES}, got {self.model!r}")
         if self.num_beams < 1:
             raise ValueError(f"lidar num_beams must be >= 1, got {self.num_beams}")
         if self.max_range <= 0:
@@ -59,17 +73,21 @@ class LidarConfig:
         return orientation * 90.0 + first + self.step_deg * np.arange(self.num_beams)
 
 
+def _direction(angle_deg: float) -> tuple[float, float]:
+    """(d_row, d_col) of a unit step at ``angle_deg``."""
+    angle = math.radians(angle_deg)
+    d_row, d_col = math.sin(angle), math.cos(angle)
+    # sin/cos of multiples of 90 deg are 1e-16, not 0: snap them so axis beams stay axial.
+    return (0.0 if abs(d_row) < 1e-12 else d_row), (0.0 if abs(d_col) < 1e-12 else d_col)
+
+
 def trace_beam(angle_deg: float, max_range: float) -> tuple[np.ndarray, np.ndarray]:
-    """Cells met by one beam from the origin cell's centre, in order of entry.
+    """Cells met by one exact beam from the origin cell's centre, in order of entry.
 
     Returns ``offsets`` (int32 [L, 2], row then column) and ``groups`` (int32 [L]): cells of
     one group are met at the same instant (the three cells of a corner crossing).
     """
-    angle = math.radians(angle_deg)
-    d_row, d_col = math.sin(angle), math.cos(angle)
-    # sin/cos of multiples of 90 deg are 1e-16, not 0: snap them so axis beams stay axial.
-    d_row = 0.0 if abs(d_row) < 1e-12 else d_row
-    d_col = 0.0 if abs(d_col) < 1e-12 else d_col
+    d_row, d_col = _direction(angle_deg)
     step_row, step_col = int(np.sign(d_row)), int(np.sign(d_col))
     next_row = 0.5 / abs(d_row) if d_row else math.inf
     next_col = 0.5 / abs(d_col) if d_col else math.inf
@@ -96,19 +114,35 @@ def trace_beam(angle_deg: float, max_range: float) -> tuple[np.ndarray, np.ndarr
     return np.asarray(offsets, dtype=np.int32), np.asarray(groups, dtype=np.int32)
 
 
+def sample_beam(angle_deg: float, max_range: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cells visited by one sampled beam: the agent's cell, then the cell under each
+    integer radius ``1 .. max_range`` (Python's round, half to even), a repeat of the
+    previous cell dropped (it changes nothing). Every cell is its own group."""
+    d_row, d_col = _direction(angle_deg)
+    offsets = [(0, 0)]
+    for radius in range(1, int(max_range) + 1):
+        cell = (round(radius * d_row), round(radius * d_col))
+        if cell != offsets[-1]:
+            offsets.append(cell)
+    return np.asarray(offsets, dtype=np.int32), np.arange(len(offsets), dtype=np.int32)
+
+
 class RayTable:
     """Every beam of every orientation, padded to one length ``L``.
 
     Arrays (numpy, and torch copies on ``device``): ``offsets`` int32 [4, B, L, 2],
     ``groups`` int32 [4, B, L] (padding: a huge group), ``lengths`` int32 [4, B],
     ``distances`` float32 [4, B, L] (cells), ``free_distance`` float32 [4, B]
-    (reading when nothing blocks).
+    (reading when nothing blocks); ``stop_on_unknown``: whether an unknown cell stops a
+    beam as an occupied one does.
     """
 
-    def __init__(self, config: LidarConfig = LidarConfig(), device: torch.device | str = "cpu"):
+    def __init__(self, config: LidarConfig, trace, stop_on_unknown: bool,
+                 device: torch.device | str = "cpu"):
         self.config = config
+        self.stop_on_unknown = stop_on_unknown
         beams = [
-            [trace_beam(angle, config.max_range) for angle in config.beam_angles_deg(o)]
+            [trace(angle, config.max_range) for angle in config.beam_angles_deg(o)]
             for o in range(4)
         ]
         length = max(len(offs) for per_o in beams for offs, _ in per_o)
@@ -135,8 +169,69 @@ class RayTable:
             self.lengths, device=self.device
         ).unsqueeze(-1)
         self.distances_t = torch.as_tensor(self.distances, device=self.device)
-        self.free_distance_t = torch.as_tensor(self.free_distance, device=self.device)
         return self
+
+    def kernel_arguments(self) -> tuple:
+        """The table as the tuple :mod:`ccrl.kernels` takes."""
+        return (self.offsets, self.groups, self.lengths, self.distances, self.free_distance,
+                np.float32(self.config.max_range), self.stop_on_unknown)
+
+
+class LidarModel:
+    """A lidar model: its ray table, built once from a :class:`LidarConfig`, and batch scans.
+
+    Subclasses say how a beam is traced (``trace``) and whether unknown cells stop a beam
+    (``stop_on_unknown``); scanning is the same table walk for every model, on both backends.
+    """
+
+    name: ClassVar[str]
+    stop_on_unknown: ClassVar[bool]
+
+    def __init__(self, config: LidarConfig = LidarConfig(), device: torch.device | str = "cpu"):
+        self.config = config
+        self.table = RayTable(config, type(self).trace, self.stop_on_unknown, device)
+
+    @staticmethod
+    def trace(angle_deg: float, max_range: float) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    @property
+    def num_beams(self) -> int:
+        return self.config.num_beams
+
+    def scan(self, ground_truth: torch.Tensor, known: torch.Tensor, position: torch.Tensor,
+             orientation: torch.Tensor) -> torch.Tensor:
+        """:func:`scan_torch` with this model's table."""
+        return scan_torch(self.table, ground_truth, known, position, orientation)
+
+
+class ExactLidar(LidarModel):
+    """Cell-exact segment traversal; anything not free stops a beam (ccrl's default)."""
+
+    name, stop_on_unknown = "exact", True
+    trace = staticmethod(trace_beam)
+
+
+class SampledLidar(LidarModel):
+    """The authors' beams sampled at integer radii; only occupied cells stop a beam."""
+
+    name, stop_on_unknown = "sampled", False
+    trace = staticmethod(sample_beam)
+
+
+LIDAR_MODELS: dict[str, type[LidarModel]] = {model.name: model for model in (ExactLidar, SampledLidar)}
+
+
+def make_lidar(lidar: LidarConfig | LidarModel | dict = LidarConfig(),
+               device: torch.device | str = "cpu") -> LidarModel:
+    """The model a :class:`LidarConfig` (or a dict of its fields, as configs and
+    ``gym.make`` pass it) names; a :class:`LidarModel` is moved to ``device``."""
+    if isinstance(lidar, LidarModel):
+        lidar.table.to(device)
+        return lidar
+    if isinstance(lidar, dict):
+        lidar = LidarConfig(**lidar)
+    return LIDAR_MODELS[lidar.model](lidar, device)
 
 
 def scan_torch(
@@ -153,20 +248,24 @@ def scan_torch(
     """
     n, height, width = ground_truth.shape
     cells = position[:, None, None, :] + table.offsets_t[orientation]  # [N, B, L, 2]
+    inside = ((cells >= 0) & (cells < torch.tensor([height, width], device=cells.device))).all(-1)
+    # A beam ends at the array edge: entries from the first one outside on are never reached.
+    reached = table.valid_t[orientation] & (inside.long().cumprod(-1) > 0)
     # Cells past a beam's stop may lie outside the array; their values never matter.
     rows = cells[..., 0].clamp(0, height - 1)
     cols = cells[..., 1].clamp(0, width - 1)
     copy = torch.arange(n, device=known.device)[:, None, None]
     truth = ground_truth[copy, rows, cols]
     groups = table.groups_t[orientation]
-    blocked = (truth != FREE) & table.valid_t[orientation]
+    stops = (truth != FREE) if table.stop_on_unknown else (truth == OCCUPIED)
+    blocked = stops & reached
     stop_group = torch.where(blocked, groups, NO_STOP).amin(dim=-1, keepdim=True)
-    visible = groups <= stop_group  # padding groups are NO_STOP: visible only when unblocked
-    visible &= table.valid_t[orientation]
+    visible = (groups <= stop_group) & reached  # unblocked beams: every entry reached
     known[copy.expand_as(rows)[visible], rows[visible], cols[visible]] = truth[visible]
 
     distances = table.distances_t[orientation]
     stopped_here = blocked & (groups == stop_group)
     hit = torch.where(stopped_here, distances, math.inf).amin(dim=-1)
-    reading = torch.where(torch.isfinite(hit), hit, table.free_distance_t[orientation])
+    last = distances.gather(-1, (reached.sum(-1, keepdim=True) - 1)).squeeze(-1)
+    reading = torch.where(torch.isfinite(hit), hit, last)
     return (reading / table.config.max_range).clamp_(0.0, 1.0)

@@ -115,14 +115,16 @@ def total_loss(losses: TensorDictBase) -> torch.Tensor:
     return sum(value for key, value in losses.items() if key.startswith("loss_"))
 
 
-def make_advantage(agent: ActorValueOperator, *, gamma: float, lmbda: float) -> GAE:
+def make_advantage(agent: ActorValueOperator, *, gamma: float, lmbda: float,
+                   bootstrap_truncation: bool = True) -> GAE:
     """GAE over ``[..., time]`` rollouts with the agent's critic.
 
     Bootstraps through truncation: ``("next", "terminated")`` stops the bootstrap,
     ``("next", "done")`` (terminated or truncated) only cuts the trace. The authors' code
-    treats the step limit as terminal instead.
+    treats the step limit as terminal instead: ``bootstrap_truncation=False`` does the
+    same, by reading ``("next", "done")`` as the terminal flag.
     """
-    return GAE(
+    advantage = GAE(
         gamma=gamma,
         lmbda=lmbda,
         value_network=agent.get_value_operator(),
@@ -130,6 +132,9 @@ def make_advantage(agent: ActorValueOperator, *, gamma: float, lmbda: float) -> 
         # vmap cannot carry the encoder's channels-last layout; two plain calls instead.
         deactivate_vmap=True,
     )
+    if not bootstrap_truncation:
+        advantage.set_keys(terminated="done")
+    return advantage
 
 
 #: What a minibatch needs; the rest of a rollout (next states, features) stays out of the

@@ -23,7 +23,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from ccrl.lidar import LidarConfig, RayTable, scan_torch
+from ccrl.lidar import LidarConfig, LidarModel, make_lidar
 from ccrl.maps import FREE, OCCUPIED, UNKNOWN, GridMap, check_room, load_map, obstacle_candidates
 from ccrl.transforms import explored_box
 
@@ -69,7 +69,9 @@ class ExplorationEnv(EnvBase):
         max_steps: step limit; reaching it truncates (``truncated``), it does not terminate.
         num_obstacles: single-cell obstacles per episode, each on a free cell whose 3x3
             neighbourhood is free.
-        lidar: beam count, spacing and range (:class:`~ccrl.lidar.LidarConfig`).
+        lidar: the lidar model and its beams: a :class:`~ccrl.lidar.LidarConfig`
+            (``LidarConfig(model="sampled")`` for the paper's sampled beams), a dict of its
+            fields, or a ready :class:`~ccrl.lidar.LidarModel`.
         backend: ``"numba"`` (compiled CPU kernels), ``"torch"`` (batched tensor code, any
             device) or ``"auto"`` (numba on the CPU, torch elsewhere).
 
@@ -89,7 +91,7 @@ class ExplorationEnv(EnvBase):
         success_threshold: float = 0.99,
         max_steps: int = 300,
         num_obstacles: int = 4,
-        lidar: LidarConfig = LidarConfig(),
+        lidar: LidarConfig | LidarModel | dict = LidarConfig(),
         backend: str = "auto",
         device: torch.device | str = "cpu",
         seed: int | None = None,
@@ -114,11 +116,8 @@ class ExplorationEnv(EnvBase):
         self.success_threshold = success_threshold
         self.max_steps = max_steps
         self.num_obstacles = num_obstacles
-        self.rays = RayTable(lidar, self.device)
-        self._numba_rays = (
-            self.rays.offsets, self.rays.groups, self.rays.lengths, self.rays.distances,
-            self.rays.free_distance, np.float32(lidar.max_range),
-        )
+        self.lidar = make_lidar(lidar, self.device)
+        self._numba_rays = self.lidar.table.kernel_arguments()
         self._init_map_tensors()
         self._init_state()
         self._make_spec()
@@ -143,7 +142,7 @@ class ExplorationEnv(EnvBase):
         self.known = torch.full((n, height, width), UNKNOWN, dtype=torch.uint8, device=device)
         self.position = torch.zeros(n, 2, dtype=torch.long, device=device)
         self.orientation = torch.zeros(n, dtype=torch.long, device=device)
-        self.readings = torch.zeros(n, self.rays.config.num_beams, device=device)
+        self.readings = torch.zeros(n, self.lidar.num_beams, device=device)
         self.known_cells = torch.zeros(n, dtype=torch.long, device=device)
         self.step_count = torch.zeros(n, dtype=torch.long, device=device)
         # Bounding box of known cells (top, left, bottom, right; inclusive): the GEM's crop.
@@ -171,7 +170,7 @@ class ExplorationEnv(EnvBase):
                 dtype=torch.long,
                 device=device,
             ),
-            lidar=Bounded(0.0, 1.0, shape=(n, self.rays.config.num_beams), device=device),
+            lidar=Bounded(0.0, 1.0, shape=(n, self.lidar.num_beams), device=device),
             explore_rate=Bounded(0.0, 1.0, shape=shape, device=device),
             collision=Categorical(2, shape=(n, 1), dtype=torch.bool, device=device),
             shape=shape,
@@ -202,15 +201,14 @@ class ExplorationEnv(EnvBase):
                                 self.explored_box.numpy())
             return
         if copies.numel() == self.num_envs:  # every copy (a step): no gather and scatter back
-            self.readings = scan_torch(self.rays, self.ground_truth, self.known, self.position,
-                                       self.orientation)
+            self.readings = self.lidar.scan(self.ground_truth, self.known, self.position,
+                                            self.orientation)
             self.known_cells = (self.known != UNKNOWN).flatten(1).sum(-1)
             self.explored_box = explored_box(self.known)
             return
         known = self.known[copies]
-        self.readings[copies] = scan_torch(
-            self.rays, self.ground_truth[copies], known, self.position[copies],
-            self.orientation[copies],
+        self.readings[copies] = self.lidar.scan(
+            self.ground_truth[copies], known, self.position[copies], self.orientation[copies]
         )
         self.known[copies] = known
         self.known_cells[copies] = (known != UNKNOWN).flatten(1).sum(-1)

@@ -76,13 +76,6 @@ def derive_seed(seed: int, *stream: int) -> int:
 
 
 # -- environments ----------------------------------------------------------------------
-def _env_kwargs(config: Config) -> dict:
-    return {
-        "max_steps": config.env.max_episode_steps,
-        "num_obstacles": config.env.num_obstacles,
-    }
-
-
 def make_collector(config: Config, maps: list[GridMap], stage: Stage, policy, seed: int):
     """A collector of ``train.rollout_steps`` vectorised steps on the stage's envs."""
     env = make_parallel_env(
@@ -91,7 +84,7 @@ def make_collector(config: Config, maps: list[GridMap], stage: Stage, policy, se
         num_workers=config.env.num_workers,
         seed=seed,
         success_threshold=config.env.success_threshold,
-        **_env_kwargs(config),
+        **config.env.simulator_kwargs(),
     )
     return Collector(
         env,
@@ -112,7 +105,7 @@ def make_eval_env(config: Config, maps: list[GridMap], stage: Stage) -> EnvBase:
         config.eval.episodes,
         num_workers=0,
         success_threshold=config.eval.success_threshold,
-        **_env_kwargs(config),
+        **config.env.simulator_kwargs(),
     )
 
 
@@ -221,7 +214,8 @@ def make_update(agent, config: Config) -> PPOUpdate:
     )
     return PPOUpdate(
         loss_module,
-        make_advantage(agent, gamma=config.loss.gamma, lmbda=config.loss.lmbda),
+        make_advantage(agent, gamma=config.loss.gamma, lmbda=config.loss.lmbda,
+                       bootstrap_truncation=config.loss.bootstrap_truncation),
         optimizer,
         epochs=config.loss.epochs,
         minibatches=config.loss.minibatches,

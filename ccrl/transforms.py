@@ -28,6 +28,8 @@ from ccrl.maps import UNKNOWN
 
 EXPLORED, UNEXPLORED, AGENT_MARK = 255, 0, 128
 RESIZE_MODES = ("floor", "centred")
+#: Where the GEM marks the agent: under its cell's centre, or the authors' formula.
+AGENT_MARKS = ("centre", "paper")
 
 
 # -- pure functions --------------------------------------------------------------------
@@ -83,6 +85,14 @@ def _scaled_index(offset: torch.Tensor, extent: torch.Tensor, size: int) -> torc
     return torch.where(doubled < extent, low, high).clamp(0, size - 1)
 
 
+def _paper_mark_index(offset: torch.Tensor, extent: torch.Tensor, size: int) -> torch.Tensor:
+    """The authors' agent cell, ``int(offset * size / (extent - 1))`` (it can be ``size``,
+    leaving only part of the mark inside); their formula divides by zero for a one-cell
+    box, where the centre rule stands in."""
+    paper = (offset * size) // (extent - 1).clamp(min=1)
+    return torch.where(extent > 1, paper, _scaled_index(offset, extent, size))
+
+
 def explored_box(known: torch.Tensor) -> torch.Tensor:
     """(top, left, bottom, right), inclusive, of the known cells: long [..., 4]."""
     map_h, map_w = known.shape[-2:]
@@ -102,17 +112,19 @@ def global_exploration_map(
     mark: int = 3,
     resize: str = "floor",
     box: torch.Tensor | None = None,
+    agent_mark: str = "centre",
 ) -> torch.Tensor:
     """The explored bounding box, nearest-neighbour resized to ``size``, agent marked.
 
     Explored (known free or occupied) cells become 255, unexplored 0; the agent's scaled
-    cell is the centre of a ``mark`` x ``mark`` block of 128, cut at the edges. Well-defined
-    for a box one cell wide or tall. ``known`` uint8 [..., Hm, Wm]; ``position`` long
-    [..., 2]; ``box`` the simulator's ``explored_box`` if at hand (else computed)
-    -> uint8 [..., H, W].
+    cell is the centre of a ``mark`` x ``mark`` block of 128, cut at the edges. That cell is
+    the output cell under the agent's cell centre (``agent_mark="centre"``, defined for a
+    box one cell wide or tall too) or the authors' ``int((r - top) * H / (bottom - top))``
+    per axis (``agent_mark="paper"``, the centre rule on an axis one cell long).
+    ``known`` uint8 [..., Hm, Wm]; ``position`` long [..., 2]; ``box`` the simulator's
+    ``explored_box`` if at hand (else computed) -> uint8 [..., H, W].
     """
-    if resize not in RESIZE_MODES:
-        raise ValueError(f"resize must be one of {RESIZE_MODES}, got {resize!r}")
+    _check_choices(resize, agent_mark)
     height, width = size
     batch, (map_h, map_w) = known.shape[:-2], known.shape[-2:]
     explored = known.reshape(-1, map_h, map_w) != UNKNOWN
@@ -127,8 +139,9 @@ def global_exploration_map(
     gem = explored[copy, rows[:, :, None], cols[:, None, :]]
     gem = torch.where(gem, EXPLORED, UNEXPLORED).to(torch.uint8)
 
-    agent_row = _scaled_index(pos[:, 0] - top, box_h, height)
-    agent_col = _scaled_index(pos[:, 1] - left, box_w, width)
+    mark_index = _paper_mark_index if agent_mark == "paper" else _scaled_index
+    agent_row = mark_index(pos[:, 0] - top, box_h, height)
+    agent_col = mark_index(pos[:, 1] - left, box_w, width)
     near_row = (torch.arange(height, device=known.device) - agent_row[:, None] + mark // 2)
     near_col = (torch.arange(width, device=known.device) - agent_col[:, None] + mark // 2)
     in_mark = ((near_row >= 0) & (near_row < mark))[:, :, None] & (
@@ -136,6 +149,13 @@ def global_exploration_map(
     )[:, None]
     gem = gem.masked_fill(in_mark, AGENT_MARK)
     return gem.reshape(*batch, height, width)
+
+
+def _check_choices(resize: str, agent_mark: str) -> None:
+    if resize not in RESIZE_MODES:
+        raise ValueError(f"resize must be one of {RESIZE_MODES}, got {resize!r}")
+    if agent_mark not in AGENT_MARKS:
+        raise ValueError(f"agent_mark must be one of {AGENT_MARKS}, got {agent_mark!r}")
 
 
 def auxiliary_vector(lidar: torch.Tensor, orientation: torch.Tensor) -> torch.Tensor:
@@ -167,7 +187,8 @@ def rotate_state(
     return rotated, torch.cat([aux_obs[..., :-1], heading], dim=-1)
 
 
-def _size_adaptive_state_numba(known, position, box, size, mark, resize) -> torch.Tensor:
+def _size_adaptive_state_numba(known, position, box, size, mark, resize, agent_mark
+                               ) -> torch.Tensor:
     """The CPU fast path: the same state as the torch functions, from one compiled pass."""
     from ccrl import kernels
 
@@ -175,7 +196,7 @@ def _size_adaptive_state_numba(known, position, box, size, mark, resize) -> torc
     out = torch.empty(*batch, 2, *size, dtype=torch.uint8)
     kernels.size_adaptive_state(
         known.reshape(-1, map_h, map_w).numpy(), position.reshape(-1, 2).numpy(),
-        box.reshape(-1, 4).numpy(), mark, resize == "centred",
+        box.reshape(-1, 4).numpy(), mark, resize == "centred", agent_mark == "paper",
         out.reshape(-1, 2, *size).numpy(),
     )
     return out
@@ -188,7 +209,9 @@ class SizeAdaptiveState(Transform):
     ``position``, ``orientation`` and ``lidar`` (and ``explored_box`` when present, which
     spares a pass over the map). On the CPU one compiled kernel builds both maps; on other
     devices, or without ``explored_box``, the torch functions of this module do — with
-    identical results.
+    identical results. ``mark`` is the agent mark's width in cells, ``resize`` and
+    ``agent_mark`` the GEM's rules (see :func:`global_exploration_map`;
+    ``agent_mark="paper"`` makes the state equal the authors' pixel for pixel).
 
     Example:
         >>> from torchrl.envs import TransformedEnv
@@ -205,9 +228,9 @@ class SizeAdaptiveState(Transform):
         resize: str = "floor",
         map_key: str = "map_obs",
         aux_key: str = "aux_obs",
+        agent_mark: str = "centre",
     ):
-        if resize not in RESIZE_MODES:
-            raise ValueError(f"resize must be one of {RESIZE_MODES}, got {resize!r}")
+        _check_choices(resize, agent_mark)
         if min(size) < 1 or mark < 1:
             raise ValueError(f"state size and mark must be >= 1, got size={size}, mark={mark}")
         super().__init__(
@@ -215,6 +238,7 @@ class SizeAdaptiveState(Transform):
             out_keys=[map_key, aux_key],
         )
         self.size, self.mark, self.resize = tuple(size), mark, resize
+        self.agent_mark = agent_mark
         self.map_key, self.aux_key = map_key, aux_key
 
     def build(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -222,12 +246,12 @@ class SizeAdaptiveState(Transform):
         box = tensordict.get("explored_box", None)
         if box is not None and known.device.type == "cpu":
             maps = _size_adaptive_state_numba(known, position, box, self.size, self.mark,
-                                              self.resize)
+                                              self.resize, self.agent_mark)
         else:
             maps = torch.stack(
                 [
                     global_exploration_map(known, position, self.size, self.mark, self.resize,
-                                           box),
+                                           box, self.agent_mark),
                     local_egocentric_map(known, position, self.size),
                 ],
                 dim=-3,

@@ -6,9 +6,12 @@
 #   ccrl-train -m seed=1,11,30,80,90 algorithm=ccppo,cppo,ppo            # the paper's sweep
 #   ccrl-train -m hydra/launcher=parallel train.num_threads=1 seed=1,11,30,80,90 \
 #       algorithm=ccppo,cppo,ppo                                          # one job per core
+#   ccrl-train preset=paper                # the paper's maps, lidar and agent mark
 defaults:
   - base_config
   - algorithm: ccppo
+  - preset: none
+  - optional preset_train@_global_: ${preset}
   - _self_
 
 hydra:

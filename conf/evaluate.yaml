@@ -5,8 +5,11 @@
 #   ccrl-evaluate checkpoint=outputs/multirun/SWEEP eval.episodes=20   # every run of a sweep
 #   ccrl-evaluate policy=frontier                                      # baselines
 #   ccrl-evaluate policy=random maps.test=[test/t3_maze,my_map.png]
+#   ccrl-evaluate preset=paper policy=frontier                         # the paper's test maps
 defaults:
   - evaluate_base
+  - preset: none
+  - optional preset_evaluate@_global_: ${preset}
   - _self_
 
 hydra:

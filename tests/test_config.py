@@ -5,7 +5,7 @@ import pytest
 from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
-from ccrl.config import TRAIN_MAPS, ConfigError, Logger, load_config
+from ccrl.config import TRAIN_MAPS, AgentMark, ConfigError, LidarModelName, Logger, load_config
 from ccrl.curriculum import Schedule
 
 
@@ -26,6 +26,21 @@ def test_defaults_are_the_papers():
     assert (config.optim.lr, config.optim.eps, config.optim.weight_decay) == (3e-4, 1e-5, 1e-3)
     assert config.logger is Logger.csv
     assert config.model.channels == [8, 16] and config.model.hidden_size == 32
+
+
+def test_paper_preset_selects_the_papers_maps_lidar_and_agent_mark():
+    default, paper = load_config(), load_config(["preset=paper"])
+    assert (default.env.lidar.model, default.env.agent_mark) == (LidarModelName.exact,
+                                                               AgentMark.centre)
+    assert (paper.env.lidar.model, paper.env.agent_mark) == (LidarModelName.sampled,
+                                                           AgentMark.paper)
+    assert paper.maps.train == [f"paper/{name}" for name in (
+        "l1_loop", "l2_corridor", "l3_rooms", "l4_corner", "l5_combination")]
+    # Everything else stays at the (paper's) defaults; the command line still wins.
+    assert paper.loss == default.loss and paper.train == default.train
+    assert load_config(["preset=paper", "env.lidar.model=exact"]).env.lidar.model is (
+        LidarModelName.exact)
+    assert paper.env.simulator_kwargs()["lidar"].model == "sampled"
 
 
 @pytest.mark.parametrize("name, schedule", [

@@ -9,12 +9,14 @@ import torch
 import yaml
 
 from ccrl.checkpoint import CheckpointError, save_checkpoint
-from ccrl.config import ConfigError
+from ccrl.config import ConfigError, LidarModelName
 from ccrl.evaluate import (
     EpisodesConfig,
+    EvalEnvConfig,
     EvalMapsConfig,
     EvaluateConfig,
     PolicyKind,
+    SensorOverrides,
     baseline,
     check_overrides,
     checkpoint_subjects,
@@ -28,7 +30,7 @@ from ccrl.models import make_agent
 TINY = EpisodesConfig(episodes=4, max_steps=25)
 
 
-def make_run(root, algorithm="ccppo", seed=1, agent=None, model=None):
+def make_run(root, algorithm="ccppo", seed=1, agent=None, model=None, env=None):
     """A training run directory as ccrl-train leaves it, with an untrained agent."""
     run_dir = root / f"{algorithm}_seed{seed}"
     (run_dir / ".hydra").mkdir(parents=True)
@@ -38,6 +40,8 @@ def make_run(root, algorithm="ccppo", seed=1, agent=None, model=None):
     config = {"algorithm": {"name": algorithm}, "seed": seed}
     if model:
         config["model"] = model
+    if env:
+        config["env"] = env
     save_checkpoint(run_dir / "checkpoints" / "last.pt",
                     {"agent": (agent or make_agent()).state_dict(), "config": config})
     return run_dir
@@ -175,6 +179,33 @@ def test_the_policy_computes_in_the_checkpoint_precision(tmp_path):
     [bf16], [f32] = (checkpoint_subjects(str(run), "cpu") for run in (bf16_run, f32_run))
     assert bf16.make_policy(None).encoder.map_dtype is torch.bfloat16
     assert f32.make_policy(None).encoder.map_dtype is None
+
+
+def test_a_checkpoint_senses_as_it_was_trained_unless_told_otherwise(tmp_path, caplog):
+    sampled = make_run(tmp_path, "sampled", env={"lidar": {"model": "sampled"},
+                                                 "agent_mark": "paper"})
+    [subject] = checkpoint_subjects(str(sampled), "cpu")
+    assert (subject.lidar.model, subject.agent_mark) == ("sampled", "paper")
+    [old] = checkpoint_subjects(str(make_run(tmp_path, "old")), "cpu")  # no env keys saved
+    assert (old.lidar.model, old.agent_mark) == ("exact", "centre")
+
+    told = EvalEnvConfig(lidar=SensorOverrides(model=LidarModelName.exact))
+    with caplog.at_level("WARNING"):
+        [overridden] = checkpoint_subjects(str(sampled), "cpu", told)
+    assert (overridden.lidar.model, overridden.agent_mark) == ("exact", "paper")
+    assert "env.lidar.model=exact" in caplog.text and "trained with sampled" in caplog.text
+
+    with pytest.raises(ConfigError, match="num_beams=20 does not fit"):
+        checkpoint_subjects(str(sampled), "cpu", EvalEnvConfig(
+            lidar=SensorOverrides(num_beams=20)))
+
+
+def test_baselines_sense_with_the_given_lidar():
+    env = EvalEnvConfig(lidar=SensorOverrides(model=LidarModelName.sampled))
+    assert baseline(PolicyKind.frontier, env).lidar.model == "sampled"
+    assert baseline(PolicyKind.random).lidar.model == "exact"
+    metrics = evaluate_on_map(baseline(PolicyKind.frontier, env), "tiny/box", TINY, seed=0)[0]
+    assert metrics["explore_rate"].min() > 0.9
 
 
 @pytest.mark.parametrize("override, key", [

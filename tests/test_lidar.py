@@ -1,4 +1,5 @@
-"""The lidar's cell-exact traversal against a brute-force geometric reference."""
+"""The lidar models against brute-force references: the exact traversal against segment
+geometry, the sampled beams against the authors' rule written out plainly."""
 
 import math
 
@@ -7,7 +8,9 @@ import pytest
 import torch
 
 from ccrl import kernels
-from ccrl.lidar import LidarConfig, RayTable, scan_torch, trace_beam
+from ccrl.lidar import (
+    ExactLidar, LidarConfig, SampledLidar, make_lidar, sample_beam, scan_torch, trace_beam,
+)
 from ccrl.maps import FREE, OCCUPIED, UNKNOWN
 
 EPS = 1e-9
@@ -66,7 +69,7 @@ def random_world(rng: np.random.Generator, size: int, wall_density: float) -> np
 def test_scans_match_the_geometric_reference(seed):
     rng = np.random.default_rng(seed)
     config = LidarConfig(max_range=12.0)  # short range keeps the reference quick
-    table = RayTable(config)
+    table = ExactLidar(config).table
     copies = 5
     truth = np.stack([random_world(rng, 30, 0.08 + 0.04 * i) for i in range(copies)])
     positions, orientations = [], []
@@ -84,18 +87,8 @@ def test_scans_match_the_geometric_reference(seed):
     ]
     ground_truth = torch.from_numpy(truth)
 
-    known_torch = torch.full_like(ground_truth, UNKNOWN)
-    readings_torch = scan_torch(table, ground_truth, known_torch, position, orientation)
-
-    known_numba = torch.full_like(ground_truth, UNKNOWN)
-    readings_numba = torch.zeros(copies, config.num_beams)
-    counts = torch.zeros(copies, dtype=torch.long)
-    box = position.repeat(1, 2).clone()
-    rays = (table.offsets, table.groups, table.lengths, table.distances, table.free_distance,
-            np.float32(config.max_range))
-    kernels.scan_copies(np.arange(copies), truth, known_numba.numpy(), position.numpy(),
-                        orientation.numpy(), rays, readings_numba.numpy(), counts.numpy(),
-                        box.numpy())
+    known_torch, readings_torch, known_numba, readings_numba, counts = _scan_both_backends(
+        table, ground_truth, position, orientation)
 
     for n, (known_ref, readings_ref) in enumerate(expected):
         np.testing.assert_array_equal(known_torch[n].numpy(), known_ref)
@@ -103,6 +96,105 @@ def test_scans_match_the_geometric_reference(seed):
         np.testing.assert_allclose(readings_torch[n].numpy(), readings_ref, atol=1e-6)
         np.testing.assert_allclose(readings_numba[n].numpy(), readings_ref, atol=1e-6)
         assert counts[n] == (known_ref != UNKNOWN).sum()
+
+
+def _scan_both_backends(table, ground_truth, position, orientation):
+    """Known maps and readings from a fresh scan on the torch and the numba backend."""
+    copies = len(ground_truth)
+    known_torch = torch.full_like(ground_truth, UNKNOWN)
+    readings_torch = scan_torch(table, ground_truth, known_torch, position, orientation)
+    known_numba = torch.full_like(ground_truth, UNKNOWN)
+    readings_numba = torch.zeros(copies, table.config.num_beams)
+    counts = torch.zeros(copies, dtype=torch.long)
+    box = position.repeat(1, 2).clone()
+    kernels.scan_copies(np.arange(copies), ground_truth.numpy(), known_numba.numpy(),
+                        position.numpy(), orientation.numpy(), table.kernel_arguments(),
+                        readings_numba.numpy(), counts.numpy(), box.numpy())
+    return known_torch, readings_torch, known_numba, readings_numba, counts
+
+
+def reference_sampled_scan(truth: np.ndarray, row: int, col: int, angles_deg,
+                           max_range: float):
+    """The authors' rule, one sample at a time: for r = 1 .. max_range the cell
+    (round(row + r sin), round(col + r cos)) becomes known; an occupied cell stops the beam;
+    the reading is the distance to the last cell visited over the range. A beam that
+    reaches the array edge ends at the last cell inside (ccrl's rule for the edge)."""
+    known = np.full_like(truth, UNKNOWN)
+    known[row, col] = truth[row, col]
+    readings = []
+    for angle in angles_deg:
+        theta = math.radians(angle)
+        last = (row, col)
+        for radius in range(1, int(max_range) + 1):
+            r = round(row + radius * math.sin(theta))
+            c = round(col + radius * math.cos(theta))
+            if not (0 <= r < truth.shape[0] and 0 <= c < truth.shape[1]):
+                break
+            known[r, c] = truth[r, c]
+            last = (r, c)
+            if truth[r, c] == OCCUPIED:
+                break
+        distance = math.hypot(last[0] - row, last[1] - col)
+        readings.append(min(distance / max_range, 1.0))
+    return known, np.array(readings, dtype=np.float32)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_sampled_scans_match_the_authors_rule(seed):
+    rng = np.random.default_rng(100 + seed)
+    config = LidarConfig(model="sampled", max_range=20.0 if seed % 2 else 50.0)
+    table = SampledLidar(config).table
+    copies, size = 6, 40
+    worlds = []
+    for i in range(copies):
+        cells = rng.random((size, size))
+        # Walls, free cells and unknown (outside) cells; every other world has no outer
+        # wall, so beams run off the array and end at its edge.
+        world = np.where(cells < 0.06 + 0.03 * i, OCCUPIED,
+                         np.where(cells > 0.9, UNKNOWN, FREE)).astype(np.uint8)
+        if i % 2:
+            world[[0, -1], :] = world[:, [0, -1]] = OCCUPIED
+        worlds.append(world)
+    truth = np.stack(worlds)
+    positions = [np.argwhere(world == FREE)[rng.integers((world == FREE).sum())]
+                 for world in worlds]
+    orientations = rng.integers(4, size=copies)
+    position = torch.tensor(np.array(positions), dtype=torch.long)
+    orientation = torch.tensor(orientations, dtype=torch.long)
+
+    known_torch, readings_torch, known_numba, readings_numba, counts = _scan_both_backends(
+        table, torch.from_numpy(truth), position, orientation)
+    for n in range(copies):
+        known_ref, readings_ref = reference_sampled_scan(
+            truth[n], *positions[n], config.beam_angles_deg(orientations[n]), config.max_range)
+        np.testing.assert_array_equal(known_torch[n].numpy(), known_ref)
+        np.testing.assert_array_equal(known_numba[n].numpy(), known_ref)
+        np.testing.assert_allclose(readings_ref, readings_torch[n].numpy(), atol=1e-6)
+        assert torch.equal(readings_torch[n], readings_numba[n])
+        assert counts[n] == (known_ref != UNKNOWN).sum()
+
+
+def test_sampled_beam_slips_between_two_walls_touching_at_a_corner():
+    # The same corner that stops an exact beam (see the test below): sampled, the
+    # 45-degree beam steps from (4, 4)... diagonally past it and sees the far wall.
+    truth = np.full((9, 9), FREE, dtype=np.uint8)
+    truth[[0, -1], :] = truth[:, [0, -1]] = OCCUPIED
+    truth[4, 3] = truth[3, 4] = OCCUPIED
+    exact, _ = reference_scan(truth, 3, 3, [45.0], 10.0)
+    sampled, _ = reference_sampled_scan(truth, 3, 3, [45.0], 10.0)
+    assert exact[5, 5] == UNKNOWN
+    assert sampled[5, 5] == FREE and sampled[8, 8] == OCCUPIED
+
+
+def test_sampled_and_exact_models_are_chosen_by_config():
+    assert isinstance(make_lidar(LidarConfig()), ExactLidar)
+    sampled = make_lidar(LidarConfig(model="sampled", max_range=5.0))
+    assert isinstance(sampled, SampledLidar)
+    offsets, groups = sample_beam(45.0, 5.0)
+    # round(0.71) = 1, round(1.41) = 1 (a repeat, dropped), round(2.12) = 2, ...
+    assert offsets.tolist() == [[0, 0], [1, 1], [2, 2], [3, 3], [4, 4]]
+    assert groups.tolist() == list(range(5))
+    assert sampled.table.lengths.max() <= 6
 
 
 def test_beam_stops_between_two_walls_touching_at_a_corner():
@@ -128,3 +220,5 @@ def test_invalid_lidar_config_is_rejected():
         LidarConfig(num_beams=0)
     with pytest.raises(ValueError, match="max_range"):
         LidarConfig(max_range=0)
+    with pytest.raises(ValueError, match="lidar model must be one of"):
+        LidarConfig(model="laser")

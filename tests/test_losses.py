@@ -92,8 +92,12 @@ def _constant_critic_agent(value):
     return agent
 
 
-@pytest.mark.parametrize("ending, bootstrapped", [("truncated", True), ("terminated", False)])
-def test_gae_bootstraps_through_truncation_but_not_termination(ending, bootstrapped):
+@pytest.mark.parametrize("ending, bootstrap_truncation, bootstrapped", [
+    ("truncated", True, True), ("terminated", True, False),
+    ("truncated", False, False), ("terminated", False, False),
+])
+def test_gae_bootstraps_through_truncation_but_not_termination(ending, bootstrap_truncation,
+                                                                bootstrapped):
     agent = _constant_critic_agent(2.0)
     gamma = 0.9
     state = {"map_obs": torch.zeros(1, 1, 2, 24, 24, dtype=torch.uint8),
@@ -104,7 +108,8 @@ def test_gae_bootstraps_through_truncation_but_not_termination(ending, bootstrap
                            "done": torch.ones(1, 1, 1, dtype=torch.bool), **flags}},
         batch_size=[1, 1],
     )
-    out = make_advantage(agent, gamma=gamma, lmbda=0.95)(rollout)
+    out = make_advantage(agent, gamma=gamma, lmbda=0.95,
+                         bootstrap_truncation=bootstrap_truncation)(rollout)
     expected = gamma * 2.0 - 2.0 if bootstrapped else -2.0
     torch.testing.assert_close(out["advantage"], torch.full((1, 1, 1), expected))
 

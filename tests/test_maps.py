@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from PIL import Image
@@ -26,6 +28,8 @@ from ccrl.maps import (
 TRAIN = ["train/l1_loop", "train/l2_corridor", "train/l3_rooms", "train/l4_corner", "train/l5_combination"]
 TEST = ["test/t1_small_office", "test/t2_warehouse", "test/t3_maze", "test/t4_large_hall", "test/t5_irregular"]
 TINY = ["tiny/box", "tiny/corridor"]
+PAPER = [f"paper/{name}" for name in ("l1_loop", "l2_corridor", "l3_rooms", "l4_corner",
+                                      "l5_combination", "t1", "t2", "t3", "t4", "t5")]
 
 
 def room(rows: int, cols: int) -> np.ndarray:
@@ -229,11 +233,26 @@ def test_no_obstacles_need_only_a_free_cell_for_the_agent():
 # ---- bundled maps --------------------------------------------------------------------------
 
 
-def test_bundled_names_list_the_train_test_and_tiny_maps():
-    assert bundled_map_names() == sorted(TEST + TINY + TRAIN)
+def test_bundled_names_list_the_train_test_tiny_and_paper_maps():
+    assert bundled_map_names() == sorted(TEST + TINY + TRAIN + PAPER)
 
 
-@pytest.mark.parametrize("name", TRAIN + TEST + TINY)
+def test_paper_maps_have_the_papers_inside_sizes_and_its_licence_beside_them():
+    sizes = [inner_shape(load_map(name).grid) for name in PAPER]
+    expected = [(18, 18), (23, 18), (23, 23), (23, 28), (28, 28)]
+    assert sizes == expected * 2  # the test maps share the training maps' sizes
+    licence = Path(__file__).resolve().parent.parent / "maps" / "paper" / "LICENSE"
+    assert "MIT License" in licence.read_text()
+
+
+def test_paper_corridor_level_is_two_rooms_joined_by_a_three_cell_corridor():
+    grid = load_map("paper/l2_corridor").grid
+    free_per_row = (grid == FREE).sum(axis=1)
+    corridor_rows = free_per_row[(free_per_row > 0) & (free_per_row < free_per_row.max())]
+    assert len(corridor_rows) >= 10 and (corridor_rows == 3).all()
+
+
+@pytest.mark.parametrize("name", TRAIN + TEST + TINY + PAPER)
 def test_bundled_map_loads_with_defaults_as_one_connected_area(name):
     grid_map = load_map(name)
     assert grid_map.name == name

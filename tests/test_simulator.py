@@ -5,6 +5,7 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs, step_mdp
 
+from ccrl.lidar import LidarConfig
 from ccrl.maps import FREE, OCCUPIED, UNKNOWN, load_map, obstacle_candidates
 from ccrl.simulator import FORWARD, TURN_LEFT, TURN_RIGHT, ExplorationEnv, step_reward
 
@@ -201,9 +202,14 @@ def test_set_seed_restarts_the_episode_stream():
     assert (first == _rollout(env, 50)).all()
 
 
-def test_numba_and_torch_backends_agree_bit_for_bit():
-    numba_run = _rollout(ExplorationEnv("train/l2_corridor", 6, backend="numba", seed=2), 300)
-    torch_run = _rollout(ExplorationEnv("train/l2_corridor", 6, backend="torch", seed=2), 300)
+@pytest.mark.parametrize("map_name, lidar", [
+    ("train/l2_corridor", LidarConfig()),
+    ("paper/l5_combination", LidarConfig(model="sampled")),
+    ("test/t5_irregular", LidarConfig(model="sampled")),
+])
+def test_numba_and_torch_backends_agree_bit_for_bit(map_name, lidar):
+    numba_run = _rollout(ExplorationEnv(map_name, 6, backend="numba", seed=2, lidar=lidar), 300)
+    torch_run = _rollout(ExplorationEnv(map_name, 6, backend="torch", seed=2, lidar=lidar), 300)
     assert (numba_run == torch_run).all()
     assert numba_run["next", "done"].any()
 

@@ -87,10 +87,38 @@ def test_numba_and_torch_state_agree_on_a_rollout():
         _, td = env.step_and_maybe_reset(td)
         known, pos, box = td["known_map"], td["position"], td["explored_box"]
         for resize in ("floor", "centred"):
-            fast = _size_adaptive_state_numba(known, pos, box, (24, 24), 3, resize)
-            slow = torch.stack([global_exploration_map(known, pos, resize=resize),
-                                local_egocentric_map(known, pos)], dim=-3)
-            assert torch.equal(fast, slow)
+            for agent_mark in ("centre", "paper"):
+                fast = _size_adaptive_state_numba(known, pos, box, (24, 24), 3, resize,
+                                                  agent_mark)
+                slow = torch.stack([global_exploration_map(known, pos, resize=resize,
+                                                           agent_mark=agent_mark),
+                                    local_egocentric_map(known, pos)], dim=-3)
+                assert torch.equal(fast, slow)
+
+
+def test_paper_agent_mark_follows_the_authors_formula():
+    # Box rows 2..11 (bottom - top = 9) and columns 3..7 (right - left = 4).
+    known = torch.full((1, 14, 10), U, dtype=torch.uint8)
+    known[0, 2:12, 3:8] = F
+    for row, col in ((2, 3), (6, 5), (11, 7), (9, 4)):
+        gem = global_exploration_map(known, torch.tensor([[row, col]]), agent_mark="paper")
+        p0, p1 = int((row - 2) * 24 / 9), int((col - 3) * 24 / 4)
+        expected = torch.zeros(24, 24, dtype=torch.bool)
+        expected[max(p0 - 1, 0):p0 + 2, max(p1 - 1, 0):p1 + 2] = True
+        assert torch.equal(gem[0] == 128, expected), (row, col)
+    # At the bottom-right corner the authors' cell is (24, 24): one mark cell remains.
+    gem = global_exploration_map(known, torch.tensor([[11, 7]]), agent_mark="paper")
+    assert (gem[0] == 128).nonzero().tolist() == [[23, 23]]
+
+
+def test_paper_agent_mark_falls_back_to_the_centre_rule_on_a_one_cell_box():
+    known = torch.full((1, 6, 5), U, dtype=torch.uint8)
+    known[0, 1:5, 2] = F  # 4 tall, 1 wide: the authors would divide by zero for columns
+    paper = global_exploration_map(known, torch.tensor([[3, 2]]), agent_mark="paper")
+    centre = global_exploration_map(known, torch.tensor([[3, 2]]))
+    rows_paper = (paper[0] == 128).any(-1).nonzero().flatten().tolist()
+    assert rows_paper == [15, 16, 17]  # int(2 * 24 / 3) = 16, the authors' row
+    assert torch.equal((paper[0] == 128).any(-2), (centre[0] == 128).any(-2))
 
 
 # -- rotation -------------------------------------------------------------------------
