@@ -13,14 +13,63 @@ from __future__ import annotations
 from collections.abc import Sequence
 from functools import partial
 
+import torch
+from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, ExcludeTransform, ParallelEnv, SerialEnv, TransformedEnv
 
 from ccrl.maps import GridMap
-from ccrl.simulator import ExplorationEnv
+from ccrl.simulator import ExplorationEnv, replace_rows, restarted_copies
 from ccrl.transforms import RandomRotation, SizeAdaptiveState
 
 #: Simulator keys only the state transform reads; dropped so rollouts stay small.
 RAW_STATE_KEYS = ("known_map", "lidar", "orientation", "explored_box")
+
+
+class NativeAutoResetEnv(TransformedEnv):
+    """A ``TransformedEnv`` of an ``ExplorationEnv(native_autoreset=True)`` that keeps the final
+    observation in ``"next"`` and gives the restarted copies their first observation
+    through the transforms.
+
+    TorchRL's own ``TransformedEnv`` would blank the ``"next"`` observation of finished
+    copies and leave the root to the base env; here, after each step, the simulator
+    restarts the finished copies (:meth:`~ccrl.simulator.ExplorationEnv.restart`), the
+    transforms' ``_reset_on_native_autoreset`` hooks turn those copies' first observation
+    into the env's (``tensordict`` is the root with ``"_reset"``, ``tensordict_reset`` the
+    restarted copies only), and the result replaces those rows of the root. Every transform
+    that writes an observation needs that hook (:mod:`ccrl.transforms` ones have it).
+    """
+
+    _native_autoreset_set_invalid_next_observation = (
+        ExplorationEnv._native_autoreset_set_invalid_next_observation
+    )
+
+    def _reset_on_native_autoreset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        copies = restarted_copies(tensordict_reset)
+        if not copies.numel():
+            return tensordict_reset
+        first = self.base_env.restart(copies)
+        first = self.transform._reset_on_native_autoreset(tensordict_reset, first)
+        return replace_rows(tensordict_reset, copies, first, self._observation_keys_step_mdp)
+
+
+class NativeAutoResetSerialEnv(SerialEnv):
+    """A ``SerialEnv`` whose ``step_and_maybe_reset`` runs each worker's own, as
+    ``ParallelEnv`` does in its worker processes: the workers restart their finished
+    copies themselves (:class:`NativeAutoResetEnv`) rather than through a masked ``reset``
+    of the batch.
+    """
+
+    def step_and_maybe_reset(
+        self, tensordict: TensorDictBase
+    ) -> tuple[TensorDictBase, TensorDictBase]:
+        if self.is_closed:
+            self.start()
+        results = [env.step_and_maybe_reset(part)
+                   for env, part in zip(self._envs, tensordict.unbind(0))]
+        steps, roots = zip(*results)
+        return torch.stack(steps), torch.stack(roots)
 
 
 def make_env(
@@ -33,6 +82,7 @@ def make_env(
     resize: str = "floor",
     rotation: bool = False,
     keep_raw: bool = False,
+    native_autoreset: bool = True,
     **simulator_kwargs,
 ) -> TransformedEnv:
     """:class:`~ccrl.simulator.ExplorationEnv` with ``map_obs`` / ``aux_obs`` from
@@ -40,14 +90,18 @@ def make_env(
 
     ``rotation`` adds :class:`~ccrl.transforms.RandomRotation` on every observation;
     ``keep_raw`` keeps the known map, lidar and orientation in the output (for pictures and
-    planners). Other keyword arguments go to the simulator (``success_threshold``,
-    ``max_steps``, ``num_obstacles``, ``lidar``, ``backend``, ``device``).
+    planners). ``native_autoreset`` restarts finished copies through TorchRL's native auto-reset
+    route (a :class:`NativeAutoResetEnv`; same rollouts, less time per step under
+    ``step_and_maybe_reset``), else through TorchRL's masked ``reset``. Other keyword
+    arguments go to the simulator (``success_threshold``, ``max_steps``,
+    ``num_obstacles``, ``lidar``, ``backend``, ``device``).
     """
-    simulator = ExplorationEnv(map, num_envs, seed=seed, **simulator_kwargs)
+    simulator = ExplorationEnv(map, num_envs, seed=seed, native_autoreset=native_autoreset,
+                               **simulator_kwargs)
     transforms = [SizeAdaptiveState(state_size, agent_mark, resize)]
     if rotation:
         transforms.append(RandomRotation(seed=seed))
-    env = TransformedEnv(simulator, transforms[0])
+    env = (NativeAutoResetEnv if native_autoreset else TransformedEnv)(simulator, transforms[0])
     for transform in transforms[1:]:
         env.append_transform(transform)
     if not keep_raw:
@@ -64,7 +118,8 @@ def make_parallel_env(
     **env_kwargs,
 ) -> EnvBase:
     """One worker per map, each simulating ``num_envs_per_map`` copies with the state
-    transforms inside the worker; batch size ``[len(maps), num_envs_per_map]``.
+    transforms inside the worker (:func:`make_env`, which ``env_kwargs`` go to);
+    batch size ``[len(maps), num_envs_per_map]``.
 
     Workers are processes (:class:`~torchrl.envs.ParallelEnv`, one per map) unless
     ``num_workers`` is 0 or 1, which keeps them in this process (:class:`~torchrl.envs.SerialEnv`): on a 2-core
@@ -74,7 +129,11 @@ def make_parallel_env(
     if not maps:
         raise ValueError("make_parallel_env needs at least one map")
     makers = [partial(make_env, m, num_envs_per_map, **env_kwargs) for m in maps]
-    batched = SerialEnv if num_workers in (0, 1) else ParallelEnv
+    if num_workers not in (0, 1):
+        batched = ParallelEnv  # its workers run their own step_and_maybe_reset
+    else:
+        native = env_kwargs.get("native_autoreset", True)
+        batched = NativeAutoResetSerialEnv if native else SerialEnv
     env = batched(len(maps), makers)
     if seed is not None:
         env.set_seed(seed)  # worker i gets seed + i: different episodes on every map

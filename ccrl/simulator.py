@@ -51,6 +51,24 @@ def step_reward(
     return reward, success
 
 
+def restarted_copies(tensordict: TensorDictBase) -> torch.Tensor:
+    """Indices of the copies TorchRL flags in ``"_reset"``, in copy order."""
+    return tensordict.get("_reset").reshape(-1).nonzero().squeeze(-1)
+
+
+def replace_rows(
+    tensordict: TensorDictBase, rows: torch.Tensor, values: TensorDictBase, keys
+) -> TensorDictBase:
+    """``tensordict`` with the given rows of entries ``keys`` taken from ``values``.
+
+    Out of place: the root of the next step shares its tensors with the ``"next"`` entries
+    of the step just taken (``step_mdp`` does not copy), which must keep the final values.
+    """
+    for key in keys:
+        tensordict.set(key, tensordict.get(key).index_copy(0, rows, values.get(key)))
+    return tensordict
+
+
 def _pick_allowed(allowed: torch.Tensor, draw: torch.Tensor) -> torch.Tensor:
     """Index of the ``floor(draw * count)``-th True entry of each row of ``allowed``."""
     count = allowed.sum(-1)
@@ -72,6 +90,16 @@ class ExplorationEnv(EnvBase):
         lidar: beam count, spacing and range (:class:`~ccrl.lidar.LidarConfig`).
         backend: ``"numba"`` (compiled CPU kernels), ``"torch"`` (batched tensor code, any
             device) or ``"auto"`` (numba on the CPU, torch elsewhere).
+        native_autoreset: use TorchRL's native auto-reset route: ``step_and_maybe_reset`` (and
+            so ``rollout`` and collectors) restarts the finished copies through
+            :meth:`_reset_on_native_autoreset` instead of a masked ``reset`` call. ``"next"``
+            keeps the episode's true final observation (TorchRL would blank it for a native
+            auto-reset env: this env does not let it), the root of the next step holds the
+            new episode's first one, and the new episodes draw the same random numbers as
+            the masked reset would, so rollouts are identical either way. A plain ``step``
+            never restarts a copy. Wrappers must keep the final observation too: use
+            :func:`ccrl.envs.make_env`, whose :class:`~ccrl.envs.NativeAutoResetEnv` does; a plain
+            ``TransformedEnv`` inherits the flag and blanks ``"next"`` of finished copies.
 
     Output keys: ``known_map`` uint8 [N, H, W], ``position`` long [N, 2], ``orientation``
     long [N], ``lidar`` float32 [N, B] in [0, 1], ``explored_box`` long [N, 4] (top, left,
@@ -93,6 +121,7 @@ class ExplorationEnv(EnvBase):
         backend: str = "auto",
         device: torch.device | str = "cpu",
         seed: int | None = None,
+        native_autoreset: bool = False,
     ):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
@@ -123,6 +152,10 @@ class ExplorationEnv(EnvBase):
         self._init_state()
         self._make_spec()
         self.set_seed(0 if seed is None else seed)
+        self.native_autoreset = native_autoreset
+        if native_autoreset:
+            # The flag TorchRL reads (from the instance dict, and copies into wrappers).
+            self._torchrl_native_autoreset = True
 
     # -- set-up -----------------------------------------------------------------------
     def _init_map_tensors(self):
@@ -249,16 +282,19 @@ class ExplorationEnv(EnvBase):
     def _explore_rate(self) -> torch.Tensor:
         return self.known_cells.double() / self.num_cells
 
-    def _observation(self, collision: torch.Tensor, rate: torch.Tensor) -> dict:
+    def _state_entries(self) -> dict:
+        """The observed state tensors themselves (no copies), by output key."""
         return {
-            "known_map": self.known.clone(),
-            "position": self.position.clone(),
-            "orientation": self.orientation.clone(),
-            "lidar": self.readings.clone(),
-            "explored_box": self.explored_box.clone(),
-            "explore_rate": rate.float(),
-            "collision": collision,
+            "known_map": self.known,
+            "position": self.position,
+            "orientation": self.orientation,
+            "lidar": self.readings,
+            "explored_box": self.explored_box,
         }
+
+    def _observation(self, collision: torch.Tensor, rate: torch.Tensor) -> dict:
+        state = {key: value.clone() for key, value in self._state_entries().items()}
+        return {**state, "explore_rate": rate.float(), "collision": collision}
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         reset = None if tensordict is None else tensordict.get("_reset", None)
@@ -273,6 +309,36 @@ class ExplorationEnv(EnvBase):
             {**self._observation(no, self._explore_rate()), "done": no, "terminated": no,
              "truncated": no.clone()}
         )
+
+    def restart(self, copies: torch.Tensor) -> TensorDict:
+        """New episodes for the listed copies; their first observation, batch ``[count]``.
+
+        The episodes are drawn exactly as a ``_reset`` masked to the same copies draws them.
+        """
+        self._start_episodes(copies)
+        state = {key: value[copies] for key, value in self._state_entries().items()}
+        no = torch.zeros(copies.numel(), 1, dtype=torch.bool, device=self.device)
+        entries = {**state, "explore_rate": self._explore_rate()[copies].float(), "collision": no}
+        return TensorDict._new_unsafe(entries, batch_size=copies.shape, device=self.device)
+
+    # -- TorchRL's native auto-reset (native_autoreset=True) ----------------------------------
+    def _native_autoreset_set_invalid_next_observation(self, tensordict: TensorDictBase) -> dict:
+        # TorchRL assumes a native auto-reset env put the new episode's observation in
+        # "next", blanks it there and moves it to the root. Here "next" holds the true
+        # final observation (GAE bootstraps from it at a truncation) and the copies restart
+        # afterwards, in _reset_on_native_autoreset: nothing to blank or move.
+        return {}
+
+    def _reset_on_native_autoreset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        # Called by step_and_maybe_reset after every step, with "_reset" marking the
+        # finished copies, in place of a masked reset.
+        copies = restarted_copies(tensordict_reset)
+        if not copies.numel():
+            return tensordict_reset
+        return replace_rows(tensordict_reset, copies, self.restart(copies),
+                            self._observation_keys_step_mdp)
 
     def _tensordict(self, entries: dict) -> TensorDict:
         # Every entry is built here with the batch shape and device, so the per-entry

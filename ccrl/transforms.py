@@ -245,6 +245,9 @@ class SizeAdaptiveState(Transform):
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
         return self.build(tensordict_reset)
 
+    # The restarted copies of an auto-resetting env (ccrl.envs.NativeAutoResetEnv).
+    _reset_on_native_autoreset = _reset
+
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         batch, device = observation_spec.shape, observation_spec.device
         num_beams = observation_spec["lidar"].shape[-1]
@@ -308,6 +311,23 @@ class RandomRotation(Transform):
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
         return self.rotate(tensordict_reset)
+
+    def _reset_on_native_autoreset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        """Rotate the restarted copies (``tensordict_reset``) of an auto-resetting env
+        (:class:`ccrl.envs.NativeAutoResetEnv`) with the draws a masked reset of ``tensordict``
+        would make: one per copy of the whole batch (or one per call), the restarted
+        copies' ones used, so the generator's stream does not depend on the protocol."""
+        if self.per == "batch":
+            return self.rotate(tensordict_reset)
+        k = torch.randint(0, 4, tensordict.batch_size, generator=self.generator)
+        restarted = tensordict.get("_reset").reshape(tensordict.batch_size)
+        maps, aux = rotate_state(tensordict_reset.get(self.map_key),
+                                 tensordict_reset.get(self.aux_key), k[restarted])
+        tensordict_reset.set(self.map_key, maps)
+        tensordict_reset.set(self.aux_key, aux)
+        return tensordict_reset
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         shape = observation_spec[self.map_key].shape
