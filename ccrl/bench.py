@@ -3,7 +3,9 @@
 ``ccrl-bench sim`` steps the batched env (state transforms included unless
 ``--no-transforms``) with uniformly random actions, resets included, and times the same
 workload on a baseline backend in the same process, so the speed-up is a ratio of two
-numbers taken side by side rather than of absolute times on a shared machine.
+numbers taken side by side rather than of absolute times on a shared machine. It also
+times TorchRL's masked-reset protocol against the native auto-reset route, in
+alternating rounds on the same backend (``speedup_vs_masked_reset``).
 """
 
 from __future__ import annotations
@@ -17,15 +19,24 @@ import torch
 
 def _time_env(env, steps: int, warmup: int = 10) -> float:
     """Seconds per batch step of ``env`` under random actions (auto-resetting)."""
-    td = env.reset()
-    for _ in range(warmup):
-        td["action"] = env.action_spec.rand()
-        _, td = env.step_and_maybe_reset(td)
-    start = time.perf_counter()
-    for _ in range(steps):
-        td["action"] = env.action_spec.rand()
-        _, td = env.step_and_maybe_reset(td)
-    return (time.perf_counter() - start) / steps
+    return _time_envs([env], steps, warmup)[0]
+
+
+def _time_envs(envs: list, steps: int, warmup: int = 10, rounds: int = 1) -> list[float]:
+    """Seconds per batch step of each env under random actions (auto-resetting), timed in
+    ``rounds`` alternating rounds so that a drifting machine load hits them alike."""
+    tds = [env.reset() for env in envs]
+    seconds = [0.0] * len(envs)
+    for round_ in range(rounds + 1):  # round 0 warms up
+        for i, env in enumerate(envs):
+            todo = warmup if round_ == 0 else steps // rounds
+            start = time.perf_counter()
+            for _ in range(todo):
+                tds[i]["action"] = env.action_spec.rand()
+                _, tds[i] = env.step_and_maybe_reset(tds[i])
+            if round_:
+                seconds[i] += time.perf_counter() - start
+    return [total / (steps // rounds * rounds) for total in seconds]
 
 
 def _time_core(env, steps: int) -> float:
@@ -43,20 +54,23 @@ def _time_core(env, steps: int) -> float:
     return (time.perf_counter() - start) / steps
 
 
-def _make(args, backend: str):
+def _make(args, backend: str, native_autoreset: bool = True):
     if args.no_transforms:
         from ccrl.simulator import ExplorationEnv
 
-        return ExplorationEnv(args.map, args.num_envs, backend=backend, seed=args.seed)
+        return ExplorationEnv(args.map, args.num_envs, backend=backend, seed=args.seed,
+                              native_autoreset=native_autoreset)
     from ccrl.envs import make_env
 
-    return make_env(args.map, args.num_envs, backend=backend, seed=args.seed)
+    return make_env(args.map, args.num_envs, backend=backend, seed=args.seed,
+                    native_autoreset=native_autoreset)
 
 
 def bench_sim(args) -> dict:
     torch.manual_seed(args.seed)
     env = _make(args, args.backend)
-    seconds = _time_env(env, args.steps)
+    masked = _make(args, args.backend, native_autoreset=False)
+    seconds, masked_seconds = _time_envs([env, masked], args.steps, rounds=args.rounds)
     core = _time_core(env, args.steps)
     result = {
         "map": args.map,
@@ -67,6 +81,9 @@ def bench_sim(args) -> dict:
         "torch_threads": torch.get_num_threads(),
         "env_steps_per_s": args.num_envs / seconds,
         "ms_per_batch_step": seconds * 1e3,
+        # The same env under TorchRL's masked reset (native_autoreset=False), same rounds.
+        "masked_reset_env_steps_per_s": args.num_envs / masked_seconds,
+        "speedup_vs_masked_reset": masked_seconds / seconds,
         # Without episode ends (resets) and TorchRL's protocol: where the time goes.
         "core_ms_per_batch_step": core * 1e3,
     }
@@ -93,6 +110,8 @@ def main(argv=None) -> int:
     sim.add_argument("--baseline", default="torch", choices=["torch", "numba", "none"],
                      help="backend timed in the same process for the speed-up ratio")
     sim.add_argument("--no-transforms", action="store_true", help="raw simulator only")
+    sim.add_argument("--rounds", type=int, default=5,
+                     help="alternating rounds of the native and masked-reset protocols")
     sim.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
     sim.add_argument("--seed", type=int, default=0)
 
@@ -108,9 +127,11 @@ def main(argv=None) -> int:
     if getattr(args, "threads", None):
         torch.set_num_threads(args.threads)
     if args.command == "sim":
-        for name in ("num_envs", "steps"):
+        for name in ("num_envs", "steps", "rounds"):
             if getattr(args, name) < 1:
                 parser.error(f"--{name.replace('_', '-')} must be >= 1")
+        if args.rounds > args.steps:
+            parser.error("--rounds must not exceed --steps")
         result = bench_sim(args)
     else:
         if run_learner_bench is None:
