@@ -1,6 +1,10 @@
 """ccrl: cumulative curriculum reinforcement learning for autonomous exploration, on TorchRL."""
 
-import gymnasium
+from ccrl.threads import prefer_passive_openmp_wait
+
+prefer_passive_openmp_wait()  # before anything loads torch (and with it OpenMP)
+
+import gymnasium  # noqa: E402
 
 __version__ = "0.1.0"
 

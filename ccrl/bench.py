@@ -5,7 +5,9 @@
 workload on a baseline backend in the same process, so the speed-up is a ratio of two
 numbers taken side by side rather than of absolute times on a shared machine. It also
 times TorchRL's masked-reset protocol against the native auto-reset route, in
-alternating rounds on the same backend (``speedup_vs_masked_reset``).
+alternating rounds on the same backend (``speedup_vs_masked_reset``). ``ccrl-bench
+learner`` times the PPO update (:mod:`ccrl.learner_bench`), ``ccrl-bench train`` whole
+training runs per thread setting (:mod:`ccrl.train_bench`).
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import json
 import time
 
 import torch
+
+from ccrl.threads import ThreadPlan
 
 
 def _time_env(env, steps: int, warmup: int = 10) -> float:
@@ -112,7 +116,8 @@ def main(argv=None) -> int:
     sim.add_argument("--no-transforms", action="store_true", help="raw simulator only")
     sim.add_argument("--rounds", type=int, default=5,
                      help="alternating rounds of the native and masked-reset protocols")
-    sim.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
+    sim.add_argument("--threads", type=int, default=ThreadPlan.automatic().stepping,
+                     help="torch intra-op threads (default: what ccrl-train steps with)")
     sim.add_argument("--seed", type=int, default=0)
 
     learner = commands.add_parser("learner", help="PPO + DrAC update throughput")
@@ -122,6 +127,11 @@ def main(argv=None) -> int:
         run_learner_bench = None
     else:
         add_learner_args(learner)
+
+    from ccrl.train_bench import add_train_args, run_train_bench
+
+    add_train_args(commands.add_parser(
+        "train", help="end-to-end ccrl-train throughput per thread setting, idle or loaded"))
 
     args = parser.parse_args(argv)
     if getattr(args, "threads", None):
@@ -133,6 +143,8 @@ def main(argv=None) -> int:
         if args.rounds > args.steps:
             parser.error("--rounds must not exceed --steps")
         result = bench_sim(args)
+    elif args.command == "train":
+        result = run_train_bench(args)
     else:
         if run_learner_bench is None:
             parser.error("the learner benchmark is not available in this installation")

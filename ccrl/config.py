@@ -145,7 +145,9 @@ class TrainConfig:
     #: checkpoint repeats the uninterrupted run exactly; false keeps episodes running
     #: across evaluations (the authors' loop) and a resume restarts them once.
     restart_envs_at_eval: bool = True
-    #: torch threads (0: torch's default, all cores); set it in parallel sweeps.
+    #: torch threads: 0 chooses per phase from measurements (ccrl.threads: one while
+    #: stepping envs and evaluating; for the update one on up to 2 cores, else half the
+    #: cores); N uses N throughout.
     num_threads: int = bounded(0, ge=0)
 
 

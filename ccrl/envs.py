@@ -116,11 +116,18 @@ def make_parallel_env(
     *,
     num_workers: int | None = None,
     seed: int | None = None,
+    native_autoreset: bool = False,
     **env_kwargs,
 ) -> EnvBase:
     """One worker per map, each simulating ``num_envs_per_map`` copies with the state
     transforms inside the worker (:func:`make_env`, which ``env_kwargs`` go to);
     batch size ``[len(maps), num_envs_per_map]``.
+
+    ``native_autoreset`` is off by default here: with a few copies per worker, as training
+    has, an episode ends in few steps, so TorchRL's masked reset is seldom paid, while the
+    native route stacks the workers' results at every step; a stage-1 collector rollout
+    (4 copies, 256 steps) took 1.65 s with the masked reset and 2.1 s with the native
+    route (docs/PERFORMANCE.md). The native route pays with many copies per env.
 
     Workers are processes (:class:`~torchrl.envs.ParallelEnv`, one per map) unless
     ``num_workers`` is 0 or 1, which keeps them in this process (:class:`~torchrl.envs.SerialEnv`): on a 2-core
@@ -129,12 +136,12 @@ def make_parallel_env(
     """
     if not maps:
         raise ValueError("make_parallel_env needs at least one map")
-    makers = [partial(make_env, m, num_envs_per_map, **env_kwargs) for m in maps]
+    makers = [partial(make_env, m, num_envs_per_map, native_autoreset=native_autoreset,
+                      **env_kwargs) for m in maps]
     if num_workers not in (0, 1):
         batched = ParallelEnv  # its workers run their own step_and_maybe_reset
     else:
-        native = env_kwargs.get("native_autoreset", True)
-        batched = NativeAutoResetSerialEnv if native else SerialEnv
+        batched = NativeAutoResetSerialEnv if native_autoreset else SerialEnv
     env = batched(len(maps), makers)
     if seed is not None:
         env.set_seed(seed)  # worker i gets seed + i: different episodes on every map

@@ -29,6 +29,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ccrl.threads import ThreadPlan
 from ccrl.transforms import rotate_state
 
 
@@ -44,7 +45,8 @@ def add_learner_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser
     parser.add_argument("--precision", default="float32", choices=["float32", "bfloat16"],
                         help="map encoder precision (model.precision)")
     parser.add_argument("--rounds", type=int, default=7, help="timed updates per learner")
-    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
+    parser.add_argument("--threads", type=int, default=0,
+                        help="torch threads (0: what ccrl-train's update uses by default)")
     parser.add_argument("--seed", type=int, default=0)
     return parser
 
@@ -140,8 +142,7 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
     from ccrl.config import load_config
     from ccrl.train import make_agent_for, make_update
 
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads or ThreadPlan.automatic().learning)
     torch.manual_seed(args.seed)
     config = load_config([
         f"loss.epochs={args.epochs}", f"loss.minibatches={args.minibatches}",

@@ -36,19 +36,22 @@ EMA_TAU = 0.9
 SAMPLE_EFFICIENCY_THRESHOLD = 0.95
 
 
-def ema(values: Sequence[float], tau: float = EMA_TAU) -> np.ndarray:
+def ema(values: Sequence[float], tau: float = EMA_TAU, debiased: bool = False) -> np.ndarray:
     """Exponential moving average, ``ema_i = tau * ema_{i-1} + (1 - tau) * x_i``.
 
-    The paper's equation (5) leaves the start open; it starts at the first value,
-    ``ema_0 = x_0``, so a curve starts where its first evaluation is and is not biased
-    towards 0. Returns float64 of the same length (empty in, empty out).
+    The paper's equation (5) leaves the start open. By default the average starts at the
+    first value, ``ema_0 = x_0``, so a curve starts where its first evaluation is.
+    ``debiased`` starts it at 0 and divides by ``1 - tau^(i+1)`` (Adam's bias correction,
+    what TensorBoard's smoothing slider shows, and so a likely source of the paper's
+    figures): early values weigh more, so a level whose first evaluations are already high
+    reaches a threshold sooner. Returns float64 of the same length (empty in, empty out).
     """
     values = np.asarray(values, dtype=np.float64)
     out = np.empty_like(values)
-    if values.size:
-        out[0] = values[0]
-        for i in range(1, values.size):
-            out[i] = tau * out[i - 1] + (1.0 - tau) * values[i]
+    running = 0.0 if debiased else (values[0] if values.size else 0.0)
+    for i, value in enumerate(values):
+        running = tau * running + (1.0 - tau) * value if (debiased or i) else value
+        out[i] = running / (1.0 - tau ** (i + 1)) if debiased else running
     return out
 
 
@@ -63,14 +66,16 @@ def transitions_to_reach(
     explore_rate: Sequence[float],
     threshold: float = SAMPLE_EFFICIENCY_THRESHOLD,
     tau: float = EMA_TAU,
+    debiased: bool = False,
 ) -> float:
     """Table I's sample efficiency of one run on one level.
 
     ``explore_rate`` is the level's evaluation exploration rate in evaluation order and
     ``level_transitions`` the transitions sampled on that level at each evaluation. Returns
-    the transitions at the first evaluation whose EMA reaches ``threshold``, NaN if none.
+    the transitions at the first evaluation whose EMA (:func:`ema`, started as
+    ``debiased`` says) reaches ``threshold``, NaN if none.
     """
-    index = first_reach(ema(explore_rate, tau), threshold)
+    index = first_reach(ema(explore_rate, tau, debiased), threshold)
     return float("nan") if index is None else float(np.asarray(level_transitions)[index])
 
 

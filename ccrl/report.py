@@ -186,11 +186,15 @@ def sample_efficiency(runs: list[Run], threshold: float = SAMPLE_EFFICIENCY_THRE
         group = [run for run in runs if run.algorithm == algorithm]
         for level, name in level_names(runs).items():
             # A run whose curriculum never got to the level did not reach it either.
-            values = [(run.seed, transitions_to_reach(run.levels[level].level_transitions,
-                                                      run.levels[level].explore_rate,
-                                                      threshold, tau)
-                       if level in run.levels else float("nan")) for run in group]
+            reach = {start: [(run.seed, transitions_to_reach(
+                run.levels[level].level_transitions, run.levels[level].explore_rate,
+                threshold, tau, debiased=start == "debiased")
+                if level in run.levels else float("nan")) for run in group]
+                for start in ("first", "debiased")}
+            values = reach["first"]
             mean, std = mean_std([value for _, value in values])
+            debiased = [value for _, value in reach["debiased"]]
+            debiased_mean, debiased_std = mean_std(debiased)
             # Where the runs stood at their last evaluation, so that a budget too short
             # to reach the threshold shows how far from it each level was.
             curves = [run.levels[level] for run in group if level in run.levels]
@@ -203,6 +207,10 @@ def sample_efficiency(runs: list[Run], threshold: float = SAMPLE_EFFICIENCY_THRE
                 "reached": sum(not math.isnan(value) for _, value in values),
                 "transitions_mean": mean, "transitions_std": std,
                 "per_seed": ";".join(f"{seed}:{value:g}" for seed, value in values),
+                # The same with the bias-corrected EMA (metrics.ema's debiased start).
+                "debiased_reached": sum(not math.isnan(value) for value in debiased),
+                "debiased_transitions_mean": debiased_mean,
+                "debiased_transitions_std": debiased_std,
                 "trained_runs": len(curves), "trained_transitions_mean": trained,
                 "final_ema_mean": final_mean, "final_ema_std": final_std,
             })
@@ -222,13 +230,13 @@ def _level_table(table: list[dict], cell: Callable[[dict], str]) -> list[str]:
     return lines
 
 
-def _reached_cell(row: dict) -> str:
+def _reached_cell(row: dict, prefix: str = "") -> str:
     if not row["runs"]:
         return "-"
-    if not row["reached"]:
+    if not row[f"{prefix}reached"]:
         return f"never (0/{row['runs']})"
-    return (f"{row['transitions_mean'] / 1e3:.1f} +- {row['transitions_std'] / 1e3:.1f} "
-            f"({row['reached']}/{row['runs']})")
+    return (f"{row[f'{prefix}transitions_mean'] / 1e3:.1f} +- "
+            f"{row[f'{prefix}transitions_std'] / 1e3:.1f} ({row[f'{prefix}reached']}/{row['runs']})")
 
 
 def _stopped_cell(row: dict) -> str:
@@ -247,6 +255,12 @@ def write_sample_efficiency(table: list[dict], out_dir: Path, threshold: float, 
         "that reach it, and (seeds that reach it / runs); a run that never trained on the "
         "level counts as not reaching it. \"never\": no run reached it.", "",
         *_level_table(table, _reached_cell),
+        "", "## The same with the bias-corrected EMA", "",
+        "The paper does not say where its EMA starts. Above, it starts at the first "
+        "evaluation; here it starts at 0 and is divided by 1 - tau^n after n evaluations "
+        "(TensorBoard's smoothing; the authors logged their evaluations to TensorBoard), so that a "
+        "level whose first evaluations are already high reaches the threshold sooner.", "",
+        *_level_table(table, lambda row: _reached_cell(row, "debiased_")),
         "", "## Where the runs stopped", "",
         f"EMA (tau = {tau}) of each level's evaluation exploration rate at the last "
         "evaluation, mean +- std over the runs that trained on the level, after the "

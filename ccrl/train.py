@@ -52,6 +52,7 @@ from ccrl.envs import make_parallel_env
 from ccrl.losses import PPODrACLoss, PPOUpdate, make_advantage
 from ccrl.maps import GridMap, MapError, load_map
 from ccrl.models import ActingPolicy, make_agent
+from ccrl.threads import ThreadPlan
 
 log = logging.getLogger(__name__)
 
@@ -231,8 +232,7 @@ def train(config: Config, run_dir: str | Path) -> dict:
         _check_resumable(config, state["config"])
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    if config.train.num_threads:
-        torch.set_num_threads(config.train.num_threads)
+    threads = ThreadPlan.from_setting(config.train.num_threads)
     torch.manual_seed(config.seed)
     maps = [load_map(name) for name in config.maps.train]
 
@@ -293,9 +293,16 @@ def train(config: Config, run_dir: str | Path) -> dict:
         rollouts = iter(collector)
         while not stop:
             started = time.perf_counter()
+            threads.step()
             data = next(rollouts)
             seconds["collect"] += time.perf_counter() - started
             started = time.perf_counter()
+            threads.learn()
+            if config.loss.compile and "first_update" not in seconds:
+                # torch.compile runs inside the first update: say so, or it looks hung.
+                message = "compiling the loss for the first update (once per process)"
+                log.info(message)
+                bar.set_postfix_str(message)
             stats = update(data)
             seconds["update"] += time.perf_counter() - started
             # The first update of a process also compiles the loss: report it apart.
@@ -312,6 +319,7 @@ def train(config: Config, run_dir: str | Path) -> dict:
                 continue
 
             started = time.perf_counter()
+            threads.step()
             result = _evaluate_stage(config, eval_env, policy, curriculum, counters)
             seconds["evaluate"] += time.perf_counter() - started
             latest.update(result["explore_rate"])
@@ -339,7 +347,7 @@ def train(config: Config, run_dir: str | Path) -> dict:
                 collector.reset()
         switch_started = time.perf_counter()
         collector.shutdown()
-        eval_env.close()
+        eval_env.close(raise_if_closed=False)  # never started if no evaluation fell in the stage
 
     bar.close()
     metrics.close()

@@ -77,7 +77,7 @@ def test_serial_env_rollouts_match_the_masked_reset_protocol():
         return make_parallel_env(["train/l1_loop", "train/l2_corridor"], 3, num_workers=0,
                                  seed=2, **SHORT, **kwargs)
 
-    assert isinstance(make(), NativeAutoResetSerialEnv)
+    assert isinstance(make(native_autoreset=True), NativeAutoResetSerialEnv)
     (old_steps, old_roots), (new_steps, new_roots) = _both_protocols(make)
     assert_identical(old_steps, new_steps)
     assert_identical(old_roots, new_roots)

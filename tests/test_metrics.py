@@ -28,8 +28,22 @@ def test_ema_starts_at_the_first_value_and_follows_equation_5():
     np.testing.assert_allclose(ema(values, tau=0.9), expected)
 
 
+def test_debiased_ema_starts_at_zero_and_divides_out_the_start():
+    values = [0.8, 1.0, 1.0, 1.0]
+    running, expected = 0.0, []
+    for i, value in enumerate(values):
+        running = 0.9 * running + 0.1 * value
+        expected.append(running / (1 - 0.9 ** (i + 1)))
+    np.testing.assert_allclose(ema(values, tau=0.9, debiased=True), expected)
+    # Early evaluations weigh more: 0.8 then 1.0s reach 0.95 at the fourth evaluation
+    # debiased (0.958), while the plain EMA (0.8, 0.82, 0.838, 0.854) is far from it.
+    assert transitions_to_reach([0, 4, 8, 12], values, 0.95, debiased=True) == 12
+    assert np.isnan(transitions_to_reach([0, 4, 8, 12], values, 0.95))
+
+
 def test_ema_of_a_constant_is_that_constant():
     np.testing.assert_allclose(ema([0.7] * 5), 0.7)
+    np.testing.assert_allclose(ema([0.7] * 5, debiased=True), 0.7)
 
 
 def test_ema_of_nothing_is_empty():

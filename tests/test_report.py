@@ -112,6 +112,20 @@ def test_table_one_takes_the_level_transitions_at_the_first_ema_crossing(sweep):
             assert f"{run.seed}:{expected:g}" in table[(run.algorithm, level)]["per_seed"]
     row = table[("ccppo", 1)]
     assert row["runs"] == 2
+    # The bias-corrected EMA: from 0, divided by 1 - 0.9^n after n evaluations.
+    for algorithm in ("ccppo", "ppo"):
+        reached = []
+        for run in (run for run in runs if run.algorithm == algorithm):
+            curve, running = run.levels[1], 0.0
+            for n, rate in enumerate(curve.explore_rate, start=1):
+                running = 0.9 * running + 0.1 * rate
+                if running / (1 - 0.9 ** n) >= 0.95:
+                    reached.append(curve.level_transitions[n - 1])
+                    break
+        row = table[(algorithm, 1)]
+        assert row["debiased_reached"] == len(reached)
+        if reached:
+            assert row["debiased_transitions_mean"] == pytest.approx(np.mean(reached))
 
 
 def test_a_level_never_reached_is_counted_and_shown(tmp_path):

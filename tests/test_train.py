@@ -146,3 +146,17 @@ def test_multirun_of_two_seeds(tmp_path):
     runs = {seed: _metrics(sweep / f"ccppo_seed{seed}") for seed in (1, 2)}
     assert all(len(rows) == 2 for rows in runs.values())
     assert runs[1] != runs[2]
+
+
+def test_a_run_that_ends_before_its_first_evaluation_still_ends_cleanly(tmp_path):
+    summary = _run(tmp_path, "train.max_steps=16", "eval.every=1000")
+    assert summary["vector_step"] == 16 and summary["evaluations"] == 0
+    assert (tmp_path / "summary.json").is_file()
+
+
+def test_the_paper_preset_trains_with_the_sampled_lidar_and_records_it(tmp_path):
+    _run(tmp_path, "preset=paper", "train.max_steps=8")
+    state = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=True)
+    assert state["config"]["env"]["lidar"]["model"] == "sampled"
+    assert state["config"]["env"]["agent_mark"] == "paper"
+    assert {row["map"] for row in _metrics(tmp_path)} == {"paper/l1_loop"}
