@@ -1,0 +1,6 @@
+- preset=paper
+- algorithm=ccppo
+- seed=1
+- train.num_threads=1
+- progress=false
+- curriculum.stop_when_converged=true
