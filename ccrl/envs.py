@@ -18,7 +18,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, ExcludeTransform, ParallelEnv, SerialEnv, TransformedEnv
 
 from ccrl.maps import GridMap
-from ccrl.simulator import ExplorationEnv, replace_rows, restarted_copies
+from ccrl.simulator import ExplorationEnv
 from ccrl.transforms import RandomRotation, SizeAdaptiveState
 
 #: Simulator keys only the state transform reads; dropped so rollouts stay small.
@@ -46,12 +46,8 @@ class NativeAutoResetEnv(TransformedEnv):
     def _reset_on_native_autoreset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
-        copies = restarted_copies(tensordict_reset)
-        if not copies.numel():
-            return tensordict_reset
-        first = self.base_env.restart(copies)
-        first = self.transform._reset_on_native_autoreset(tensordict_reset, first)
-        return replace_rows(tensordict_reset, copies, first, self._observation_keys_step_mdp)
+        return self.base_env.restart_finished(tensordict_reset, self._observation_keys_step_mdp,
+                                              self.transform._reset_on_native_autoreset)
 
 
 class NativeAutoResetSerialEnv(SerialEnv):

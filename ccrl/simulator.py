@@ -332,11 +332,20 @@ class ExplorationEnv(EnvBase):
     ) -> TensorDictBase:
         # Called by step_and_maybe_reset after every step, with "_reset" marking the
         # finished copies, in place of a masked reset.
-        copies = restarted_copies(tensordict_reset)
+        return self.restart_finished(tensordict_reset, self._observation_keys_step_mdp)
+
+    def restart_finished(self, tensordict: TensorDictBase, keys, observe=None
+                         ) -> TensorDictBase:
+        """Restarts the copies ``tensordict["_reset"]`` flags and writes their first
+        observation into those rows of ``keys``; ``observe(tensordict, first)`` turns it
+        into the wrapper's observation first (a transform's native auto-reset hook)."""
+        copies = restarted_copies(tensordict)
         if not copies.numel():
-            return tensordict_reset
-        return replace_rows(tensordict_reset, copies, self.restart(copies),
-                            self._observation_keys_step_mdp)
+            return tensordict
+        first = self.restart(copies)
+        if observe is not None:
+            first = observe(tensordict, first)
+        return replace_rows(tensordict, copies, first, keys)
 
     def _tensordict(self, entries: dict) -> TensorDict:
         # Every entry is built here with the batch shape and device, so the per-entry
