@@ -1,6 +1,6 @@
 """The training configuration: typed dataclasses registered in Hydra's ConfigStore.
 
-The defaults are the paper's (``FACTS.md``) and live here only; ``conf/`` holds the
+The defaults are the paper's (``docs/DESIGN.md``) and live here only; ``conf/`` holds the
 defaults list, the three algorithm files and Hydra's own settings. Hydra rejects unknown
 keys and values of the wrong type (naming the key) while it composes the config;
 :func:`to_config` then checks ranges and the rules that tie keys together, raising

@@ -28,7 +28,7 @@ Safety: a forward move goes only into a known free cell, and a known free cell i
 the ground truth, so the planner never collides (random obstacles stay unknown until a beam
 sees them, and the cell ahead is always in view).
 
-Conventions (``FACTS.md``): cells free 0 / unknown 128 / occupied 255, positions
+Conventions (``docs/DESIGN.md``): cells free 0 / unknown 128 / occupied 255, positions
 ``(row, col)``, orientation 0 = +col, 1 = +row, 2 = -col, 3 = -row.
 
 Example:

@@ -4,7 +4,7 @@ update that minimises it.
 The agent of :func:`ccrl.models.make_agent` shares one encoder between actor and critic.
 :class:`PPODrACLoss` runs that encoder once per minibatch, on the clean and the rotated
 states together, and hands the clean features to ``ClipPPOLoss`` whose actor and critic
-are the two heads alone; the DrAC term compares the heads on the two halves (``FACTS.md``):
+are the two heads alone; the DrAC term compares the heads on the two halves (``docs/DESIGN.md``):
 
     coeff * ( KL(pi(.|s) detached || pi(.|rot_k(s))) + 0.5 * (V(s) detached - V(rot_k(s)))^2 )
 

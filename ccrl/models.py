@@ -6,7 +6,7 @@ Input keys (from :func:`ccrl.envs.make_env`): ``"map_obs"`` uint8 ``[*B, 2, 24, 
 orientation / 4). Any leading batch shape ``*B`` works: rollouts are ``[maps, copies]``,
 training batches ``[transitions]``.
 
-The default network (``FACTS.md``)::
+The default network (``docs/DESIGN.md``)::
 
     map_obs / 255 -> conv 5x5 (2->8, pad 2) -> ReLU -> max-pool 2
                   -> conv 3x3 (8->16)       -> ReLU -> max-pool 2 -> flatten (400)

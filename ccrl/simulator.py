@@ -3,7 +3,7 @@
 One :class:`ExplorationEnv` steps ``N`` independent copies of one map at once. The robot is
 one cell with a 2-D lidar (:mod:`ccrl.lidar`); the known map grows as it scans.
 
-Conventions (``FACTS.md``): cells free 0 / unknown 128 / occupied 255; positions are
+Conventions (``docs/DESIGN.md``): cells free 0 / unknown 128 / occupied 255; positions are
 ``(row, col)``; orientation 0 = +col (right), 1 = +row (down), 2 = -col, 3 = -row;
 actions 0 = turn left ``(o+3)%4``, 1 = one cell forward, 2 = turn right ``(o+1)%4``.
 

@@ -85,9 +85,12 @@ def test_the_frontier_baseline_explores_a_tiny_map_without_collisions():
 def test_greedy_actions_repeat_and_sampled_ones_follow_the_seed(tmp_path):
     subject = checkpoint_subjects(str(make_run(tmp_path)), "cpu")[0]
     greedy = EpisodesConfig(episodes=3, max_steps=10, greedy=True)
-    first = evaluate_on_map(subject, "tiny/box", greedy, seed=1)[1]["action"]
-    second = evaluate_on_map(subject, "tiny/box", greedy, seed=1)[1]["action"]
-    assert torch.equal(first, second)
+    rollout = evaluate_on_map(subject, "tiny/box", greedy, seed=1)[1]
+    policy = subject.make_policy(None)
+    with torch.no_grad():
+        logits = policy.actor(policy.encoder(rollout["map_obs"], rollout["aux_obs"]))
+    # Greedy means the most likely action at every step, not a seeded sample.
+    assert torch.equal(rollout["action"], logits.argmax(-1))
     sampled = EpisodesConfig(episodes=3, max_steps=10)
     a = evaluate_on_map(subject, "tiny/box", sampled, seed=2)[1]["action"]
     b = evaluate_on_map(subject, "tiny/box", sampled, seed=2)[1]["action"]

@@ -39,11 +39,14 @@ def test_collision_terminates_and_step_limit_truncates():
     assert not any(r[2] for r in results)
 
 
-def test_same_seed_same_episode():
+def test_same_seed_same_episode_and_other_seeds_differ():
     first, second = gym.make(ENV_ID, map="train/l3_rooms"), gym.make(ENV_ID, map="train/l3_rooms")
+    second.reset()  # moves its episode stream on: only reset(seed=...) can align the two
     a, _ = first.reset(seed=11)
     b, _ = second.reset(seed=11)
     assert np.array_equal(a["map_obs"], b["map_obs"])
+    others = [first.reset(seed=seed)[0]["map_obs"] for seed in (12, 13, 14)]
+    assert any(not np.array_equal(a["map_obs"], other) for other in others)
 
 
 def test_render_returns_an_rgb_array():
