@@ -46,7 +46,7 @@ from ccrl.checkpoint import (
     CHECKPOINT_NAME, CheckpointError, load_checkpoint, rng_states, save_checkpoint,
     set_rng_states,
 )
-from ccrl.config import Config, ConfigError, Logger, register_configs, to_config
+from ccrl.config import Config, ConfigError, EnvConfig, Logger, register_configs, to_config
 from ccrl.curriculum import Curriculum, Stage, make_stages
 from ccrl.envs import make_parallel_env
 from ccrl.losses import PPODrACLoss, PPOUpdate, make_advantage
@@ -65,8 +65,9 @@ TRAIN_STREAM, EVAL_STREAM = 0, 1
 #: Config keys a resumed run must share with its checkpoint.
 RESUME_KEYS = (
     "seed", "algorithm.schedule", "maps.train", "env.num_envs_per_map",
-    "train.rollout_steps", "eval.every", "eval.episodes",
+    "train.rollout_steps", "eval.every", "eval.episodes", "env.lidar", "env.agent_mark",
 )
+
 
 register_configs()
 
@@ -169,7 +170,11 @@ def _log_scalars(logger, scalars: dict[str, float], step: int) -> None:
 
 def _check_resumable(config: Config, saved: dict) -> None:
     current = OmegaConf.to_container(OmegaConf.structured(config), enum_to_str=True)
-    current, saved = OmegaConf.create(current), OmegaConf.create(saved)
+    current = OmegaConf.create(current)
+    # A checkpoint from before the sensor keys existed ran with their defaults.
+    sensor = OmegaConf.masked_copy(OmegaConf.structured(EnvConfig), ["lidar", "agent_mark"])
+    saved = OmegaConf.merge({"env": OmegaConf.to_container(sensor, enum_to_str=True)},
+                            OmegaConf.create(saved))
     for key in RESUME_KEYS:
         now, then = OmegaConf.select(current, key), OmegaConf.select(saved, key)
         if now != then:

@@ -124,6 +124,13 @@ def test_resume_refuses_a_checkpoint_of_another_setup(tmp_path):
              f"resume={tmp_path / 'first' / 'checkpoints' / 'last.pt'}")
 
 
+def test_resume_refuses_another_lidar_model(tmp_path):
+    _run(tmp_path / "first", "maps.train=[tiny/box]", "train.max_steps=8", "logger=none")
+    with pytest.raises(ConfigError, match="resume: env.lidar is .*exact.* in the checkpoint"):
+        _run(tmp_path / "rest", "maps.train=[tiny/box]", "env.lidar.model=sampled",
+             f"resume={tmp_path / 'first' / 'checkpoints' / 'last.pt'}")
+
+
 def test_evaluation_counts_only_each_copys_first_episode():
     env = make_parallel_env(["tiny/box", "tiny/corridor"], 3, num_workers=0, seed=0,
                             success_threshold=1.0, max_steps=12)
