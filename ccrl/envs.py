@@ -122,8 +122,8 @@ def make_parallel_env(
     ``native_autoreset`` is off by default here: with a few copies per worker, as training
     has, an episode ends in few steps, so TorchRL's masked reset is seldom paid, while the
     native route stacks the workers' results at every step; a stage-1 collector rollout
-    (4 copies, 256 steps) took 1.65 s with the masked reset and 2.1 s with the native
-    route (docs/PERFORMANCE.md). The native route pays with many copies per env.
+    (4 copies, 256 steps) took 1.45 to 2.02 s with the masked reset and 1.73 to 2.38 s with
+    the native route (docs/PERFORMANCE.md). The native route pays with many copies per env.
 
     Workers are processes (:class:`~torchrl.envs.ParallelEnv`, one per map) unless
     ``num_workers`` is 0 or 1, which keeps them in this process (:class:`~torchrl.envs.SerialEnv`): on a 2-core

@@ -248,12 +248,12 @@ def scan_torch(
     """
     n, height, width = ground_truth.shape
     cells = position[:, None, None, :] + table.offsets_t[orientation]  # [N, B, L, 2]
-    inside = ((cells >= 0) & (cells < torch.tensor([height, width], device=cells.device))).all(-1)
+    rows, cols = cells[..., 0], cells[..., 1]
+    inside = (rows >= 0) & (rows < height) & (cols >= 0) & (cols < width)
     # A beam ends at the array edge: entries from the first one outside on are never reached.
     reached = table.valid_t[orientation] & (inside.long().cumprod(-1) > 0)
     # Cells past a beam's stop may lie outside the array; their values never matter.
-    rows = cells[..., 0].clamp(0, height - 1)
-    cols = cells[..., 1].clamp(0, width - 1)
+    rows, cols = rows.clamp(0, height - 1), cols.clamp(0, width - 1)
     copy = torch.arange(n, device=known.device)[:, None, None]
     truth = ground_truth[copy, rows, cols]
     groups = table.groups_t[orientation]
