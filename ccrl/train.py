@@ -303,12 +303,15 @@ def train(config: Config, run_dir: str | Path) -> dict:
             seconds["collect"] += time.perf_counter() - started
             started = time.perf_counter()
             threads.learn()
-            if config.loss.compile and "first_update" not in seconds:
-                # torch.compile runs inside the first update: say so, or it looks hung.
+            # torch.compile runs inside the first update: say so, or it looks hung.
+            compiling = config.loss.compile and "first_update" not in seconds
+            if compiling:
                 message = "compiling the loss for the first update (once per process)"
                 log.info(message)
                 bar.set_postfix_str(message)
             stats = update(data)
+            if compiling:
+                bar.set_postfix_str(_progress_text(curriculum, latest))
             seconds["update"] += time.perf_counter() - started
             # The first update of a process also compiles the loss: report it apart.
             seconds.setdefault("first_update", time.perf_counter() - started)
