@@ -9,5 +9,5 @@ import gymnasium  # noqa: E402
 __version__ = "0.1.0"
 
 if "ccrl/Exploration-v0" not in gymnasium.registry:
-    gymnasium.register(id="ccrl/Exploration-v0", entry_point="ccrl.gym_env:ExplorationGymEnv",
+    gymnasium.register(id="ccrl/Exploration-v0", entry_point="ccrl.env.gym:ExplorationGymEnv",
                        max_episode_steps=None)

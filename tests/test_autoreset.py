@@ -8,12 +8,17 @@ from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from ccrl.envs import NativeAutoResetEnv, NativeAutoResetSerialEnv, make_env, make_parallel_env
-from ccrl.losses import make_advantage
-from ccrl.maps import UNKNOWN
-from ccrl.models import make_agent
-from ccrl.simulator import ExplorationEnv
-from ccrl.transforms import SizeAdaptiveState
+from ccrl.agent.losses import make_advantage
+from ccrl.agent.models import make_agent
+from ccrl.env.builders import (
+    NativeAutoResetEnv,
+    NativeAutoResetSerialEnv,
+    make_env,
+    make_parallel_env,
+)
+from ccrl.env.maps import UNKNOWN
+from ccrl.env.simulator import ExplorationEnv
+from ccrl.env.transforms import SizeAdaptiveState
 
 BACKENDS = ["numba", "torch"]
 # Short episodes: truncations as well as collisions (terminations) within a short rollout.
@@ -142,7 +147,7 @@ def test_next_holds_the_final_observation_and_the_root_the_new_episode():
 
 
 def test_torchrls_own_transformed_env_would_blank_the_final_observation():
-    # Why ccrl.envs.NativeAutoResetEnv exists: TorchRL assumes "next" of a finished copy
+    # Why ccrl.env.builders.NativeAutoResetEnv exists: TorchRL assumes "next" of a finished copy
     # already holds the next episode and overwrites it with NaN / 0.
     env = TransformedEnv(ExplorationEnv("train/l2_corridor", 6, seed=2, native_autoreset=True,
                                         **SHORT), SizeAdaptiveState())

@@ -5,8 +5,15 @@ import pytest
 from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
-from ccrl.config import TRAIN_MAPS, AgentMark, ConfigError, LidarModelName, Logger, load_config
-from ccrl.curriculum import Schedule
+from ccrl.training.config import (
+    TRAIN_MAPS,
+    AgentMark,
+    ConfigError,
+    LidarModelName,
+    Logger,
+    load_config,
+)
+from ccrl.training.curriculum import Schedule
 
 
 def test_defaults_are_the_papers():
@@ -98,7 +105,7 @@ def test_out_of_range_values_fail_naming_the_key(override, message):
 
 def _cli(*overrides, cwd):
     return subprocess.run(
-        [sys.executable, "-m", "ccrl.train", *overrides, "progress=false"],
+        [sys.executable, "-m", "ccrl.cli.train", *overrides, "progress=false"],
         capture_output=True, text=True, cwd=cwd, timeout=120,
     )
 

@@ -1,6 +1,6 @@
 import pytest
 
-from ccrl.curriculum import Curriculum, Schedule, Stage, make_stages
+from ccrl.training.curriculum import Curriculum, Schedule, Stage, make_stages
 
 
 def test_cumulative_stage_i_trains_on_n_copies_of_levels_1_to_i():

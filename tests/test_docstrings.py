@@ -5,8 +5,8 @@ import importlib
 
 import pytest
 
-MODULES = ["ccrl.simulator", "ccrl.transforms", "ccrl.envs", "ccrl.gym_env", "ccrl.losses",
-           "ccrl.frontier", "ccrl.metrics"]
+MODULES = ["ccrl.env.simulator", "ccrl.env.transforms", "ccrl.env.builders", "ccrl.env.gym", "ccrl.agent.losses",
+           "ccrl.experiments.frontier", "ccrl.experiments.metrics"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -8,9 +8,9 @@ import pytest
 import torch
 import yaml
 
-from ccrl.checkpoint import CheckpointError, save_checkpoint
-from ccrl.config import ConfigError, LidarModelName
-from ccrl.evaluate import (
+from ccrl.agent.models import make_agent
+from ccrl.cli.evaluate import check_overrides
+from ccrl.experiments.evaluate import (
     EpisodesConfig,
     EvalEnvConfig,
     EvalMapsConfig,
@@ -18,14 +18,14 @@ from ccrl.evaluate import (
     PolicyKind,
     SensorOverrides,
     baseline,
-    check_overrides,
     checkpoint_subjects,
     evaluate_on_map,
     main,
     run,
     write_results,
 )
-from ccrl.models import make_agent
+from ccrl.training.checkpoint import CheckpointError, save_checkpoint
+from ccrl.training.config import ConfigError, LidarModelName
 
 TINY = EpisodesConfig(episodes=4, max_steps=25)
 

@@ -5,16 +5,16 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from ccrl.envs import make_env
-from ccrl.frontier import (
+from ccrl.env.builders import make_env
+from ccrl.env.maps import FREE, OCCUPIED, UNKNOWN
+from ccrl.env.simulator import FORWARD, HEADINGS, TURN_LEFT, TURN_RIGHT
+from ccrl.experiments.frontier import (
     FrontierPolicy,
     corner_frontier_cells,
     frontier_actions,
     frontier_cells,
     nearest_frontier_path,
 )
-from ccrl.maps import FREE, OCCUPIED, UNKNOWN
-from ccrl.simulator import FORWARD, HEADINGS, TURN_LEFT, TURN_RIGHT
 
 CELLS = {".": FREE, "#": OCCUPIED, "?": UNKNOWN}
 

@@ -5,7 +5,7 @@ import numpy as np
 from gymnasium.utils.env_checker import check_env
 
 import ccrl  # noqa: F401  (registers the id)
-from ccrl.gym_env import ENV_ID
+from ccrl.env.gym import ENV_ID
 
 
 def test_env_checker_passes():

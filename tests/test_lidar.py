@@ -7,11 +7,17 @@ import numpy as np
 import pytest
 import torch
 
-from ccrl import kernels
-from ccrl.lidar import (
-    ExactLidar, LidarConfig, SampledLidar, make_lidar, sample_beam, scan_torch, trace_beam,
+from ccrl.env import kernels
+from ccrl.env.lidar import (
+    ExactLidar,
+    LidarConfig,
+    SampledLidar,
+    make_lidar,
+    sample_beam,
+    scan_torch,
+    trace_beam,
 )
-from ccrl.maps import FREE, OCCUPIED, UNKNOWN
+from ccrl.env.maps import FREE, OCCUPIED, UNKNOWN
 
 EPS = 1e-9
 

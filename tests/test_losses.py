@@ -3,10 +3,10 @@ import torch
 from tensordict import TensorDict
 from torchrl.objectives import ClipPPOLoss
 
-from ccrl.envs import make_env
-from ccrl.losses import PPODrACLoss, PPOUpdate, make_advantage, total_loss
-from ccrl.models import make_agent
-from ccrl.transforms import rotate_state
+from ccrl.agent.losses import PPODrACLoss, PPOUpdate, make_advantage, total_loss
+from ccrl.agent.models import make_agent
+from ccrl.env.builders import make_env
+from ccrl.env.transforms import rotate_state
 
 
 def _batch(size=16, seed=0):

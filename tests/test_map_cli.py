@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from ccrl.map_cli import main
-from ccrl.maps import bundled_map_names
+from ccrl.cli.map import main
+from ccrl.env.maps import bundled_map_names
 
 BOX_TEXT = "#" * 10 + "\n" + ("#" + "." * 8 + "#\n") * 8 + "#" * 10 + "\n"
 
@@ -58,7 +58,7 @@ def test_yaml_with_several_maps_is_a_usage_error():
 def test_a_bad_map_from_the_shell_prints_no_traceback(tmp_path):
     (tmp_path / "open.txt").write_text("#####\n#...\n#####\n")
     result = subprocess.run(
-        [sys.executable, "-m", "ccrl.map_cli", "check", str(tmp_path / "open.txt")],
+        [sys.executable, "-m", "ccrl.cli.map", "check", str(tmp_path / "open.txt")],
         capture_output=True,
         text=True,
         check=False,

@@ -1,4 +1,4 @@
-"""Behaviour of ccrl.maps: formats, validation errors, padding and the bundled maps."""
+"""Behaviour of ccrl.env.maps: formats, validation errors, padding and the bundled maps."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from ccrl.maps import (
+from ccrl.env.maps import (
     DEFAULT_PADDING,
     FREE,
     OCCUPIED,

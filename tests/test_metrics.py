@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from ccrl.metrics import (
+from ccrl.experiments.metrics import (
     ema,
     episode_lengths,
     episode_metrics,

@@ -2,12 +2,11 @@ import pytest
 import torch
 from tensordict import TensorDict
 from torch import nn
-
 from torchrl.envs import ExplorationType, set_exploration_type
 
-from ccrl.learner_bench import PlainActorCritic
-from ccrl.models import ActingPolicy, ConvMapEncoder, make_agent
-from ccrl.transforms import rotate_state
+from ccrl.agent.models import ActingPolicy, ConvMapEncoder, make_agent
+from ccrl.cli.learner_bench import PlainActorCritic
+from ccrl.env.transforms import rotate_state
 
 
 def _state(*batch):

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import yaml
 
-from ccrl.checkpoint import save_checkpoint
-from ccrl.evaluate import write_results
-from ccrl.models import make_agent
-from ccrl.report import find_episodes, find_runs, main, sample_efficiency
+from ccrl.agent.models import make_agent
+from ccrl.cli.report import main
+from ccrl.experiments.evaluate import write_results
+from ccrl.experiments.report import find_episodes, find_runs, sample_efficiency
+from ccrl.training.checkpoint import save_checkpoint
 
 METRIC_COLUMNS = ("vector_step", "transitions", "stage", "level", "map", "level_transitions",
                   "explore_rate", "return", "episode_steps")

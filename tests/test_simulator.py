@@ -5,9 +5,15 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs, step_mdp
 
-from ccrl.lidar import LidarConfig
-from ccrl.maps import FREE, OCCUPIED, UNKNOWN, load_map, obstacle_candidates
-from ccrl.simulator import FORWARD, TURN_LEFT, TURN_RIGHT, ExplorationEnv, step_reward
+from ccrl.env.lidar import LidarConfig
+from ccrl.env.maps import FREE, OCCUPIED, UNKNOWN, load_map, obstacle_candidates
+from ccrl.env.simulator import (
+    FORWARD,
+    TURN_LEFT,
+    TURN_RIGHT,
+    ExplorationEnv,
+    step_reward,
+)
 
 BACKENDS = ["numba", "torch"]
 

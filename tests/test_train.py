@@ -5,11 +5,11 @@ import sys
 import pytest
 import torch
 
-from ccrl.checkpoint import load_checkpoint
-from ccrl.config import ConfigError, load_config
-from ccrl.envs import make_parallel_env
-from ccrl.models import make_agent
-from ccrl.train import evaluate, train
+from ccrl.agent.models import make_agent
+from ccrl.env.builders import make_parallel_env
+from ccrl.training.checkpoint import load_checkpoint
+from ccrl.training.config import ConfigError, load_config
+from ccrl.training.loop import evaluate, train
 
 #: A few seconds per run: one copy per level, 8-step rollouts, an evaluation after each,
 #: 10-step episodes, one minibatch step per update.
@@ -144,7 +144,7 @@ def test_evaluation_counts_only_each_copys_first_episode():
 def test_multirun_of_two_seeds(tmp_path):
     sweep = tmp_path / "sweep"
     result = subprocess.run(
-        [sys.executable, "-m", "ccrl.train", "-m", "seed=1,2", *TINY,
+        [sys.executable, "-m", "ccrl.cli.train", "-m", "seed=1,2", *TINY,
          "maps.train=[tiny/box]", "train.max_steps=16", "logger=none",
          f"hydra.sweep.dir={sweep}"],
         capture_output=True, text=True, cwd=tmp_path, timeout=300,

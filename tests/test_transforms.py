@@ -6,10 +6,10 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
-from ccrl.envs import make_env, make_parallel_env
-from ccrl.maps import FREE, OCCUPIED, UNKNOWN
-from ccrl.simulator import ExplorationEnv
-from ccrl.transforms import (
+from ccrl.env.builders import make_env, make_parallel_env
+from ccrl.env.maps import FREE, OCCUPIED, UNKNOWN
+from ccrl.env.simulator import ExplorationEnv
+from ccrl.env.transforms import (
     RandomRotation,
     SizeAdaptiveState,
     _size_adaptive_state_numba,

@@ -9,8 +9,8 @@ loop over copies.
 
 Example:
     >>> from torchrl.envs import TransformedEnv
-    >>> from ccrl.simulator import ExplorationEnv
-    >>> from ccrl.transforms import SizeAdaptiveState
+    >>> from ccrl.env.simulator import ExplorationEnv
+    >>> from ccrl.env.transforms import SizeAdaptiveState
     >>> env = TransformedEnv(ExplorationEnv("train/l1_loop", num_envs=4), SizeAdaptiveState())
     >>> td = env.reset()
     >>> td["map_obs"].shape, td["map_obs"].dtype, td["aux_obs"].shape
@@ -24,7 +24,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
 from torchrl.envs.transforms import Transform
 
-from ccrl.maps import UNKNOWN
+from ccrl.env.maps import UNKNOWN
 
 EXPLORED, UNEXPLORED, AGENT_MARK = 255, 0, 128
 RESIZE_MODES = ("floor", "centred")
@@ -190,7 +190,7 @@ def rotate_state(
 def _size_adaptive_state_numba(known, position, box, size, mark, resize, agent_mark
                                ) -> torch.Tensor:
     """The CPU fast path: the same state as the torch functions, from one compiled pass."""
-    from ccrl import kernels
+    from ccrl.env import kernels
 
     batch, (map_h, map_w) = known.shape[:-2], known.shape[-2:]
     out = torch.empty(*batch, 2, *size, dtype=torch.uint8)
@@ -215,7 +215,7 @@ class SizeAdaptiveState(Transform):
 
     Example:
         >>> from torchrl.envs import TransformedEnv
-        >>> from ccrl.simulator import ExplorationEnv
+        >>> from ccrl.env.simulator import ExplorationEnv
         >>> env = TransformedEnv(ExplorationEnv("tiny/box", num_envs=2), SizeAdaptiveState())
         >>> env.rollout(3, break_when_any_done=False)["map_obs"].shape
         torch.Size([2, 3, 2, 24, 24])
@@ -269,7 +269,7 @@ class SizeAdaptiveState(Transform):
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
         return self.build(tensordict_reset)
 
-    # The restarted copies of an auto-resetting env (ccrl.envs.NativeAutoResetEnv).
+    # The restarted copies of an auto-resetting env (ccrl.env.builders.NativeAutoResetEnv).
     _reset_on_native_autoreset = _reset
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
@@ -340,7 +340,7 @@ class RandomRotation(Transform):
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
         """Rotate the restarted copies (``tensordict_reset``) of an auto-resetting env
-        (:class:`ccrl.envs.NativeAutoResetEnv`) with the draws a masked reset of ``tensordict``
+        (:class:`ccrl.env.builders.NativeAutoResetEnv`) with the draws a masked reset of ``tensordict``
         would make: one per copy of the whole batch (or one per call), the restarted
         copies' ones used, so the generator's stream does not depend on the protocol."""
         if self.per == "batch":

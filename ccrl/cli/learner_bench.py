@@ -4,8 +4,8 @@ Both learners get the same rollout (``--envs`` copies of ``--map`` for ``--steps
 collected with the initial policy) and run the full update at the paper's defaults: GAE,
 then ``--epochs`` x ``--minibatches`` optimiser steps with the DrAC term.
 
-* ``ccrl``: the project's update (:class:`ccrl.losses.PPOUpdate` on ``ClipPPOLoss``, GAE,
-  a replay buffer), built by :func:`ccrl.train.make_update` from the default config:
+* ``ccrl``: the project's update (:class:`ccrl.agent.losses.PPOUpdate` on ``ClipPPOLoss``, GAE,
+  a replay buffer), built by :func:`ccrl.training.loop.make_update` from the default config:
   exactly what ``ccrl-train`` runs.
 * ``plain``: the same network and update written in plain PyTorch the usual way (NCHW
   convolutions, separate forward passes for the clean and the rotated minibatch, a Python
@@ -29,8 +29,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ccrl.env.transforms import rotate_state
 from ccrl.threads import ThreadPlan
-from ccrl.transforms import rotate_state
 
 
 def add_learner_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -127,7 +127,7 @@ def plain_update(net, optimizer, data, *, epochs, minibatches, drac, gamma=0.995
 
 # -- the measurement -------------------------------------------------------------------
 def _rollout(args, agent):
-    from ccrl.envs import make_env
+    from ccrl.env.builders import make_env
 
     env = make_env(args.map, args.envs, seed=args.seed)
     with torch.no_grad():
@@ -139,8 +139,8 @@ def _rollout(args, agent):
 def run_learner_bench(args: argparse.Namespace) -> dict:
     """Times both learners on one rollout; returns the figures (the CLI prints them as
     one JSON line)."""
-    from ccrl.config import load_config
-    from ccrl.train import make_agent_for, make_update
+    from ccrl.training.config import load_config
+    from ccrl.training.loop import make_agent_for, make_update
 
     torch.set_num_threads(args.threads or ThreadPlan.automatic().learning)
     torch.manual_seed(args.seed)
@@ -190,7 +190,7 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Stand-alone entry (``python -m ccrl.learner_bench``); ``ccrl-bench learner`` too."""
+    """Stand-alone entry (``python -m ccrl.cli.learner_bench``); ``ccrl-bench learner`` too."""
     parser = add_learner_args(argparse.ArgumentParser(description=__doc__))
     print(json.dumps(run_learner_bench(parser.parse_args(argv))))
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ccrl.maps import FREE, OCCUPIED, UNKNOWN
+from ccrl.env.maps import FREE, OCCUPIED, UNKNOWN
 
 # The paper's display convention: obstacles black, unknown gray, free white.
 KNOWN_COLOURS = {FREE: (255, 255, 255), OCCUPIED: (0, 0, 0), UNKNOWN: (128, 128, 128)}

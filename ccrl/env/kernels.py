@@ -1,7 +1,7 @@
 """Compiled CPU kernels (numba) for the simulator's hot path.
 
-They implement exactly the dynamics of the torch code in :mod:`ccrl.simulator` and
-:func:`ccrl.lidar.scan_torch` — the tests run both and compare bit for bit — but touch
+They implement exactly the dynamics of the torch code in :mod:`ccrl.env.simulator` and
+:func:`ccrl.env.lidar.scan_torch` — the tests run both and compare bit for bit — but touch
 each copy once per step instead of launching dozens of small tensor operations, which is
 what bounds the torch path on a CPU. All arrays are numpy views of the env's tensors and
 are updated in place.
@@ -12,8 +12,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ccrl.lidar import NO_STOP
-from ccrl.maps import FREE, OCCUPIED, UNKNOWN
+from ccrl.env.lidar import NO_STOP
+from ccrl.env.maps import FREE, OCCUPIED, UNKNOWN
 
 FORWARD = 1
 # (d_row, d_col) for orientations 0..3: +col, +row, -col, -row.
@@ -143,7 +143,7 @@ def start_episodes(copies, base_grid, obstacle_cells, free_cells, draws, num_obs
         trail[n, 0, 0], trail[n, 0, 1] = r, c
 
 
-# -- the size-adaptive state (see ccrl.transforms for the definitions and the torch path) --
+# -- the size-adaptive state (see ccrl.env.transforms for the definitions and the torch path) --
 @numba.njit(cache=True, inline="always")
 def _resize_index(i, extent, size, centred):
     if not centred:

@@ -13,8 +13,8 @@ from pathlib import Path
 import torch
 from PIL import Image
 
-from ccrl.maps import MapError
-from ccrl.simulator import FORWARD, TURN_RIGHT, ExplorationEnv
+from ccrl.env.maps import MapError
+from ccrl.env.simulator import FORWARD, TURN_RIGHT, ExplorationEnv
 
 
 def safe_random_actions(lidar: torch.Tensor, generator: torch.Generator) -> torch.Tensor:

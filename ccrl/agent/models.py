@@ -1,6 +1,6 @@
 """The paper's actor-critic network, as TensorDict modules.
 
-Input keys (from :func:`ccrl.envs.make_env`): ``"map_obs"`` uint8 ``[*B, 2, 24, 24]``
+Input keys (from :func:`ccrl.env.builders.make_env`): ``"map_obs"`` uint8 ``[*B, 2, 24, 24]``
 (channel 0 the global exploration map, channel 1 the local egocentric map, cell values
 0..255) and ``"aux_obs"`` float32 ``[*B, 32]`` (31 lidar readings in [0, 1], then
 orientation / 4). Any leading batch shape ``*B`` works: rollouts are ``[maps, copies]``,
@@ -44,7 +44,7 @@ from torch import nn
 from torchrl.envs.utils import exploration_type
 from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperator
 
-from ccrl.transforms import rotate_state
+from ccrl.env.transforms import rotate_state
 
 MAP_KEY, AUX_KEY, FEATURES_KEY = "map_obs", "aux_obs", "features"
 NUM_ACTIONS = 3
@@ -103,7 +103,7 @@ class ConvMapEncoder(nn.Module):
 
     def forward_with_rotation(self, map_obs: torch.Tensor, k: int) -> torch.Tensor:
         """Features of the maps and of the maps rotated by ``k * 90`` degrees clockwise
-        (as :func:`ccrl.transforms.rotate_state`), stacked: ``[2 * B, hidden]``, clean first.
+        (as :func:`ccrl.env.transforms.rotate_state`), stacked: ``[2 * B, hidden]``, clean first.
 
         One pass over the unrotated maps: a convolution of rotated maps is the rotated
         convolution of the maps with the oppositely rotated filter, and 2x2 pooling of a
@@ -181,7 +181,7 @@ class ExplorationEncoder(nn.Module):
         self, map_obs: torch.Tensor, aux_obs: torch.Tensor, k: int
     ) -> torch.Tensor:
         """Features of a flat batch ``[B]`` of states and of the same states rotated by
-        ``k * 90`` degrees clockwise (:func:`~ccrl.transforms.rotate_state`): ``[2B, F]``,
+        ``k * 90`` degrees clockwise (:func:`~ccrl.env.transforms.rotate_state`): ``[2B, F]``,
         clean first. A map encoder whose ``rotatable`` is true provides its own
         ``forward_with_rotation(map_obs, k)`` (the conv encoder rotates its filters rather
         than the maps); any other gets the rotated maps in a second half-batch."""

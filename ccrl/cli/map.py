@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ccrl.maps import (
+from ccrl.env.maps import (
     FREE,
     OCCUPIED,
     UNKNOWN,

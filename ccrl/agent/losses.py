@@ -1,7 +1,7 @@
 """PPO with the DrAC rotation term, on TorchRL's ``ClipPPOLoss`` and ``GAE``, and the
 update that minimises it.
 
-The agent of :func:`ccrl.models.make_agent` shares one encoder between actor and critic.
+The agent of :func:`ccrl.agent.models.make_agent` shares one encoder between actor and critic.
 :class:`PPODrACLoss` runs that encoder once per minibatch, on the clean and the rotated
 states together, and hands the clean features to ``ClipPPOLoss`` whose actor and critic
 are the two heads alone; the DrAC term compares the heads on the two halves (``docs/DESIGN.md``):
@@ -13,7 +13,7 @@ with one ``k`` in {1, 2, 3} drawn per minibatch from torch's global generator.
 Example:
     >>> import torch
     >>> from tensordict import TensorDict
-    >>> from ccrl.models import make_agent
+    >>> from ccrl.agent.models import make_agent
     >>> agent = make_agent()
     >>> loss = PPODrACLoss(agent)
     >>> batch = TensorDict({"map_obs": torch.zeros(8, 2, 24, 24, dtype=torch.uint8),
@@ -30,19 +30,23 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
-from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
+from torchrl.data import (
+    LazyTensorStorage,
+    SamplerWithoutReplacement,
+    TensorDictReplayBuffer,
+)
 from torchrl.modules import ActorValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from ccrl.models import AUX_KEY, FEATURES_KEY, MAP_KEY
+from ccrl.agent.models import AUX_KEY, FEATURES_KEY, MAP_KEY
 
 
 class PPODrACLoss(nn.Module):
     """Clipped PPO on shared features plus the DrAC rotation-consistency term.
 
     Args:
-        agent: the actor-critic (:func:`ccrl.models.make_agent`).
+        agent: the actor-critic (:func:`ccrl.agent.models.make_agent`).
         clip_epsilon, entropy_coeff, normalize_advantage: as in ``ClipPPOLoss``.
         critic_coeff: weight of ``0.5 * MSE(V, value_target)``.
         drac_coeff: weight of the DrAC term; 0 turns it off (and the rotated forward pass).

@@ -6,8 +6,8 @@ workload on a baseline backend in the same process, so the speed-up is a ratio o
 numbers taken side by side rather than of absolute times on a shared machine. It also
 times TorchRL's masked-reset protocol against the native auto-reset route, in
 alternating rounds on the same backend (``speedup_vs_masked_reset``). ``ccrl-bench
-learner`` times the PPO update (:mod:`ccrl.learner_bench`), ``ccrl-bench train`` whole
-training runs per thread setting (:mod:`ccrl.train_bench`).
+learner`` times the PPO update (:mod:`ccrl.cli.learner_bench`), ``ccrl-bench train`` whole
+training runs per thread setting (:mod:`ccrl.cli.train_bench`).
 """
 
 from __future__ import annotations
@@ -60,11 +60,11 @@ def _time_core(env, steps: int) -> float:
 
 def _make(args, backend: str, native_autoreset: bool = True):
     if args.no_transforms:
-        from ccrl.simulator import ExplorationEnv
+        from ccrl.env.simulator import ExplorationEnv
 
         return ExplorationEnv(args.map, args.num_envs, backend=backend, seed=args.seed,
                               native_autoreset=native_autoreset)
-    from ccrl.envs import make_env
+    from ccrl.env.builders import make_env
 
     return make_env(args.map, args.num_envs, backend=backend, seed=args.seed,
                     native_autoreset=native_autoreset)
@@ -122,13 +122,13 @@ def main(argv=None) -> int:
 
     learner = commands.add_parser("learner", help="PPO + DrAC update throughput")
     try:
-        from ccrl.learner_bench import add_learner_args, run_learner_bench
+        from ccrl.cli.learner_bench import add_learner_args, run_learner_bench
     except ImportError:  # training extras not built yet
         run_learner_bench = None
     else:
         add_learner_args(learner)
 
-    from ccrl.train_bench import add_train_args, run_train_bench
+    from ccrl.cli.train_bench import add_train_args, run_train_bench
 
     add_train_args(commands.add_parser(
         "train", help="end-to-end ccrl-train throughput per thread setting, idle or loaded"))

@@ -18,7 +18,7 @@ Example:
     >>> to_config(bad)
     Traceback (most recent call last):
     ...
-    ccrl.config.ConfigError: train.max_steps must be >= 1, got 0
+    ccrl.training.config.ConfigError: train.max_steps must be >= 1, got 0
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from ccrl.curriculum import Schedule
-from ccrl.lidar import LidarConfig
+from ccrl.env.lidar import LidarConfig
+from ccrl.training.curriculum import Schedule
 
 TRAIN_MAPS = [
     "train/l1_loop", "train/l2_corridor", "train/l3_rooms", "train/l4_corner",
@@ -57,14 +57,14 @@ class Precision(Enum):
 
 
 class LidarModelName(Enum):
-    """Lidar model (:mod:`ccrl.lidar`; member names are the config values)."""
+    """Lidar model (:mod:`ccrl.env.lidar`; member names are the config values)."""
 
     exact = "exact"
     sampled = "sampled"
 
 
 class AgentMark(Enum):
-    """Where the GEM marks the agent (:func:`ccrl.transforms.global_exploration_map`)."""
+    """Where the GEM marks the agent (:func:`ccrl.env.transforms.global_exploration_map`)."""
 
     centre = "centre"
     paper = "paper"
@@ -103,7 +103,7 @@ class MapsConfig:
 
 @dataclass
 class LidarSettings:
-    """:class:`ccrl.lidar.LidarConfig` as config keys: the model and its beams."""
+    """:class:`ccrl.env.lidar.LidarConfig` as config keys: the model and its beams."""
 
     #: exact (cell-exact traversal, ccrl's default) or sampled (the authors' beams).
     model: LidarModelName = LidarModelName.exact
@@ -129,7 +129,7 @@ class EnvConfig:
     agent_mark: AgentMark = AgentMark.centre
 
     def simulator_kwargs(self) -> dict:
-        """Keyword arguments of :func:`ccrl.envs.make_env` that these keys set (the
+        """Keyword arguments of :func:`ccrl.env.builders.make_env` that these keys set (the
         success threshold aside: training and evaluation differ there)."""
         return {"max_steps": self.max_episode_steps, "num_obstacles": self.num_obstacles,
                 "lidar": self.lidar.to_lidar_config(), "agent_mark": self.agent_mark.value}
@@ -183,7 +183,7 @@ class OptimConfig:
 
 @dataclass
 class ModelConfig:
-    #: A name from ccrl.models.MAP_ENCODERS / SENSOR_ENCODERS or "package.module:Class".
+    #: A name from ccrl.agent.models.MAP_ENCODERS / SENSOR_ENCODERS or "package.module:Class".
     map_encoder: str = "conv"
     sensor_encoder: str = "mlp"
     channels: list[int] = field(default_factory=lambda: [8, 16])

@@ -44,14 +44,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 from omegaconf import OmegaConf
 
-from ccrl.checkpoint import CHECKPOINT_NAME, CheckpointError
-from ccrl.config import TEST_MAPS
-from ccrl.evaluate import (
+from ccrl.env.rendering import (
+    AGENT_COLOUR,
+    OBSTACLE_COLOUR,
+    TRAIL_COLOUR,
+    UNSEEN_COLOURS,
+)
+from ccrl.experiments.evaluate import (
     EPISODE_METRICS,
     EPISODES_CSV,
     EpisodesConfig,
@@ -63,11 +66,15 @@ from ccrl.evaluate import (
     steps_text,
     write_csv,
 )
-from ccrl.maps import MapError
-from ccrl.metrics import (
-    EMA_TAU, SAMPLE_EFFICIENCY_THRESHOLD, ema, mean_std, summarise, transitions_to_reach,
+from ccrl.experiments.metrics import (
+    EMA_TAU,
+    SAMPLE_EFFICIENCY_THRESHOLD,
+    ema,
+    mean_std,
+    summarise,
+    transitions_to_reach,
 )
-from ccrl.rendering import AGENT_COLOUR, OBSTACLE_COLOUR, TRAIL_COLOUR, UNSEEN_COLOURS
+from ccrl.training.checkpoint import CHECKPOINT_NAME
 
 REPORT_DIR = "report"
 #: Display order and colours: the paper's three variants, then the baselines.
@@ -363,7 +370,7 @@ def plot_training_curves(runs: list[Run], out: Path, curve_seed: int | None, tau
 
 # -- Fig. 5 --------------------------------------------------------------------------------
 def generalization_table(episodes: list[dict]) -> list[dict]:
-    """Per algorithm and test map, :func:`ccrl.metrics.summarise` of its episodes pooled
+    """Per algorithm and test map, :func:`ccrl.experiments.metrics.summarise` of its episodes pooled
     over the seeds (the paper's 100 episodes per map: 20 per seed), map by map."""
     maps = list(dict.fromkeys(row["map"] for row in episodes))
     algorithms = sorted({row["algorithm"] for row in episodes}, key=_algorithm_key)
@@ -490,34 +497,6 @@ def default_mapping_checkpoint(runs: list[Run]) -> Path | None:
     return None
 
 
-# -- command -------------------------------------------------------------------------------
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="ccrl-report", description="Table I and Figs. 4-6 of the paper from training runs.")
-    parser.add_argument("dir", type=Path, help="a sweep (or run) directory of ccrl-train")
-    parser.add_argument("--out", type=Path, help="output directory (default: DIR/report)")
-    parser.add_argument("--tau", type=float, default=EMA_TAU, help="EMA factor (default 0.9)")
-    parser.add_argument("--threshold", type=float, default=SAMPLE_EFFICIENCY_THRESHOLD,
-                        help="Table I's exploration rate (default 0.95)")
-    parser.add_argument("--curve-seed", type=int, help="seed of Fig. 4(a) (default: the "
-                        "smallest seed every algorithm has)")
-    mapping = parser.add_argument_group("mapping pictures (Fig. 6)")
-    chooser = mapping.add_mutually_exclusive_group()
-    chooser.add_argument("--mapping-checkpoint", help="checkpoint or run directory (default: "
-                         "the first CCPPO run's, else the first run's)")
-    chooser.add_argument("--mapping-policy", choices=["frontier", "random"],
-                         help="draw a baseline's episode instead")
-    chooser.add_argument("--no-mapping", action="store_true", help="skip the mapping pictures")
-    mapping.add_argument("--maps", nargs="+", default=list(TEST_MAPS), metavar="MAP",
-                         help="maps to draw (default: the bundled test maps)")
-    mapping.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
-    mapping.add_argument("--max-steps", type=int, default=300, help="step limit (default 300)")
-    mapping.add_argument("--greedy", action="store_true", help="most likely actions")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads for the mapping "
-                        "episodes (default 1, as ccrl-evaluate; 0: torch's default)")
-    return parser
-
-
 def report(args: argparse.Namespace) -> list[Path]:
     """Writes every output that the directory's contents allow; returns their paths."""
     root = args.dir
@@ -557,21 +536,3 @@ def report(args: argparse.Namespace) -> list[Path]:
                          greedy=args.greedy)
             written.append(out)
     return written
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    try:
-        written = report(args)
-    except (ReportError, CheckpointError, MapError) as error:
-        print(f"ccrl-report: error: {error}", file=sys.stderr)
-        return 2
-    for path in written:
-        print(path)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

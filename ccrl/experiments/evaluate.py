@@ -13,7 +13,7 @@ that finishes stops counting while the others go on. Learned policies sample the
 every policy (every algorithm, every training seed, the baselines) meets the same obstacles
 and start poses on a map: a fixed test set, and paired comparisons.
 
-Per policy and map (:func:`ccrl.metrics.summarise`): the final exploration rate, steps to
+Per policy and map (:func:`ccrl.experiments.metrics.summarise`): the final exploration rate, steps to
 0.90 / 0.95 (the paper's "exploration steps") / 0.99 with the number of episodes that
 reached each, path length (cells moved) and collision rate; written as ``evaluation.csv``,
 ``evaluation.json`` and ``evaluation_episodes.csv`` (one row per episode) and printed.
@@ -35,37 +35,37 @@ import dataclasses
 import json
 import logging
 import math
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 from typing import Any
 
-import hydra
 import numpy as np
 import torch
-from hydra import compose, initialize_config_module
 from hydra.core.config_store import ConfigStore
-from hydra.core.hydra_config import HydraConfig
-from hydra.errors import HydraException
-from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import OmegaConfBaseException
+from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.envs.utils import RandomPolicy
 
-from ccrl.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
-from ccrl.config import (
-    TEST_MAPS, AgentMark, ConfigError, EnvConfig, LidarModelName, ModelConfig, Precision, bounded,
+from ccrl.agent.models import ActingPolicy, make_agent
+from ccrl.env.builders import make_env
+from ccrl.env.lidar import LidarConfig
+from ccrl.experiments.frontier import FrontierPolicy
+from ccrl.experiments.metrics import REACH_THRESHOLDS, episode_metrics, summarise
+from ccrl.training.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
+from ccrl.training.config import (
+    TEST_MAPS,
+    AgentMark,
+    ConfigError,
+    EnvConfig,
+    LidarModelName,
+    ModelConfig,
+    Precision,
+    bounded,
     check_bounds,
 )
-from ccrl.envs import make_env
-from ccrl.frontier import FrontierPolicy
-from ccrl.maps import MapError
-from ccrl.metrics import REACH_THRESHOLDS, episode_metrics, summarise
-from ccrl.lidar import LidarConfig
-from ccrl.models import ActingPolicy, make_agent
 
 log = logging.getLogger(__name__)
 
@@ -169,7 +169,7 @@ def run_episodes(env: EnvBase, policy: Callable, max_steps: int) -> TensorDictBa
 
 
 def rollout_metrics(rollout: TensorDictBase) -> dict[str, np.ndarray]:
-    """:func:`ccrl.metrics.episode_metrics` of a :func:`run_episodes` rollout."""
+    """:func:`ccrl.experiments.metrics.episode_metrics` of a :func:`run_episodes` rollout."""
     following = rollout["next"]
     return episode_metrics(
         initial_rate=rollout["explore_rate"][:, 0].numpy(),
@@ -443,45 +443,3 @@ def run(config: EvaluateConfig, default_out: str | Path) -> list[dict]:
     print(format_table(results))
     print(f"results: {(out_dir / RESULTS_CSV).resolve()}")
     return results
-
-
-def check_overrides(overrides: list[str]) -> None:
-    """Compose the config from command-line overrides once before Hydra does, so that an
-    unknown key or a bad value gets a one-line :class:`ConfigError` instead of Hydra's
-    multi-line report. Hydra's own keys and flags are left to Hydra."""
-    if any(arg.startswith("-") for arg in overrides):
-        return  # --help, --cfg, -m ...: Hydra's business (a sweep has lists of values)
-    ours = [arg for arg in overrides if not arg.lstrip("+~").startswith("hydra")]
-    with initialize_config_module("ccrl.conf", version_base=None):
-        try:
-            cfg = compose("evaluate", overrides=ours)
-        except (HydraException, OmegaConfBaseException) as error:
-            cause = error.__cause__ if isinstance(error.__cause__, OmegaConfBaseException) else error
-            key = getattr(cause, "full_key", None)
-            # OmegaConf appends "full_key: ..." lines; the first line says what is wrong.
-            message = str(cause).strip().splitlines()[0] if str(cause).strip() else repr(cause)
-            raise ConfigError(f"{key}: {message}" if key else message) from None
-    check_config(OmegaConf.to_object(cfg))
-
-
-@hydra.main(config_path="pkg://ccrl.conf", config_name="evaluate", version_base=None)
-def _hydra_main(cfg: DictConfig) -> None:
-    try:
-        run(OmegaConf.to_object(cfg), HydraConfig.get().runtime.output_dir)
-    except (ConfigError, CheckpointError, MapError) as error:
-        print(f"ccrl-evaluate: error: {error}", file=sys.stderr)
-        sys.exit(2)
-
-
-def main() -> None:
-    """``ccrl-evaluate [overrides]`` / ``python -m ccrl.evaluate [overrides]``."""
-    try:
-        check_overrides(sys.argv[1:])
-    except ConfigError as error:
-        print(f"ccrl-evaluate: error: {error}", file=sys.stderr)
-        sys.exit(2)
-    _hydra_main()
-
-
-if __name__ == "__main__":
-    main()

@@ -1,7 +1,7 @@
 """Ready-made environments: the simulator with the paper's state, alone or one worker per map.
 
 Example:
-    >>> from ccrl.envs import make_env
+    >>> from ccrl.env.builders import make_env
     >>> env = make_env("train/l1_loop", num_envs=4, seed=0)
     >>> sorted(env.reset().keys())  # doctest: +NORMALIZE_WHITESPACE
     ['aux_obs', 'collision', 'done', 'explore_rate', 'map_obs', 'position', 'terminated',
@@ -15,11 +15,17 @@ from functools import partial
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs import EnvBase, ExcludeTransform, ParallelEnv, SerialEnv, TransformedEnv
+from torchrl.envs import (
+    EnvBase,
+    ExcludeTransform,
+    ParallelEnv,
+    SerialEnv,
+    TransformedEnv,
+)
 
-from ccrl.maps import GridMap
-from ccrl.simulator import ExplorationEnv
-from ccrl.transforms import RandomRotation, SizeAdaptiveState
+from ccrl.env.maps import GridMap
+from ccrl.env.simulator import ExplorationEnv
+from ccrl.env.transforms import RandomRotation, SizeAdaptiveState
 
 #: Simulator keys only the state transform reads; dropped so rollouts stay small.
 RAW_STATE_KEYS = ("known_map", "lidar", "orientation", "explored_box")
@@ -32,11 +38,11 @@ class NativeAutoResetEnv(TransformedEnv):
 
     TorchRL's own ``TransformedEnv`` would blank the ``"next"`` observation of finished
     copies and leave the root to the base env; here, after each step, the simulator
-    restarts the finished copies (:meth:`~ccrl.simulator.ExplorationEnv.restart`), the
+    restarts the finished copies (:meth:`~ccrl.env.simulator.ExplorationEnv.restart`), the
     transforms' ``_reset_on_native_autoreset`` hooks turn those copies' first observation
     into the env's (``tensordict`` is the root with ``"_reset"``, ``tensordict_reset`` the
     restarted copies only), and the result replaces those rows of the root. Every transform
-    that writes an observation needs that hook (:mod:`ccrl.transforms` ones have it).
+    that writes an observation needs that hook (:mod:`ccrl.env.transforms` ones have it).
     """
 
     _native_autoreset_set_invalid_next_observation = (
@@ -82,10 +88,10 @@ def make_env(
     native_autoreset: bool = True,
     **simulator_kwargs,
 ) -> TransformedEnv:
-    """:class:`~ccrl.simulator.ExplorationEnv` with ``map_obs`` / ``aux_obs`` from
-    :class:`~ccrl.transforms.SizeAdaptiveState`.
+    """:class:`~ccrl.env.simulator.ExplorationEnv` with ``map_obs`` / ``aux_obs`` from
+    :class:`~ccrl.env.transforms.SizeAdaptiveState`.
 
-    ``rotation`` adds :class:`~ccrl.transforms.RandomRotation` on every observation;
+    ``rotation`` adds :class:`~ccrl.env.transforms.RandomRotation` on every observation;
     ``keep_raw`` keeps the known map, lidar and orientation in the output (for pictures and
     planners). ``native_autoreset`` restarts finished copies through TorchRL's native auto-reset
     route (a :class:`NativeAutoResetEnv`; same rollouts, less time per step under

@@ -49,7 +49,7 @@ def add_train_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 def _run_once(overrides: list[str], env: dict[str, str]) -> dict:
     with tempfile.TemporaryDirectory() as run_dir:
-        command = [sys.executable, "-m", "ccrl.train", "progress=false", "logger=none",
+        command = [sys.executable, "-m", "ccrl.cli.train", "progress=false", "logger=none",
                    f"hydra.run.dir={run_dir}", *overrides]
         clean = {key: value for key, value in os.environ.items() if key != "OMP_WAIT_POLICY"}
         subprocess.run(command, env={**clean, **env}, check=True, capture_output=True)

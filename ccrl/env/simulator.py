@@ -1,14 +1,14 @@
 """The batched grid-world exploration simulator, a TorchRL ``EnvBase``.
 
 One :class:`ExplorationEnv` steps ``N`` independent copies of one map at once. The robot is
-one cell with a 2-D lidar (:mod:`ccrl.lidar`); the known map grows as it scans.
+one cell with a 2-D lidar (:mod:`ccrl.env.lidar`); the known map grows as it scans.
 
 Conventions (``docs/DESIGN.md``): cells free 0 / unknown 128 / occupied 255; positions are
 ``(row, col)``; orientation 0 = +col (right), 1 = +row (down), 2 = -col, 3 = -row;
 actions 0 = turn left ``(o+3)%4``, 1 = one cell forward, 2 = turn right ``(o+1)%4``.
 
 Example:
-    >>> from ccrl.simulator import ExplorationEnv
+    >>> from ccrl.env.simulator import ExplorationEnv
     >>> env = ExplorationEnv("train/l1_loop", num_envs=4, seed=0)
     >>> td = env.rollout(50, break_when_any_done=False)
     >>> td["next", "explore_rate"].shape
@@ -23,9 +23,17 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from ccrl.lidar import LidarConfig, LidarModel, make_lidar
-from ccrl.maps import FREE, OCCUPIED, UNKNOWN, GridMap, check_room, load_map, obstacle_candidates
-from ccrl.transforms import explored_box
+from ccrl.env.lidar import LidarConfig, LidarModel, make_lidar
+from ccrl.env.maps import (
+    FREE,
+    OCCUPIED,
+    UNKNOWN,
+    GridMap,
+    check_room,
+    load_map,
+    obstacle_candidates,
+)
+from ccrl.env.transforms import explored_box
 
 TURN_LEFT, FORWARD, TURN_RIGHT = 0, 1, 2
 #: Unit step (d_row, d_col) for each orientation.
@@ -80,16 +88,16 @@ class ExplorationEnv(EnvBase):
     """N copies of one map; each episode places random obstacles and a random start pose.
 
     Args:
-        map: a :class:`~ccrl.maps.GridMap`, a bundled map name or a map file path.
+        map: a :class:`~ccrl.env.maps.GridMap`, a bundled map name or a map file path.
         num_envs: copies simulated in one batch (``batch_size=[num_envs]``).
         success_threshold: exploration rate that ends an episode with success (+1 reward);
             0.99 for training, 1.0 for evaluation.
         max_steps: step limit; reaching it truncates (``truncated``), it does not terminate.
         num_obstacles: single-cell obstacles per episode, each on a free cell whose 3x3
             neighbourhood is free.
-        lidar: the lidar model and its beams: a :class:`~ccrl.lidar.LidarConfig`
+        lidar: the lidar model and its beams: a :class:`~ccrl.env.lidar.LidarConfig`
             (``LidarConfig(model="sampled")`` for the paper's sampled beams), a dict of its
-            fields, or a ready :class:`~ccrl.lidar.LidarModel`.
+            fields, or a ready :class:`~ccrl.env.lidar.LidarModel`.
         backend: ``"numba"`` (compiled CPU kernels), ``"torch"`` (batched tensor code, any
             device) or ``"auto"`` (numba on the CPU, torch elsewhere).
         native_autoreset: use TorchRL's native auto-reset route: ``step_and_maybe_reset`` (and
@@ -100,7 +108,7 @@ class ExplorationEnv(EnvBase):
             new episode's first one, and the new episodes draw the same random numbers as
             the masked reset would, so rollouts are identical either way. A plain ``step``
             never restarts a copy. Wrappers must keep the final observation too: use
-            :func:`ccrl.envs.make_env`, whose :class:`~ccrl.envs.NativeAutoResetEnv` does; a plain
+            :func:`ccrl.env.builders.make_env`, whose :class:`~ccrl.env.builders.NativeAutoResetEnv` does; a plain
             ``TransformedEnv`` inherits the flag and blanks ``"next"`` of finished copies.
 
     Output keys: ``known_map`` uint8 [N, H, W], ``position`` long [N, 2], ``orientation``
@@ -227,7 +235,7 @@ class ExplorationEnv(EnvBase):
     def _scan(self, copies: torch.Tensor):
         """Scan from the listed copies, updating known map, readings and known-cell counts."""
         if self.backend == "numba":
-            from ccrl import kernels
+            from ccrl.env import kernels
 
             kernels.scan_copies(copies.numpy(), *self._numba_state(), self._numba_rays,
                                 self.readings.numpy(), self.known_cells.numpy(),
@@ -254,7 +262,7 @@ class ExplorationEnv(EnvBase):
     def _advance(self, action: torch.Tensor) -> torch.Tensor:
         """Turn or move every copy, then scan; returns the collision flags (bool [N])."""
         if self.backend == "numba":
-            from ccrl import kernels
+            from ccrl.env import kernels
 
             collision = torch.empty(self.num_envs, dtype=torch.bool)
             ground_truth, known, position, orientation = self._numba_state()
@@ -365,7 +373,7 @@ class ExplorationEnv(EnvBase):
         draws = torch.rand(count, self.num_obstacles + 2, generator=self.rng,
                            dtype=torch.float64, device=self.device)
         if self.backend == "numba":
-            from ccrl import kernels
+            from ccrl.env import kernels
 
             kernels.start_episodes(
                 copies.numpy(), self.grid_map.grid, self.obstacle_cells.numpy(),
@@ -428,7 +436,7 @@ class ExplorationEnv(EnvBase):
         pale versions of their true colour, random obstacles blue, the trajectory of the
         current episode red and the agent dark red with a tick towards its heading.
         """
-        from ccrl.rendering import render_exploration
+        from ccrl.env.rendering import render_exploration
 
         steps = int(self.step_count[index].clamp(max=self.max_steps))
         return render_exploration(

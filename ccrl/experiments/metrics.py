@@ -1,7 +1,7 @@
 """Exploration metrics: EMA smoothing, first crossings, per-episode efficiency, summaries.
 
-Pure numpy on recorded traces, shared by :mod:`ccrl.evaluate` (test-map episodes) and
-:mod:`ccrl.report` (training curves and the paper's Table I).
+Pure numpy on recorded traces, shared by :mod:`ccrl.experiments.evaluate` (test-map episodes) and
+:mod:`ccrl.experiments.report` (training curves and the paper's Table I).
 
 Conventions:
 
@@ -26,7 +26,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from ccrl.simulator import FORWARD
+from ccrl.env.simulator import FORWARD
 
 #: The paper's exploration-steps threshold, with Explore-Bench's 0.90 and 0.99 beside it.
 REACH_THRESHOLDS = {"90": 0.90, "95": 0.95, "99": 0.99}

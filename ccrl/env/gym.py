@@ -1,7 +1,7 @@
 """Gymnasium entry point: one exploration env with the paper's state, id ``ccrl/Exploration-v0``.
 
 For Stable-Baselines3, CleanRL or hand-written loops. It is the TorchRL env of
-:func:`ccrl.envs.make_env` with one copy, seen through the Gymnasium API — the same
+:func:`ccrl.env.builders.make_env` with one copy, seen through the Gymnasium API — the same
 simulator and transforms, not a second implementation.
 
 Example:
@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from ccrl.envs import make_env
+from ccrl.env.builders import make_env
 
 ENV_ID = "ccrl/Exploration-v0"
 
@@ -29,7 +29,7 @@ class ExplorationGymEnv(gym.Env):
     """Observation ``{"map_obs": uint8 (2, H, W), "aux_obs": float32 (32,)}``,
     ``Discrete(3)`` actions (0 left, 1 forward, 2 right), ``terminated`` on collision or
     success and ``truncated`` at the step limit. ``info`` carries ``explore_rate`` and
-    ``collision``. Keyword arguments go to :func:`ccrl.envs.make_env`.
+    ``collision``. Keyword arguments go to :func:`ccrl.env.builders.make_env`.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}

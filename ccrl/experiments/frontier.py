@@ -32,7 +32,7 @@ Conventions (``docs/DESIGN.md``): cells free 0 / unknown 128 / occupied 255, pos
 ``(row, col)``, orientation 0 = +col, 1 = +row, 2 = -col, 3 = -row.
 
 Example:
-    >>> from ccrl.envs import make_env
+    >>> from ccrl.env.builders import make_env
     >>> env = make_env("tiny/box", num_envs=2, seed=0, keep_raw=True, success_threshold=1.0)
     >>> td = env.rollout(300, FrontierPolicy(), break_when_all_done=True,
     ...                  break_when_any_done=False)
@@ -48,8 +48,8 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from ccrl.maps import FREE, UNKNOWN
-from ccrl.simulator import FORWARD, HEADINGS, TURN_LEFT, TURN_RIGHT
+from ccrl.env.maps import FREE, UNKNOWN
+from ccrl.env.simulator import FORWARD, HEADINGS, TURN_LEFT, TURN_RIGHT
 
 _HEADING_ROW = np.array([d[0] for d in HEADINGS], dtype=np.int64)
 _HEADING_COL = np.array([d[1] for d in HEADINGS], dtype=np.int64)

@@ -2,7 +2,7 @@
 
 Reads top to bottom: maps -> agent -> loss and optimiser -> curriculum -> loop. Each pass
 of the loop collects one rollout from the current stage's envs (a TorchRL ``Collector``
-on :func:`ccrl.envs.make_parallel_env`), runs one PPO+DrAC update on it, and after the
+on :func:`ccrl.env.builders.make_parallel_env`), runs one PPO+DrAC update on it, and after the
 rollout that reaches or crosses a multiple of ``eval.every`` vectorised steps evaluates
 every level met so far, writes ``metrics.csv`` and ``checkpoints/last.pt`` and applies the
 curriculum's switch rule. A stage switch rebuilds the envs and the collector; the agent,
@@ -27,32 +27,37 @@ from __future__ import annotations
 import csv
 import json
 import logging
-import sys
 import time
 from collections import defaultdict
 from pathlib import Path
 
-import hydra
 import numpy as np
 import torch
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import OmegaConf
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
-from ccrl.checkpoint import (
-    CHECKPOINT_NAME, CheckpointError, load_checkpoint, rng_states, save_checkpoint,
+from ccrl.agent.losses import PPODrACLoss, PPOUpdate, make_advantage
+from ccrl.agent.models import ActingPolicy, make_agent
+from ccrl.env.builders import make_parallel_env
+from ccrl.env.maps import GridMap, load_map
+from ccrl.threads import ThreadPlan
+from ccrl.training.checkpoint import (
+    CHECKPOINT_NAME,
+    load_checkpoint,
+    rng_states,
+    save_checkpoint,
     set_rng_states,
 )
-from ccrl.config import Config, ConfigError, EnvConfig, Logger, register_configs, to_config
-from ccrl.curriculum import Curriculum, Stage, make_stages
-from ccrl.envs import make_parallel_env
-from ccrl.losses import PPODrACLoss, PPOUpdate, make_advantage
-from ccrl.maps import GridMap, MapError, load_map
-from ccrl.models import ActingPolicy, make_agent
-from ccrl.threads import ThreadPlan
+from ccrl.training.config import (
+    Config,
+    ConfigError,
+    EnvConfig,
+    Logger,
+)
+from ccrl.training.curriculum import Curriculum, Stage, make_stages
 
 log = logging.getLogger(__name__)
 
@@ -69,7 +74,6 @@ RESUME_KEYS = (
 )
 
 
-register_configs()
 
 
 def derive_seed(seed: int, *stream: int) -> int:
@@ -411,24 +415,3 @@ def _summary(counters: dict, curriculum: Curriculum, seconds: dict) -> dict:
         "seconds": {key: round(value, 2) for key, value in seconds.items()},
         "transitions_per_s": round(counters["transitions"] / total, 1) if total else None,
     }
-
-
-# -- command line ----------------------------------------------------------------------
-@hydra.main(config_path="pkg://ccrl.conf", config_name="config", version_base=None)
-def _hydra_main(cfg: DictConfig) -> None:
-    try:
-        config = to_config(cfg)
-        train(config, HydraConfig.get().runtime.output_dir)
-    except (ConfigError, CheckpointError, MapError) as error:
-        # A mistake in the command line: one line, no traceback.
-        print(f"ccrl-train: error: {error}", file=sys.stderr)
-        sys.exit(2)
-
-
-def main() -> None:
-    """``ccrl-train [overrides]`` / ``python -m ccrl.train [overrides]``."""
-    _hydra_main()
-
-
-if __name__ == "__main__":
-    main()

@@ -4,7 +4,7 @@ The agent always stands at a cell centre, so the cells a beam visits depend only
 beam's direction, never on the agent's position. A :class:`LidarModel` traces every beam
 of every heading once into a :class:`RayTable` of ordered cell offsets ``(d_row, d_col)``;
 scanning is then a lookup along those offsets, with :meth:`LidarModel.scan` (batched torch
-indexing, any device) or the compiled CPU kernel in :mod:`ccrl.kernels`; both read the same
+indexing, any device) or the compiled CPU kernel in :mod:`ccrl.env.kernels`; both read the same
 table and give the same result bit for bit.
 
 Common to both models (documented in the README):
@@ -41,7 +41,7 @@ from typing import ClassVar
 import numpy as np
 import torch
 
-from ccrl.maps import FREE, OCCUPIED
+from ccrl.env.maps import FREE, OCCUPIED
 
 # Two boundary crossings closer than this (in cells along the beam) are one corner crossing.
 _CORNER_TOLERANCE = 1e-9
@@ -172,7 +172,7 @@ class RayTable:
         return self
 
     def kernel_arguments(self) -> tuple:
-        """The table as the tuple :mod:`ccrl.kernels` takes."""
+        """The table as the tuple :mod:`ccrl.env.kernels` takes."""
         return (self.offsets, self.groups, self.lengths, self.distances, self.free_distance,
                 np.float32(self.config.max_range), self.stop_on_unknown)
 

@@ -1,0 +1,59 @@
+"""``ccrl-evaluate [overrides]``: the Hydra entry point of :func:`ccrl.experiments.evaluate.run`."""
+
+from __future__ import annotations
+
+import sys
+
+import hydra
+from hydra import compose, initialize_config_module
+from hydra.core.hydra_config import HydraConfig
+from hydra.errors import HydraException
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from ccrl.env.maps import MapError
+from ccrl.experiments.evaluate import check_config, run
+from ccrl.training.checkpoint import CheckpointError
+from ccrl.training.config import ConfigError
+
+
+def check_overrides(overrides: list[str]) -> None:
+    """Compose the config from command-line overrides once before Hydra does, so that an
+    unknown key or a bad value gets a one-line :class:`ConfigError` instead of Hydra's
+    multi-line report. Hydra's own keys and flags are left to Hydra."""
+    if any(arg.startswith("-") for arg in overrides):
+        return  # --help, --cfg, -m ...: Hydra's business (a sweep has lists of values)
+    ours = [arg for arg in overrides if not arg.lstrip("+~").startswith("hydra")]
+    with initialize_config_module("ccrl.conf", version_base=None):
+        try:
+            cfg = compose("evaluate", overrides=ours)
+        except (HydraException, OmegaConfBaseException) as error:
+            cause = error.__cause__ if isinstance(error.__cause__, OmegaConfBaseException) else error
+            key = getattr(cause, "full_key", None)
+            # OmegaConf appends "full_key: ..." lines; the first line says what is wrong.
+            message = str(cause).strip().splitlines()[0] if str(cause).strip() else repr(cause)
+            raise ConfigError(f"{key}: {message}" if key else message) from None
+    check_config(OmegaConf.to_object(cfg))
+
+
+@hydra.main(config_path="pkg://ccrl.conf", config_name="evaluate", version_base=None)
+def _hydra_main(cfg: DictConfig) -> None:
+    try:
+        run(OmegaConf.to_object(cfg), HydraConfig.get().runtime.output_dir)
+    except (ConfigError, CheckpointError, MapError) as error:
+        print(f"ccrl-evaluate: error: {error}", file=sys.stderr)
+        sys.exit(2)
+
+
+def main() -> None:
+    """``ccrl-evaluate [overrides]`` / ``python -m ccrl.cli.evaluate [overrides]``."""
+    try:
+        check_overrides(sys.argv[1:])
+    except ConfigError as error:
+        print(f"ccrl-evaluate: error: {error}", file=sys.stderr)
+        sys.exit(2)
+    _hydra_main()
+
+
+if __name__ == "__main__":
+    main()
