@@ -9,7 +9,7 @@ import torch
 import yaml
 
 from ccrl.agent.models import make_agent
-from ccrl.cli.evaluate import check_overrides
+from ccrl.cli.evaluate import check_overrides, main
 from ccrl.experiments.evaluate import (
     EpisodesConfig,
     EvalEnvConfig,
@@ -20,7 +20,6 @@ from ccrl.experiments.evaluate import (
     baseline,
     checkpoint_subjects,
     evaluate_on_map,
-    main,
     run,
     write_results,
 )
@@ -188,14 +187,14 @@ def test_a_checkpoint_senses_as_it_was_trained_unless_told_otherwise(tmp_path, c
     sampled = make_run(tmp_path, "sampled", env={"lidar": {"model": "sampled"},
                                                  "agent_mark": "paper"})
     [subject] = checkpoint_subjects(str(sampled), "cpu")
-    assert (subject.lidar.model, subject.agent_mark) == ("sampled", "paper")
+    assert (subject.sensing.lidar.model, subject.sensing.agent_mark) == ("sampled", "paper")
     [old] = checkpoint_subjects(str(make_run(tmp_path, "old")), "cpu")  # no env keys saved
-    assert (old.lidar.model, old.agent_mark) == ("exact", "centre")
+    assert (old.sensing.lidar.model, old.sensing.agent_mark) == ("exact", "centre")
 
     told = EvalEnvConfig(lidar=SensorOverrides(model=LidarModelName.exact))
     with caplog.at_level("WARNING"):
         [overridden] = checkpoint_subjects(str(sampled), "cpu", told)
-    assert (overridden.lidar.model, overridden.agent_mark) == ("exact", "paper")
+    assert (overridden.sensing.lidar.model, overridden.sensing.agent_mark) == ("exact", "paper")
     assert "env.lidar.model=exact" in caplog.text and "trained with sampled" in caplog.text
 
     with pytest.raises(ConfigError, match="num_beams=20 does not fit"):
@@ -205,8 +204,8 @@ def test_a_checkpoint_senses_as_it_was_trained_unless_told_otherwise(tmp_path, c
 
 def test_baselines_sense_with_the_given_lidar():
     env = EvalEnvConfig(lidar=SensorOverrides(model=LidarModelName.sampled))
-    assert baseline(PolicyKind.frontier, env).lidar.model == "sampled"
-    assert baseline(PolicyKind.random).lidar.model == "exact"
+    assert baseline(PolicyKind.frontier, env).sensing.lidar.model == "sampled"
+    assert baseline(PolicyKind.random).sensing.lidar.model == "exact"
     metrics = evaluate_on_map(baseline(PolicyKind.frontier, env), "tiny/box", TINY, seed=0)[0]
     assert metrics["explore_rate"].min() > 0.9
 

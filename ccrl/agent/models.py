@@ -41,15 +41,29 @@ import torch.nn.functional as F
 from tensordict import TensorDictBase
 from tensordict.nn import InteractionType, TensorDictModule, TensorDictModuleBase
 from torch import nn
+from torchrl.data import Composite, TensorSpec
 from torchrl.envs.utils import exploration_type
 from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperator
 
 from ccrl.env.transforms import rotate_state
 
 MAP_KEY, AUX_KEY, FEATURES_KEY = "map_obs", "aux_obs", "features"
+#: The paper's sizes, for a network built without an env at hand; training and evaluation
+#: size theirs from the env's specs (:func:`sizes_from_specs`).
 NUM_ACTIONS = 3
 MAP_SHAPE = (2, 24, 24)
 AUX_SIZE = 32
+
+
+def sizes_from_specs(observation_spec: Composite, action_spec: TensorSpec) -> dict:
+    """``map_shape``, ``aux_size`` and ``num_actions`` of :func:`make_agent` read from an
+    env's specs, as TorchRL's PPO example sizes its networks: a sensor with more beams or
+    a larger state needs no change here."""
+    return {
+        "map_shape": tuple(observation_spec[MAP_KEY].shape[-3:]),
+        "aux_size": observation_spec[AUX_KEY].shape[-1],
+        "num_actions": action_spec.space.n,
+    }
 
 
 class ConvMapEncoder(nn.Module):

@@ -1,8 +1,12 @@
-"""Ready-made environments: the simulator with the paper's state, alone or one worker per map.
+"""The one place environments are built: the simulator with the paper's state, alone or one
+worker per map, from one :class:`EnvSettings`.
+
+Training, evaluation, the benchmarks, the demo and the Gymnasium entry point all build
+their envs here, so a new setting (a sensor model, a step limit) is added once.
 
 Example:
-    >>> from ccrl.env.builders import make_env
-    >>> env = make_env("train/l1_loop", num_envs=4, seed=0)
+    >>> from ccrl.env.builders import EnvSettings, make_env
+    >>> env = make_env("train/l1_loop", num_envs=4, settings=EnvSettings(max_steps=200), seed=0)
     >>> sorted(env.reset().keys())  # doctest: +NORMALIZE_WHITESPACE
     ['aux_obs', 'collision', 'done', 'explore_rate', 'map_obs', 'position', 'terminated',
      'truncated']
@@ -10,7 +14,9 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from functools import partial
 
 import torch
@@ -23,12 +29,57 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
+from ccrl.env.lidar import LidarConfig, LidarModel
 from ccrl.env.maps import GridMap
 from ccrl.env.simulator import ExplorationEnv
 from ccrl.env.transforms import RandomRotation, SizeAdaptiveState
 
 #: Simulator keys only the state transform reads; dropped so rollouts stay small.
 RAW_STATE_KEYS = ("known_map", "lidar", "orientation", "explored_box")
+
+
+@dataclass(frozen=True)
+class EnvSettings:
+    """What an episode is and what the agent senses, besides the map, the number of copies
+    and the seed. Units and conventions: docs/DESIGN.md.
+
+    The first four go to :class:`~ccrl.env.simulator.ExplorationEnv`; ``agent_mark``,
+    ``state_size``, ``mark_size`` and ``resize`` to
+    :class:`~ccrl.env.transforms.SizeAdaptiveState`.
+    """
+
+    #: Steps before an episode is truncated.
+    max_steps: int = 300
+    #: Random single-cell obstacles per episode.
+    num_obstacles: int = 4
+    #: Exploration rate that ends an episode with success: 0.99 training, 1.0 evaluation.
+    success_threshold: float = 0.99
+    #: The lidar model and its beams (a LidarConfig, a dict of its fields or a model).
+    lidar: LidarConfig | LidarModel | dict = field(default_factory=LidarConfig)
+    #: Where the GEM marks the agent: "centre" or "paper" (the authors' formula).
+    agent_mark: str = "centre"
+    #: Shape of the LEM and GEM maps.
+    state_size: tuple[int, int] = (24, 24)
+    #: Width in cells of the agent's mark in the GEM.
+    mark_size: int = 3
+    #: How the GEM crop is resized: "floor" or "centred".
+    resize: str = "floor"
+    #: "numba", "torch" or "auto" (numba on the CPU).
+    backend: str = "auto"
+    device: str = "cpu"
+
+    def replace(self, **changes) -> EnvSettings:
+        """These settings with some fields changed; an unknown name is a one-line error."""
+        names = {spec.name for spec in dataclasses.fields(self)}
+        unknown = sorted(set(changes) - names)
+        if unknown:
+            raise TypeError(f"unknown env setting(s) {unknown}; EnvSettings has {sorted(names)}")
+        return dataclasses.replace(self, **changes)
+
+    def simulator_kwargs(self) -> dict:
+        return {"max_steps": self.max_steps, "num_obstacles": self.num_obstacles,
+                "success_threshold": self.success_threshold, "lidar": self.lidar,
+                "backend": self.backend, "device": self.device}
 
 
 class NativeAutoResetEnv(TransformedEnv):
@@ -77,31 +128,29 @@ class NativeAutoResetSerialEnv(SerialEnv):
 def make_env(
     map: GridMap | str,
     num_envs: int = 1,
+    settings: EnvSettings | None = None,
     *,
     seed: int | None = None,
-    state_size: tuple[int, int] = (24, 24),
-    mark_size: int = 3,
-    resize: str = "floor",
-    agent_mark: str = "centre",
     rotation: bool = False,
     keep_raw: bool = False,
     native_autoreset: bool = True,
-    **simulator_kwargs,
+    **changes,
 ) -> TransformedEnv:
     """:class:`~ccrl.env.simulator.ExplorationEnv` with ``map_obs`` / ``aux_obs`` from
-    :class:`~ccrl.env.transforms.SizeAdaptiveState`.
+    :class:`~ccrl.env.transforms.SizeAdaptiveState`, as ``settings`` say.
 
+    Keyword ``changes`` replace fields of ``settings`` (``make_env(m, 4, max_steps=100)``).
     ``rotation`` adds :class:`~ccrl.env.transforms.RandomRotation` on every observation;
     ``keep_raw`` keeps the known map, lidar and orientation in the output (for pictures and
-    planners). ``native_autoreset`` restarts finished copies through TorchRL's native auto-reset
-    route (a :class:`NativeAutoResetEnv`; same rollouts, less time per step under
-    ``step_and_maybe_reset``), else through TorchRL's masked ``reset``. Other keyword
-    arguments go to the simulator (``success_threshold``, ``max_steps``,
-    ``num_obstacles``, ``lidar``, ``backend``, ``device``).
+    planners). ``native_autoreset`` restarts finished copies through TorchRL's native
+    auto-reset route (a :class:`NativeAutoResetEnv`; same rollouts, less time per step under
+    ``step_and_maybe_reset``), else through TorchRL's masked ``reset``.
     """
+    settings = (settings or EnvSettings()).replace(**changes)
     simulator = ExplorationEnv(map, num_envs, seed=seed, native_autoreset=native_autoreset,
-                               **simulator_kwargs)
-    transforms = [SizeAdaptiveState(state_size, mark_size, resize, agent_mark=agent_mark)]
+                               **settings.simulator_kwargs())
+    transforms = [SizeAdaptiveState(settings.state_size, settings.mark_size, settings.resize,
+                                    agent_mark=settings.agent_mark)]
     if rotation:
         transforms.append(RandomRotation(seed=seed))
     env = (NativeAutoResetEnv if native_autoreset else TransformedEnv)(simulator, transforms[0])
@@ -115,6 +164,7 @@ def make_env(
 def make_parallel_env(
     maps: Sequence[GridMap | str],
     num_envs_per_map: int,
+    settings: EnvSettings | None = None,
     *,
     num_workers: int | None = None,
     seed: int | None = None,
@@ -122,7 +172,7 @@ def make_parallel_env(
     **env_kwargs,
 ) -> EnvBase:
     """One worker per map, each simulating ``num_envs_per_map`` copies with the state
-    transforms inside the worker (:func:`make_env`, which ``env_kwargs`` go to);
+    transforms inside the worker (:func:`make_env` with ``settings``; ``env_kwargs`` go to it too);
     batch size ``[len(maps), num_envs_per_map]``.
 
     ``native_autoreset`` is off by default here: with a few copies per worker, as training
@@ -138,8 +188,8 @@ def make_parallel_env(
     """
     if not maps:
         raise ValueError("make_parallel_env needs at least one map")
-    makers = [partial(make_env, m, num_envs_per_map, native_autoreset=native_autoreset,
-                      **env_kwargs) for m in maps]
+    makers = [partial(make_env, m, num_envs_per_map, settings,
+                      native_autoreset=native_autoreset, **env_kwargs) for m in maps]
     if num_workers not in (0, 1):
         batched = ParallelEnv  # its workers run their own step_and_maybe_reset
     else:

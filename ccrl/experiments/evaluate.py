@@ -49,8 +49,8 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.envs.utils import RandomPolicy
 
-from ccrl.agent.models import ActingPolicy, make_agent
-from ccrl.env.builders import make_env
+from ccrl.agent.models import ActingPolicy, make_agent, sizes_from_specs
+from ccrl.env.builders import EnvSettings, make_env
 from ccrl.env.lidar import LidarConfig
 from ccrl.experiments.frontier import FrontierPolicy
 from ccrl.experiments.metrics import REACH_THRESHOLDS, episode_metrics, summarise
@@ -72,6 +72,8 @@ log = logging.getLogger(__name__)
 RESULTS_CSV, RESULTS_JSON, EPISODES_CSV = (
     "evaluation.csv", "evaluation.json", "evaluation_episodes.csv")
 #: Columns that name a result row; the metrics follow them.
+#: A small bundled map whose env shows a checkpoint's network the specs it will see.
+SPECIMEN_MAP = "tiny/box"
 ID_COLUMNS = ("policy", "algorithm", "seed", "checkpoint", "map")
 COUNT_COLUMNS = ("eval_seed", "episodes", "episode")
 EPISODE_METRICS = ("explore_rate", *(f"steps_{t}" for t in REACH_THRESHOLDS), "path_length",
@@ -148,11 +150,12 @@ ConfigStore.instance().store(name="evaluate_base", node=EvaluateConfig)
 
 # -- episodes ---------------------------------------------------------------------------
 def make_eval_env(map_spec: str, config: EpisodesConfig, seed: int,
-                  lidar: LidarConfig = LidarConfig(), agent_mark: str = "centre") -> EnvBase:
-    """The batched evaluation env: the policy's state plus the raw keys planners read."""
-    return make_env(map_spec, config.episodes, seed=seed, keep_raw=True,
-                    success_threshold=config.success_threshold, max_steps=config.max_steps,
-                    num_obstacles=config.num_obstacles, lidar=lidar, agent_mark=agent_mark)
+                  sensing: EnvSettings = EnvSettings()) -> EnvBase:
+    """The batched evaluation env: ``sensing`` (the policy's sensor and state) with the
+    episodes of ``config``, plus the raw keys planners read."""
+    settings = sensing.replace(success_threshold=config.success_threshold,
+                               max_steps=config.max_steps, num_obstacles=config.num_obstacles)
+    return make_env(map_spec, config.episodes, settings, seed=seed, keep_raw=True)
 
 
 def run_episodes(env: EnvBase, policy: Callable, max_steps: int) -> TensorDictBase:
@@ -183,7 +186,7 @@ def rollout_metrics(rollout: TensorDictBase) -> dict[str, np.ndarray]:
 def evaluate_on_map(subject: Subject, map_spec: str, config: EpisodesConfig, seed: int
                     ) -> tuple[dict[str, np.ndarray], TensorDictBase, EnvBase]:
     """Per-episode metrics of one policy on one map, with the rollout and its env."""
-    env = make_eval_env(map_spec, config, seed, subject.lidar, subject.agent_mark)
+    env = make_eval_env(map_spec, config, seed, subject.sensing)
     torch.manual_seed(seed)  # sampled and random actions: the same whatever ran before
     exploration = ExplorationType.DETERMINISTIC if config.greedy else ExplorationType.RANDOM
     with set_exploration_type(exploration):
@@ -204,13 +207,12 @@ class Subject:
     checkpoint: str = ""
     #: The training run it comes from, whose directory receives its results.
     run_dir: Path | None = None
-    #: The sensor model and GEM agent mark it acts with.
-    lidar: LidarConfig = LidarConfig()
-    agent_mark: str = "centre"
+    #: The sensor model and GEM agent mark it acts with (the episodes come from the
+    #: evaluation config).
+    sensing: EnvSettings = EnvSettings()
 
 
-def sensor_settings(trained: dict, overrides: EvalEnvConfig, source: str
-                    ) -> tuple[LidarConfig, str]:
+def sensor_settings(trained: dict, overrides: EvalEnvConfig, source: str) -> EnvSettings:
     """The lidar and agent mark to evaluate with: a training config's ``env`` keys
     (``trained``, a config dict; ccrl's defaults where it has none), each replaced by a set
     key of ``overrides`` (logged when it differs from the training value)."""
@@ -237,7 +239,7 @@ def sensor_settings(trained: dict, overrides: EvalEnvConfig, source: str
                             settings["lidar.step_deg"], settings["lidar.max_range"])
     except ValueError as error:
         raise ConfigError(f"env.{error}") from None
-    return lidar, _plain(settings["agent_mark"])
+    return EnvSettings(lidar=lidar, agent_mark=_plain(settings["agent_mark"]))
 
 
 def _plain(value):
@@ -247,12 +249,11 @@ def _plain(value):
 def baseline(kind: PolicyKind, env: EvalEnvConfig | None = None) -> Subject:
     """The random (uniform over the 3 actions) or the nearest-frontier policy, sensing with
     ``env``'s lidar and agent mark (ccrl's defaults where unset)."""
-    lidar, agent_mark = sensor_settings({}, env or EvalEnvConfig(), kind.value)
+    sensing = sensor_settings({}, env or EvalEnvConfig(), kind.value)
     if kind is PolicyKind.frontier:
-        return Subject(lambda env: FrontierPolicy(), "frontier", "frontier", lidar=lidar,
-                       agent_mark=agent_mark)
+        return Subject(lambda env: FrontierPolicy(), "frontier", "frontier", sensing=sensing)
     return Subject(lambda env: RandomPolicy(env.full_action_spec), "random", "random",
-                   lidar=lidar, agent_mark=agent_mark)
+                   sensing=sensing)
 
 
 def find_checkpoints(spec: str | Path) -> list[Path]:
@@ -269,9 +270,12 @@ def find_checkpoints(spec: str | Path) -> list[Path]:
     return found
 
 
-def load_actor(path: Path, device: str = "cpu") -> tuple[torch.nn.Module, dict]:
-    """The acting policy of a training checkpoint (built from the checkpoint's own
-    ``model`` config, precision included) and the checkpoint's config dict."""
+def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None
+               ) -> tuple[torch.nn.Module, dict, EnvSettings]:
+    """The acting policy of a training checkpoint, the checkpoint's config dict and the
+    sensing it acts with (:func:`sensor_settings` of ``env``). The network is built from
+    the checkpoint's own ``model`` config, precision included, and sized from the specs
+    of the env it will see."""
     try:
         state = load_checkpoint(path)
     except CheckpointError as error:
@@ -280,18 +284,21 @@ def load_actor(path: Path, device: str = "cpu") -> tuple[torch.nn.Module, dict]:
     if not isinstance(state, dict) or "agent" not in state:
         raise CheckpointError(f"{path}: not a ccrl training checkpoint (no 'agent' weights)")
     config = state.get("config") or {}
+    sensing = sensor_settings(config, env or EvalEnvConfig(), str(path))
     model = {**vars(ModelConfig()), **config.get("model", {})}
     precision = Precision(model["precision"]).value  # an enum default or a saved string
+    specimen = make_env(SPECIMEN_MAP, 1, sensing)
     agent = make_agent(map_encoder=model["map_encoder"], sensor_encoder=model["sensor_encoder"],
                        channels=model["channels"], hidden_size=model["hidden_size"],
-                       precision=precision)
+                       precision=precision,
+                       **sizes_from_specs(specimen.observation_spec, specimen.action_spec))
     try:
         agent.load_state_dict(state["agent"])
     except (RuntimeError, KeyError, TypeError) as error:
         detail = " ".join(str(error).split("\n\t")[1:2] or [str(error)]).strip()
         raise CheckpointError(f"{path}: the weights do not fit the model of its config "
                               f"({detail})") from None
-    return ActingPolicy(agent.to(device).eval()), config
+    return ActingPolicy(agent.to(device).eval()), config, sensing
 
 
 def checkpoint_subjects(spec: Any, device: str, env: EvalEnvConfig | None = None
@@ -302,7 +309,7 @@ def checkpoint_subjects(spec: Any, device: str, env: EvalEnvConfig | None = None
     paths = [path for item in specs for path in find_checkpoints(item)]
     subjects, names = [], set()
     for path in paths:
-        actor, config = load_actor(path, device)
+        actor, config, sensing = load_actor(path, device, env)
         algorithm = (config.get("algorithm") or {}).get("name", "checkpoint")
         seed = config.get("seed", "")
         name = f"{algorithm} seed={seed}" if seed != "" else algorithm
@@ -310,9 +317,8 @@ def checkpoint_subjects(spec: Any, device: str, env: EvalEnvConfig | None = None
             name = f"{name} ({path})"
         names.add(name)
         run_dir = path.parent.parent if path.parent.name == "checkpoints" else None
-        lidar, agent_mark = sensor_settings(config, env or EvalEnvConfig(), str(path))
         subjects.append(Subject(lambda env, actor=actor: actor, name, algorithm, seed,
-                                str(path.resolve()), run_dir, lidar, agent_mark))
+                                str(path.resolve()), run_dir, sensing))
     return subjects
 
 
