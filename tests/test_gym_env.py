@@ -2,9 +2,11 @@
 
 import gymnasium as gym
 import numpy as np
+import pytest
 from gymnasium.utils.env_checker import check_env
 
 import ccrl  # noqa: F401  (registers the id)
+from ccrl.env.actions import Action
 from ccrl.env.gym import ENV_ID
 
 
@@ -54,3 +56,30 @@ def test_render_returns_an_rgb_array():
     env.reset(seed=0)
     frame = env.render()
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+
+
+def test_reset_without_a_seed_draws_fresh_episodes():
+    # Gymnasium's convention: no seed means fresh entropy, so two instances (or two copies
+    # of make_vec) do not play the same episodes.
+    starts = [gym.make(ENV_ID, map="train/l3_rooms").reset()[0]["map_obs"] for _ in range(4)]
+    assert any(not np.array_equal(starts[0], other) for other in starts[1:])
+    vec = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="sync", map="train/l3_rooms")
+    maps = vec.reset()[0]["map_obs"]
+    assert any(not np.array_equal(maps[0], other) for other in maps[1:])
+
+
+@pytest.mark.parametrize("backend", ["numba", "torch"])
+@pytest.mark.parametrize("action", [3, -1, 7, 1.7, "1", True, None, np.array([1])])
+def test_an_invalid_action_is_a_one_line_error(backend, action):
+    env = gym.make(ENV_ID, map="tiny/box", backend=backend)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must be an integer in 0\.\.2") as error:
+        env.step(action)
+    assert "\n" not in str(error.value)
+
+
+def test_valid_actions_of_any_integer_type_are_taken():
+    env = gym.make(ENV_ID, map="tiny/box")
+    env.reset(seed=0)
+    for action in (0, np.int64(2), np.array(1), Action.FORWARD):
+        env.step(action)

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
+from ccrl.env.actions import NUM_ACTIONS
 from ccrl.env.builders import make_env
 
 ENV_ID = "ccrl/Exploration-v0"
@@ -29,7 +30,11 @@ class ExplorationGymEnv(gym.Env):
     """Observation ``{"map_obs": uint8 (2, H, W), "aux_obs": float32 (32,)}``,
     ``Discrete(3)`` actions (0 left, 1 forward, 2 right), ``terminated`` on collision or
     success and ``truncated`` at the step limit. ``info`` carries ``explore_rate`` and
-    ``collision``. Keyword arguments go to :func:`ccrl.env.builders.make_env`.
+    ``collision``. Keyword arguments are :class:`~ccrl.env.builders.EnvSettings` fields.
+
+    Seeding follows Gymnasium: ``reset(seed=s)`` plays reproducible episodes, and the
+    first ``reset()`` without a seed draws one from fresh entropy, so instances (and the
+    copies of ``gymnasium.make_vec``) play different episodes.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -46,8 +51,9 @@ class ExplorationGymEnv(gym.Env):
             map_obs=spaces.Box(0, 255, map_shape, dtype=np.uint8),
             aux_obs=spaces.Box(0.0, 1.0, (aux_size,), dtype=np.float32),
         )
-        self.action_space = spaces.Discrete(3)
+        self.action_space = spaces.Discrete(NUM_ACTIONS)
         self._td = None
+        self._seeded = False
 
     @staticmethod
     def _observation(td) -> dict:
@@ -60,15 +66,18 @@ class ExplorationGymEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if seed is not None:
-            self._env.set_seed(seed)
+        if seed is not None or not self._seeded:
+            # Without a seed, np_random was seeded from OS entropy by Gymnasium.
+            self._env.set_seed(seed if seed is not None
+                               else int(self.np_random.integers(2**31 - 1)))
+            self._seeded = True
         self._td = self._env.reset()
         return self._observation(self._td), self._info(self._td)
 
     def step(self, action):
         if self._td is None:
             raise RuntimeError("call reset() before step()")
-        self._td["action"] = torch.tensor([int(action)])
+        self._td["action"] = torch.tensor([self._checked(action)])
         out = self._env.step(self._td)["next"]
         self._td = out
         return (
@@ -78,6 +87,16 @@ class ExplorationGymEnv(gym.Env):
             bool(out["truncated"][0]),
             self._info(out),
         )
+
+    def _checked(self, action) -> int:
+        """The action as an int; anything but an integer in 0..2 is a one-line error."""
+        integral = isinstance(action, (int, np.integer)) and not isinstance(action, bool)
+        if isinstance(action, np.ndarray) and action.shape == () and action.dtype.kind in "iu":
+            action, integral = action.item(), True
+        if not integral or not self.action_space.contains(int(action)):
+            raise ValueError(f"action must be an integer in 0..{NUM_ACTIONS - 1} "
+                             f"(0 left, 1 forward, 2 right), got {action!r}")
+        return int(action)
 
     def render(self):
         if self.render_mode == "rgb_array":
