@@ -10,6 +10,7 @@ import yaml
 
 from ccrl.agent.models import make_agent
 from ccrl.cli.evaluate import check_overrides, main
+from ccrl.env.maps import MapError
 from ccrl.experiments.evaluate import (
     EpisodesConfig,
     EvalEnvConfig,
@@ -248,3 +249,25 @@ def test_the_command_reports_a_missing_checkpoint_in_one_line(tmp_path, monkeypa
     assert exit_.value.code == 2
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and str(tmp_path / "x.pt") in error
+
+
+def test_a_checkpoint_with_nan_weights_is_refused_with_one_line(tmp_path):
+    agent = make_agent()
+    with torch.no_grad():
+        next(agent.parameters()).fill_(float("nan"))
+    run_dir = make_run(tmp_path, agent=agent)
+    for greedy in (False, True):
+        with pytest.raises(CheckpointError, match="NaN or inf") as error:
+            run(config(checkpoint=str(run_dir),
+                       eval=EpisodesConfig(episodes=2, max_steps=5, greedy=greedy)), tmp_path)
+        assert "\n" not in str(error.value)
+    assert not (tmp_path / "evaluation.csv").exists()
+
+
+def test_a_bad_map_anywhere_in_the_list_fails_before_any_evaluation(tmp_path):
+    bad = tmp_path / "bad.txt"
+    bad.write_text("###\n#x#\n###\n")
+    with pytest.raises(MapError, match="bad.txt"):
+        run(config(policy=PolicyKind.random,
+                   maps=EvalMapsConfig(test=["tiny/box", "tiny/corridor", str(bad)])), tmp_path)
+    assert not (tmp_path / "evaluation.csv").exists()

@@ -195,3 +195,20 @@ def test_a_directory_without_runs_is_a_one_line_error(tmp_path, capsys):
     assert main([str(tmp_path)]) == 2
     error = capsys.readouterr().err
     assert error.count("\n") == 1 and str(tmp_path) in error
+
+
+def test_a_run_with_an_empty_metrics_file_is_skipped_with_a_warning(sweep, caplog):
+    crashed = sweep / "ccppo_seed99"
+    crashed.mkdir()
+    (crashed / "metrics.csv").write_text(",".join(METRIC_COLUMNS) + "\n")
+    runs = find_runs(sweep)
+    assert crashed not in [run.path for run in runs] and runs
+    assert "ccppo_seed99" in caplog.text and "left out" in caplog.text
+    assert main([str(sweep), "--no-mapping"]) == 0
+
+
+def test_only_the_sweeps_own_evaluation_maps_make_the_generalisation_figure(sweep):
+    fake_evaluation(sweep, "ccppo", 1)  # the sweep's evaluation: test/a and test/b
+    fake_evaluation(sweep / "ccppo_seed1" / "side", "ccppo", 1, maps=("tiny/box",))
+    assert {row["map"] for row in find_episodes(sweep)} == {"test/a", "test/b"}
+    assert {row["map"] for row in find_episodes(sweep, ["tiny/box"])} == {"tiny/box"}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -26,6 +27,9 @@ def _parser() -> argparse.ArgumentParser:
                         help="Table I's exploration rate (default 0.95)")
     parser.add_argument("--curve-seed", type=int, help="seed of Fig. 4(a) (default: the "
                         "smallest seed every algorithm has)")
+    parser.add_argument("--test-maps", nargs="+", metavar="MAP",
+                        help="maps of Fig. 5 and the generalisation table (default: those "
+                        "of DIR's own evaluation file when it has one, else every map found)")
     mapping = parser.add_argument_group("mapping pictures (Fig. 6)")
     chooser = mapping.add_mutually_exclusive_group()
     chooser.add_argument("--mapping-checkpoint", help="checkpoint or run directory (default: "
@@ -44,6 +48,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    logging.basicConfig(format="ccrl-report: warning: %(message)s", level=logging.WARNING)
     args = _parser().parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)

@@ -52,6 +52,7 @@ from torchrl.envs.utils import RandomPolicy
 from ccrl.agent.models import ActingPolicy, make_agent, sizes_from_specs
 from ccrl.env.builders import EnvSettings, make_env
 from ccrl.env.lidar import LidarConfig
+from ccrl.env.maps import load_maps
 from ccrl.experiments.frontier import FrontierPolicy
 from ccrl.experiments.metrics import REACH_THRESHOLDS, episode_metrics, summarise
 from ccrl.training.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
@@ -71,9 +72,9 @@ log = logging.getLogger(__name__)
 
 RESULTS_CSV, RESULTS_JSON, EPISODES_CSV = (
     "evaluation.csv", "evaluation.json", "evaluation_episodes.csv")
-#: Columns that name a result row; the metrics follow them.
 #: A small bundled map whose env shows a checkpoint's network the specs it will see.
 SPECIMEN_MAP = "tiny/box"
+#: Columns that name a result row; the metrics follow them.
 ID_COLUMNS = ("policy", "algorithm", "seed", "checkpoint", "map")
 COUNT_COLUMNS = ("eval_seed", "episodes", "episode")
 EPISODE_METRICS = ("explore_rate", *(f"steps_{t}" for t in REACH_THRESHOLDS), "path_length",
@@ -281,8 +282,11 @@ def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None
     except CheckpointError as error:
         # torch's messages can run over several lines; the first says what went wrong.
         raise CheckpointError(str(error).splitlines()[0].strip()) from None
-    if not isinstance(state, dict) or "agent" not in state:
-        raise CheckpointError(f"{path}: not a ccrl training checkpoint (no 'agent' weights)")
+    not_finite = [name for name, value in state["agent"].items()
+                  if value.is_floating_point() and not torch.isfinite(value).all()]
+    if not_finite:
+        raise CheckpointError(f"{path}: the weights hold NaN or inf ({not_finite[0]}"
+                              f"{f' and {len(not_finite) - 1} more' if len(not_finite) > 1 else ''})")
     config = state.get("config") or {}
     sensing = sensor_settings(config, env or EvalEnvConfig(), str(path))
     model = {**vars(ModelConfig()), **config.get("model", {})}
@@ -434,6 +438,8 @@ def run(config: EvaluateConfig, default_out: str | Path) -> list[dict]:
     check_config(config)
     if config.num_threads:
         torch.set_num_threads(config.num_threads)
+    # Every map checked before the first is evaluated: a bad last map fails at once.
+    load_maps(config.maps.test, num_obstacles=config.eval.num_obstacles)
     if config.policy is PolicyKind.checkpoint:
         subjects = checkpoint_subjects(config.checkpoint, config.device, config.env)
     else:

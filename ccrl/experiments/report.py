@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import logging
 import math
 import sys
 from collections import defaultdict
@@ -75,6 +76,8 @@ from ccrl.experiments.metrics import (
     transitions_to_reach,
 )
 from ccrl.training.checkpoint import CHECKPOINT_NAME
+
+log = logging.getLogger(__name__)
 
 REPORT_DIR = "report"
 #: Display order and colours: the paper's three variants, then the baselines.
@@ -151,22 +154,40 @@ def read_run(path: Path) -> Run:
 
 
 def find_runs(root: Path) -> list[Run]:
-    """Every training run at or below ``root``, by algorithm then seed."""
+    """Every training run at or below ``root``, by algorithm then seed; a run with no
+    evaluation yet (a crashed or just-started run's empty ``metrics.csv``) is skipped
+    with a warning."""
     paths = sorted({p.parent for p in root.glob("**/metrics.csv")
                     if REPORT_DIR not in p.relative_to(root).parts[:1]})
-    runs = [read_run(path) for path in paths]
+    runs = []
+    for run in map(read_run, paths):
+        if run.levels:
+            runs.append(run)
+        else:
+            log.warning("%s: no evaluation in its metrics.csv; left out of the report",
+                        run.path)
     return sorted(runs, key=lambda run: (_algorithm_key(run.algorithm), run.seed, str(run.path)))
 
 
-def find_episodes(root: Path) -> list[dict]:
+def find_episodes(root: Path, maps: Sequence[str] | None = None) -> list[dict]:
     """Per-episode evaluation rows at or below ``root``; a row found in several files
-    (a run's own and a combined ``out_dir``) counts once."""
+    (a run's own and a combined ``out_dir``) counts once.
+
+    ``maps`` keeps only those maps. By default, when ``root`` has its own evaluation file
+    (``ccrl-evaluate ... out_dir=ROOT``, the sweep's evaluation), only the maps it names
+    count, so a side evaluation inside a run directory does not become a bar of Fig. 5.
+    """
+    if maps is None and (root / EPISODES_CSV).is_file():
+        with (root / EPISODES_CSV).open(newline="") as file:
+            maps = sorted({row["map"] for row in csv.DictReader(file)})
     rows, seen = [], set()
     for path in sorted(root.glob(f"**/{EPISODES_CSV}")):
         if path.relative_to(root).parts[0] == REPORT_DIR:
             continue
         with path.open(newline="") as file:
             for row in csv.DictReader(file):
+                if maps is not None and row["map"] not in maps:
+                    continue
                 key = tuple(row.get(k, "") for k in ("policy", "checkpoint", "map",
                                                      "eval_seed", "episode"))
                 if key not in seen:
@@ -503,7 +524,7 @@ def report(args: argparse.Namespace) -> list[Path]:
     if not root.is_dir():
         raise ReportError(f"{root}: no such directory")
     out_dir = args.out or root / REPORT_DIR
-    runs, episodes = find_runs(root), find_episodes(root)
+    runs, episodes = find_runs(root), find_episodes(root, args.test_maps)
     if not runs and not episodes:
         raise ReportError(f"{root}: no training runs (metrics.csv) or evaluation results "
                           f"({EPISODES_CSV}) in it")

@@ -8,6 +8,7 @@ into place, so an interrupted write never leaves a broken ``last.pt``.
 from __future__ import annotations
 
 import os
+import pickle
 import random
 from pathlib import Path
 
@@ -24,9 +25,28 @@ class CheckpointError(RuntimeError):
 def save_checkpoint(path: str | Path, state: dict) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(path.name + ".partial")
-    torch.save(state, partial)
+    partial = partial_path(path)
+    try:
+        torch.save(state, partial)
+    except BaseException:
+        partial.unlink(missing_ok=True)
+        raise
     os.replace(partial, path)
+
+
+def partial_path(path: Path) -> Path:
+    """Where :func:`save_checkpoint` writes before the rename."""
+    return path.with_name(path.name + ".partial")
+
+
+def discard_partial(path: str | Path) -> bool:
+    """Removes the half-written file a killed :func:`save_checkpoint` left beside
+    ``path``; returns whether there was one. Call it only while owning the run."""
+    partial = partial_path(Path(path))
+    if partial.is_file():
+        partial.unlink()
+        return True
+    return False
 
 
 def resolve_checkpoint(path: str | Path) -> Path:
@@ -40,12 +60,26 @@ def resolve_checkpoint(path: str | Path) -> Path:
 
 
 def load_checkpoint(path: str | Path) -> dict:
+    """The state dict of a ccrl training checkpoint (a file or a run directory); a file
+    that is empty, cut short, someone else's pickle or not a training checkpoint is a
+    one-line :class:`CheckpointError` naming it."""
     path = resolve_checkpoint(path)
+    if path.stat().st_size == 0:
+        raise CheckpointError(f"{path}: empty file, not a checkpoint")
     try:
         # The file holds our own plain state (dicts, tensors, lists): weights_only is enough.
-        return torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:  # noqa: BLE001 - any unreadable file gets the same message
-        raise CheckpointError(f"cannot read checkpoint {path}: {error}") from None
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:
+        # weights_only refuses any object but plain state: someone else's pickle.
+        raise CheckpointError(f"{path}: not a ccrl checkpoint (it holds other objects "
+                              "than tensors and plain values)") from None
+    except Exception as error:  # noqa: BLE001 - a cut-short or foreign file, however it fails
+        first_line = str(error).strip().splitlines()[0] if str(error).strip() else repr(error)
+        raise CheckpointError(f"{path}: cannot read it as a checkpoint, truncated or not a "
+                              f"torch file ({first_line})") from None
+    if not isinstance(state, dict) or not {"agent", "config"} <= state.keys():
+        raise CheckpointError(f"{path}: not a ccrl training checkpoint (no 'agent' weights)")
+    return state
 
 
 def rng_states() -> dict:

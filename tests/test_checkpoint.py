@@ -1,0 +1,66 @@
+"""Checkpoints: atomic writes, and a one-line error for every file that is not one."""
+
+import pickle
+
+import pytest
+import torch
+
+from ccrl.training.checkpoint import (
+    CheckpointError,
+    discard_partial,
+    load_checkpoint,
+    partial_path,
+    save_checkpoint,
+)
+
+STATE = {"agent": {"weight": torch.ones(2)}, "config": {"seed": 1}}
+
+
+def test_a_saved_checkpoint_loads_back_from_the_file_or_the_run_directory(tmp_path):
+    save_checkpoint(tmp_path / "checkpoints" / "last.pt", STATE)
+    for spec in (tmp_path / "checkpoints" / "last.pt", tmp_path):
+        assert torch.equal(load_checkpoint(spec)["agent"]["weight"], torch.ones(2))
+    assert not partial_path(tmp_path / "checkpoints" / "last.pt").exists()
+
+
+def bad_files(tmp_path):
+    empty = tmp_path / "empty.pt"
+    empty.write_bytes(b"")
+    whole = tmp_path / "whole.pt"
+    save_checkpoint(whole, STATE)
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(whole.read_bytes()[:200])
+    foreign = tmp_path / "foreign.pt"
+    foreign.write_bytes(pickle.dumps(pickle.PickleError("someone else's object")))
+    other = tmp_path / "other.pt"
+    torch.save({"model": torch.ones(1)}, other)
+    text = tmp_path / "notes.pt"
+    text.write_text("not a checkpoint\n")
+    return {"empty": empty, "truncated": truncated, "foreign": foreign, "other": other,
+            "text": text, "missing": tmp_path / "nowhere.pt"}
+
+
+@pytest.mark.parametrize("kind", ["empty", "truncated", "foreign", "other", "text", "missing"])
+def test_a_file_that_is_not_a_checkpoint_is_a_one_line_error_naming_it(tmp_path, kind):
+    path = bad_files(tmp_path)[kind]
+    with pytest.raises(CheckpointError) as error:
+        load_checkpoint(path)
+    message = str(error.value)
+    assert path.name in message and "\n" not in message
+    assert "Errno" not in message
+
+
+def test_a_failed_write_leaves_the_last_checkpoint_and_no_partial_file(tmp_path):
+    path = tmp_path / "last.pt"
+    save_checkpoint(path, STATE)
+    with pytest.raises((pickle.PicklingError, AttributeError)):
+        save_checkpoint(path, {**STATE, "bad": lambda: None})  # cannot be pickled
+    assert not partial_path(path).exists()
+    assert load_checkpoint(path)["config"] == {"seed": 1}
+
+
+def test_a_partial_file_left_by_a_kill_is_discarded(tmp_path):
+    path = tmp_path / "last.pt"
+    partial_path(path).write_bytes(b"half a checkpoint")
+    assert discard_partial(path) and not partial_path(path).exists()
+    assert not discard_partial(path)
