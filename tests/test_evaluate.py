@@ -66,6 +66,7 @@ def test_each_copy_counts_only_its_first_episode():
         assert metrics["explore_rate"][copy] == rollout["next", "explore_rate"][copy, length - 1]
 
 
+@pytest.mark.slow
 def test_every_policy_meets_the_same_episodes_for_one_seed():
     _, random_rollout, _ = evaluate_on_map(baseline(PolicyKind.random), "tiny/box", TINY, seed=5)
     _, frontier_rollout, _ = evaluate_on_map(baseline(PolicyKind.frontier), "tiny/box", TINY, seed=5)

@@ -150,6 +150,7 @@ def test_total_loss_sums_only_the_loss_terms():
     assert float(total_loss(losses)) == 3.0
 
 
+@pytest.mark.slow
 def test_compiled_heads_give_the_eager_losses():
     agent = make_agent()
     eager = PPODrACLoss(agent)

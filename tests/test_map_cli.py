@@ -55,6 +55,7 @@ def test_yaml_with_several_maps_is_a_usage_error():
     assert caught.value.code == 2
 
 
+@pytest.mark.slow
 def test_a_bad_map_from_the_shell_prints_no_traceback(tmp_path):
     (tmp_path / "open.txt").write_text("#####\n#...\n#####\n")
     result = subprocess.run(

@@ -137,6 +137,7 @@ def test_a_level_never_reached_is_counted_and_shown(tmp_path):
     assert "never (0/1)" in (tmp_path / "report" / "sample_efficiency.md").read_text()
 
 
+@pytest.mark.slow
 def test_the_table_shows_where_runs_that_stopped_short_stood(tmp_path):
     make_run(tmp_path, "ccppo", 1, max_steps=5_000)
     assert main([str(tmp_path), "--no-mapping"]) == 0
@@ -152,6 +153,7 @@ def test_the_table_shows_where_runs_that_stopped_short_stood(tmp_path):
     assert f"{smoothed:.2f} +- 0.00 after 20 (1/1)" in text.split("Where the runs stopped")[1]
 
 
+@pytest.mark.slow
 def test_the_generalisation_table_pools_the_episodes_of_all_seeds(sweep):
     assert main([str(sweep), "--no-mapping"]) == 0
     with (sweep / "report" / "generalization.csv").open(newline="") as file:
@@ -173,6 +175,7 @@ def test_episodes_found_twice_count_once(sweep):
     assert len(find_episodes(sweep)) == before
 
 
+@pytest.mark.slow
 def test_report_writes_every_file(sweep, capsys):
     assert main([str(sweep), "--maps", "tiny/box", "--max-steps", "20"]) == 0
     out = sweep / "report"
@@ -185,6 +188,7 @@ def test_report_writes_every_file(sweep, capsys):
     assert str(out / "mapping_box.png") in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_mapping_can_draw_a_baseline(sweep):
     assert main([str(sweep), "--mapping-policy", "frontier", "--maps", "tiny/corridor",
                  "--max-steps", "30"]) == 0
@@ -197,6 +201,7 @@ def test_a_directory_without_runs_is_a_one_line_error(tmp_path, capsys):
     assert error.count("\n") == 1 and str(tmp_path) in error
 
 
+@pytest.mark.slow
 def test_a_run_with_an_empty_metrics_file_is_skipped_with_a_warning(sweep, caplog):
     crashed = sweep / "ccppo_seed99"
     crashed.mkdir()

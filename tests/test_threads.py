@@ -28,6 +28,7 @@ def _wait_policy_after_import(environment: dict) -> str:
                           capture_output=True, check=True).stdout.strip()
 
 
+@pytest.mark.slow
 def test_importing_ccrl_makes_idle_openmp_threads_sleep_unless_told_otherwise():
     clean = {key: value for key, value in os.environ.items() if key != "OMP_WAIT_POLICY"}
     assert _wait_policy_after_import(clean) == "PASSIVE"
