@@ -1,17 +1,21 @@
 # ccrl-train: the paper's curriculum training (CCPPO by default).
-# Every key, its default (the paper's value) and its range are in ccrl/config.py;
-# `ccrl-train --cfg job` prints the composed config.
+# Every key, its default (the paper's value), its range and its description are in
+# ccrl/training/config.py; `ccrl-train --help` lists them, `ccrl-train --cfg job` prints
+# the composed config. An algorithm file (conf/algorithm/) may set any key; presets come
+# after it, the command line last.
 #
 #   ccrl-train algorithm=ppo seed=11
 #   ccrl-train -m seed=1,11,30,80,90 algorithm=ccppo,cppo,ppo            # the paper's sweep
 #   ccrl-train -m hydra/launcher=parallel train.num_threads=1 seed=1,11,30,80,90 \
 #       algorithm=ccppo,cppo,ppo                                          # one job per core
 #   ccrl-train preset=paper                # the paper's maps, lidar and agent mark
+#   ccrl-train algorithm.schedule._target_=my_module.MySchedule  # a schedule of your own
 defaults:
   - base_config
   - algorithm: ccppo
   - preset: none
   - optional preset_train@_global_: ${preset}
+  - ccrl_help
   - _self_
 
 hydra:

@@ -2,23 +2,28 @@ import subprocess
 import sys
 
 import pytest
+from hydra import compose, initialize_config_module
 from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
 from ccrl.training.config import (
     TRAIN_MAPS,
     AgentMark,
+    Config,
     ConfigError,
     LidarModelName,
     Logger,
+    describe_keys,
     load_config,
+    register_configs,
 )
-from ccrl.training.curriculum import Schedule
+from ccrl.training.curriculum import Cumulative, NoCurriculum, Sequential, make_schedule
 
 
 def test_defaults_are_the_papers():
     config = load_config()
-    assert config.algorithm.name == "ccppo" and config.algorithm.schedule is Schedule.cumulative
+    assert config.algorithm.name == "ccppo"
+    assert make_schedule(config.algorithm.schedule) == Cumulative()
     assert config.maps.train == TRAIN_MAPS
     assert config.env.num_envs_per_map == 4
     assert (config.train.max_steps, config.train.rollout_steps) == (300_000, 256)
@@ -51,16 +56,24 @@ def test_paper_preset_selects_the_papers_maps_lidar_and_agent_mark():
 
 
 @pytest.mark.parametrize("name, schedule", [
-    ("ccppo", Schedule.cumulative), ("cppo", Schedule.sequential), ("ppo", Schedule.none),
+    ("ccppo", Cumulative()), ("cppo", Sequential()), ("ppo", NoCurriculum()),
 ])
 def test_each_algorithm_file_selects_its_schedule(name, schedule):
     config = load_config([f"algorithm={name}"])
-    assert (config.algorithm.name, config.algorithm.schedule) == (name, schedule)
+    assert config.algorithm.name == name and make_schedule(config.algorithm.schedule) == schedule
+    # It sets nothing else: the variants differ by their schedule alone.
+    assert config.loss == load_config().loss and config.train == load_config().train
+
+
+def test_a_schedule_is_chosen_by_its_target_on_the_command_line():
+    config = load_config(["algorithm.schedule._target_=ccrl.training.curriculum.Sequential"])
+    assert config.algorithm.name == "ccppo" and make_schedule(config.algorithm.schedule) == (
+        Sequential())
 
 
 def test_documented_keys_accept_overrides():
     config = load_config([
-        "seed=11", "device=cpu", "maps.train=[tiny/box,tiny/corridor]", "maps.test=[tiny/box]",
+        "seed=11", "device=cpu", "maps.train=[tiny/box,tiny/corridor]",
         "env.num_envs_per_map=2", "train.max_steps=100", "train.rollout_steps=16",
         "eval.every=32", "eval.episodes=1", "curriculum.window=3", "curriculum.threshold=0.5",
         "logger=tensorboard",
@@ -73,8 +86,8 @@ def test_documented_keys_accept_overrides():
     ("foo=1", "foo"),
     ("train.max_stepz=5", "train.max_stepz"),
     ("train.max_steps=abc", "train.max_steps"),
-    ("algorithm.schedule=reverse", "algorithm.schedule"),
     ("logger=wandb", "logger"),
+    ("maps.test=[tiny/box]", "maps.test"),  # ccrl-evaluate's key: training never reads it
     ("algorithm=sac", "algorithm"),
 ])
 def test_unknown_keys_and_wrong_types_fail_naming_the_key(override, key):
@@ -97,6 +110,9 @@ def test_unknown_keys_and_wrong_types_fail_naming_the_key(override, key):
     ("model.channels=[8]", "model.channels must be two positive widths"),
     ("loss.minibatches=7", r"loss.minibatches \(7\) must divide"),
     ("device=quantum", "device: "),
+    ("algorithm.schedule=reverse", "algorithm.schedule: must be {_target_"),
+    ("algorithm.schedule._target_=nowhere.Schedule",
+     "algorithm.schedule: cannot build nowhere.Schedule: No module named 'nowhere'"),
 ])
 def test_out_of_range_values_fail_naming_the_key(override, message):
     with pytest.raises(ConfigError, match=message):
@@ -110,6 +126,7 @@ def _cli(*overrides, cwd):
     )
 
 
+@pytest.mark.slow
 def test_command_line_reports_a_bad_value_in_one_line_before_any_work(tmp_path):
     result = _cli("train.max_steps=0", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
     assert result.returncode == 2
@@ -119,8 +136,46 @@ def test_command_line_reports_a_bad_value_in_one_line_before_any_work(tmp_path):
     assert not (tmp_path / "run" / "metrics.csv").exists()
 
 
+@pytest.mark.slow
 def test_command_line_reports_a_missing_checkpoint_naming_its_path(tmp_path):
     missing = tmp_path / "nowhere" / "last.pt"
     result = _cli(f"resume={missing}", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [f"ccrl-train: error: no checkpoint at {missing}"]
+
+
+def test_every_key_has_a_one_line_description():
+    keys = describe_keys(Config)
+    assert len(keys) > 40 and len({key for key, _, _ in keys}) == len(keys)
+    for key, text, _ in keys:
+        assert text.strip() and "\n" not in text, f"{key} has no one-line description"
+    assert ("loss.gamma", "Discount factor", 0.995) in keys
+
+
+def _help_keys(*overrides):
+    """The key lines of ``--help`` (the resolved template of conf/ccrl_help.yaml)."""
+    register_configs()
+    with initialize_config_module("ccrl.conf", version_base=None):
+        cfg = compose("config", overrides=list(overrides), return_hydra_config=True)
+    return [line for line in cfg.hydra.help.template.splitlines() if line.startswith("  ")]
+
+
+def test_help_lists_every_key_with_its_description_and_value():
+    lines = _help_keys("algorithm=ppo", "loss.gamma=0.9")
+    assert len(lines) == len(describe_keys(Config))
+    for line, (key, text, _) in zip(lines, describe_keys(Config)):
+        assert line.split()[0].startswith(f"{key}=") and line.endswith(text)
+    assert "loss.gamma=0.9" in lines[[key for key, _, _ in describe_keys(Config)].index(
+        "loss.gamma")]
+    assert any("algorithm.schedule={_target_:ccrl.training.curriculum.NoCurriculum}" in line
+               for line in lines)
+
+
+@pytest.mark.slow
+def test_ccrl_train_help_shows_the_groups_and_the_keys(tmp_path):
+    result = _cli("--help", "algorithm=ppo", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert "algorithm: ccppo, cppo, ppo" in lines
+    assert any(line.split() == ["loss.gamma=0.995", "Discount", "factor"] for line in lines)
+    assert any(line.startswith("  progress=false ") for line in lines)

@@ -7,7 +7,7 @@ import torch
 
 from ccrl.agent.models import make_agent
 from ccrl.env.builders import make_parallel_env
-from ccrl.training.checkpoint import load_checkpoint
+from ccrl.training.checkpoint import load_checkpoint, save_checkpoint
 from ccrl.training.config import ConfigError, load_config
 from ccrl.training.loop import evaluate, train
 
@@ -29,6 +29,7 @@ def _metrics(run_dir):
         return list(csv.DictReader(file))
 
 
+@pytest.mark.slow
 def test_ppo_learns_to_explore_the_tiny_box(tmp_path):
     # CI-sized: 8 copies of the 8x8 room, lr 1e-3 and no DrAC to learn in a few thousand
     # transitions; a random policy scores about 0.78 here.
@@ -45,6 +46,7 @@ def test_ppo_learns_to_explore_the_tiny_box(tmp_path):
     assert summary["vector_step"] <= 2048
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algorithm", ["ccppo", "cppo", "ppo"])
 def test_each_variant_covers_all_five_levels_when_switching_at_every_evaluation(
     tmp_path, algorithm
@@ -69,6 +71,7 @@ def _level_transitions(rows):
     return {(int(r["vector_step"]), int(r["level"])): int(r["level_transitions"]) for r in rows}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algorithm, expected", [
     # At evaluation e (vector step 8e), level l has been trained since stage l ...
     ("ccppo", lambda e, l: 8 * (e - l + 1)),      # ... on 1 copy per stage,
@@ -84,6 +87,7 @@ def test_level_transition_counters_in_metrics(tmp_path, algorithm, expected):
     assert len(counters) == (9 if algorithm == "ppo" else 6)
 
 
+@pytest.mark.slow
 def test_outputs_metrics_checkpoint_summary_and_logger_files(tmp_path):
     _run(tmp_path, "maps.train=[tiny/box,tiny/corridor]", "train.max_steps=16")
     header = (tmp_path / "metrics.csv").read_text().splitlines()[0].split(",")
@@ -96,12 +100,14 @@ def test_outputs_metrics_checkpoint_summary_and_logger_files(tmp_path):
     assert (tmp_path / "logs" / "scalars" / "train" / "loss_objective.csv").is_file()
 
 
+@pytest.mark.slow
 def test_stop_when_converged_ends_the_run_early(tmp_path):
     summary = _run(tmp_path, "maps.train=[tiny/box]", "train.max_steps=800",
                    "curriculum.threshold=0", "curriculum.stop_when_converged=true")
     assert summary["finished"] and summary["vector_step"] == 8
 
 
+@pytest.mark.slow
 def test_resumed_run_repeats_the_uninterrupted_run(tmp_path):
     common = ["maps.train=[tiny/box,tiny/corridor]", "env.num_envs_per_map=2",
               "eval.every=16", "curriculum.threshold=0.5", "seed=7", "logger=none"]
@@ -117,6 +123,7 @@ def test_resumed_run_repeats_the_uninterrupted_run(tmp_path):
         torch.testing.assert_close(weights[1][name], value, rtol=0, atol=0)
 
 
+@pytest.mark.slow
 def test_resume_refuses_a_checkpoint_of_another_setup(tmp_path):
     _run(tmp_path / "first", "maps.train=[tiny/box]", "train.max_steps=8", "logger=none")
     with pytest.raises(ConfigError, match="resume: seed is 1 in the checkpoint, 2 now"):
@@ -124,6 +131,38 @@ def test_resume_refuses_a_checkpoint_of_another_setup(tmp_path):
              f"resume={tmp_path / 'first' / 'checkpoints' / 'last.pt'}")
 
 
+@pytest.mark.slow
+def test_resume_refuses_another_schedule(tmp_path):
+    _run(tmp_path / "first", "maps.train=[tiny/box]", "train.max_steps=8", "logger=none")
+    with pytest.raises(ConfigError, match="resume: algorithm.schedule is .*Cumulative.* in the "
+                                          "checkpoint, .*Sequential.* now"):
+        _run(tmp_path / "rest", "maps.train=[tiny/box]", "algorithm=cppo",
+             f"resume={tmp_path / 'first'}")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("old_name, algorithm, resumes", [
+    ("cumulative", "ccppo", True), ("none", "ppo", True), ("sequential", "ccppo", False),
+])
+def test_a_checkpoint_naming_its_schedule_the_old_way_resumes_with_that_schedule(
+    tmp_path, old_name, algorithm, resumes
+):
+    _run(tmp_path / "first", "maps.train=[tiny/box]", "train.max_steps=8", "logger=none",
+         f"algorithm={algorithm}")
+    path = tmp_path / "first" / "checkpoints" / "last.pt"
+    state = load_checkpoint(path)
+    state["config"]["algorithm"]["schedule"] = old_name  # as ccrl wrote it before _target_
+    save_checkpoint(path, state)
+    resume = ["maps.train=[tiny/box]", "train.max_steps=16", f"algorithm={algorithm}",
+              f"resume={path}"]
+    if resumes:
+        assert _run(tmp_path / "rest", *resume)["vector_step"] == 16
+    else:
+        with pytest.raises(ConfigError, match="resume: algorithm.schedule is .*Sequential"):
+            _run(tmp_path / "rest", *resume)
+
+
+@pytest.mark.slow
 def test_resume_refuses_another_lidar_model(tmp_path):
     _run(tmp_path / "first", "maps.train=[tiny/box]", "train.max_steps=8", "logger=none")
     with pytest.raises(ConfigError, match="resume: env.lidar is .*exact.* in the checkpoint"):
@@ -141,6 +180,7 @@ def test_evaluation_counts_only_each_copys_first_episode():
     assert (result["episode_steps"] <= 12).all() and (result["episode_steps"] >= 1).all()
 
 
+@pytest.mark.slow
 def test_multirun_of_two_seeds(tmp_path):
     sweep = tmp_path / "sweep"
     result = subprocess.run(
@@ -155,12 +195,14 @@ def test_multirun_of_two_seeds(tmp_path):
     assert runs[1] != runs[2]
 
 
+@pytest.mark.slow
 def test_a_run_that_ends_before_its_first_evaluation_still_ends_cleanly(tmp_path):
     summary = _run(tmp_path, "train.max_steps=16", "eval.every=1000")
     assert summary["vector_step"] == 16 and summary["evaluations"] == 0
     assert (tmp_path / "summary.json").is_file()
 
 
+@pytest.mark.slow
 def test_the_paper_preset_trains_with_the_sampled_lidar_and_records_it(tmp_path):
     _run(tmp_path, "preset=paper", "train.max_steps=8")
     state = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=True)

@@ -14,7 +14,9 @@ from omegaconf.errors import OmegaConfBaseException
 from ccrl.env.maps import MapError
 from ccrl.experiments.evaluate import check_config, run
 from ccrl.training.checkpoint import CheckpointError
-from ccrl.training.config import ConfigError
+from ccrl.training.config import ConfigError, register_help_resolver
+
+register_help_resolver()  # --help lists every key (conf/ccrl_help.yaml)
 
 
 def check_overrides(overrides: list[str]) -> None:

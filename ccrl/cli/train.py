@@ -1,4 +1,8 @@
-"""``ccrl-train [overrides]``: the Hydra entry point of :func:`ccrl.training.loop.train`."""
+"""``ccrl-train [overrides]``: the Hydra entry point of :func:`ccrl.training.loop.train`.
+
+``ccrl-train --help`` lists every key with its description and value (the schema's
+``help`` texts, through the ``ccrl.keys`` resolver that :func:`register_configs` adds).
+"""
 
 from __future__ import annotations
 

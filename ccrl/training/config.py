@@ -1,10 +1,12 @@
 """The training configuration: typed dataclasses registered in Hydra's ConfigStore.
 
-The defaults are the paper's (``docs/DESIGN.md``) and live here only; ``conf/`` holds the
-defaults list, the three algorithm files and Hydra's own settings. Hydra rejects unknown
-keys and values of the wrong type (naming the key) while it composes the config;
-:func:`to_config` then checks ranges and the rules that tie keys together, raising
-:class:`ConfigError` with a one-line message naming the key.
+The defaults are the paper's (``docs/DESIGN.md``) and live here only, each key with a
+one-line description (:func:`described`, :func:`bounded`) that ``ccrl-train --help`` lists
+(:func:`describe_keys`); ``conf/`` holds the defaults list, the algorithm files, the
+presets and Hydra's own settings. Hydra rejects unknown keys and values of the wrong type
+(naming the key) while it composes the config; :func:`to_config` then checks ranges and
+the rules that tie keys together, raising :class:`ConfigError` with a one-line message
+naming the key.
 
 Units: ``train.max_steps``, ``train.rollout_steps`` and ``eval.every`` count *vectorised
 steps*: one step of every env copy of the current stage at once.
@@ -23,7 +25,9 @@ Example:
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import typing
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
@@ -33,7 +37,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from ccrl.env.lidar import LidarConfig
-from ccrl.training.curriculum import Schedule
+from ccrl.training.curriculum import SCHEDULE_NAMES, make_schedule, make_stages
 
 TRAIN_MAPS = [
     "train/l1_loop", "train/l2_corridor", "train/l3_rooms", "train/l4_corner",
@@ -79,37 +83,55 @@ class Logger(Enum):
 
 
 def bounded(default: Any, *, ge: float | None = None, gt: float | None = None,
-            le: float | None = None) -> Any:
-    """A dataclass field whose value :func:`check_bounds` keeps within the given bounds
-    (other commands' configs, such as ``ccrl-evaluate``'s, declare their fields with it)."""
-    return field(default=default, metadata={"ge": ge, "gt": gt, "le": le})
+            le: float | None = None, help: str = "") -> Any:
+    """A dataclass field whose value :func:`check_bounds` keeps within the given bounds,
+    with its one-line ``help`` (other commands' configs, such as ``ccrl-evaluate``'s,
+    declare their fields with it too)."""
+    return _field(default, help=help, ge=ge, gt=gt, le=le)
+
+
+def described(default: Any, help: str) -> Any:
+    """A dataclass field with a one-line ``help``, which ``--help`` lists."""
+    return _field(default, help=help)
+
+
+def _field(default: Any, **metadata: Any) -> Any:
+    if isinstance(default, (list, dict)):  # every instance gets its own copy
+        return field(default_factory=lambda: copy.deepcopy(default), metadata=metadata)
+    return field(default=default, metadata=metadata)
 
 
 @dataclass
 class AlgorithmConfig:
     """Which variant: a name for the run and the curriculum schedule it follows."""
 
-    name: str = "ccppo"
-    schedule: Schedule = Schedule.cumulative
+    name: str = described("ccppo", "Name of the variant: the run directory's and "
+                                   "ccrl-report's name for it")
+    schedule: Any = described(
+        SCHEDULE_NAMES["cumulative"],
+        "Curriculum schedule: {_target_: a class whose instances build the stages from "
+        "(num_levels, copies), and its arguments}")
 
 
 @dataclass
 class MapsConfig:
-    """Training levels in curriculum order, and the generalisation maps (names or paths)."""
+    """Training levels in curriculum order."""
 
-    train: list[str] = field(default_factory=lambda: list(TRAIN_MAPS))
-    test: list[str] = field(default_factory=lambda: list(TEST_MAPS))
+    train: list[str] = described(TRAIN_MAPS, "Training levels in curriculum order, "
+                                             "easiest first (bundled names or map files)")
 
 
 @dataclass
 class LidarSettings:
     """:class:`ccrl.env.lidar.LidarConfig` as config keys: the model and its beams."""
 
-    #: exact (cell-exact traversal, ccrl's default) or sampled (the authors' beams).
-    model: LidarModelName = LidarModelName.exact
-    num_beams: int = bounded(31, ge=1)
-    step_deg: float = 9.0
-    max_range: float = bounded(50.0, gt=0.0)
+    model: LidarModelName = described(
+        LidarModelName.exact,
+        "Lidar model: exact (cell-exact traversal) or sampled (the authors' beams)")
+    num_beams: int = bounded(31, ge=1, help="Beams, centred on the heading")
+    step_deg: float = described(9.0, "Degrees between neighbouring beams")
+    max_range: float = bounded(50.0, gt=0.0, help="Range in cells; readings are "
+                                                  "distances divided by it")
 
     def to_lidar_config(self) -> LidarConfig:
         return LidarConfig(self.model.value, self.num_beams, self.step_deg, self.max_range)
@@ -117,16 +139,19 @@ class LidarSettings:
 
 @dataclass
 class EnvConfig:
-    num_envs_per_map: int = bounded(4, ge=1)
-    #: 0 or 1: all maps stepped in this process (SerialEnv); more: one process per map.
-    num_workers: int = bounded(0, ge=0)
-    max_episode_steps: int = bounded(300, ge=1)
-    num_obstacles: int = bounded(4, ge=0)
-    success_threshold: float = bounded(0.99, gt=0.0, le=1.0)
+    num_envs_per_map: int = bounded(4, ge=1, help="Env copies per trained level (N; "
+                                                  "CPPO's stage i has N*i of its level)")
+    num_workers: int = bounded(0, ge=0, help="0 or 1: all maps stepped in this process "
+                                             "(SerialEnv); more: one process per map")
+    max_episode_steps: int = bounded(300, ge=1, help="Step limit of an episode (it "
+                                                     "truncates)")
+    num_obstacles: int = bounded(4, ge=0, help="Random single-cell obstacles per episode")
+    success_threshold: float = bounded(0.99, gt=0.0, le=1.0, help="Exploration rate that "
+                                       "ends a training episode with +1")
     lidar: LidarSettings = field(default_factory=LidarSettings)
-    #: The GEM's agent mark: centre (under the agent's cell centre) or paper (the
-    #: authors' formula, so that states equal theirs pixel for pixel).
-    agent_mark: AgentMark = AgentMark.centre
+    agent_mark: AgentMark = described(
+        AgentMark.centre, "GEM agent mark: centre (under the agent's cell centre) or "
+                          "paper (the authors' formula, their states pixel for pixel)")
 
     def simulator_kwargs(self) -> dict:
         """Keyword arguments of :func:`ccrl.env.builders.make_env` that these keys set (the
@@ -137,85 +162,93 @@ class EnvConfig:
 
 @dataclass
 class TrainConfig:
-    #: Budget in vectorised steps, over all stages.
-    max_steps: int = bounded(300_000, ge=1)
-    #: Vectorised steps per rollout (per env copy); one PPO update follows each.
-    rollout_steps: int = bounded(256, ge=1)
-    #: Start fresh training episodes after each evaluation, so that a run resumed from a
-    #: checkpoint repeats the uninterrupted run exactly; false keeps episodes running
-    #: across evaluations (the authors' loop) and a resume restarts them once.
-    restart_envs_at_eval: bool = True
-    #: torch threads: 0 chooses per phase from measurements (ccrl.threads: one while
-    #: stepping envs and evaluating; for the update one on up to 2 cores, else half the
-    #: cores); N uses N throughout.
-    num_threads: int = bounded(0, ge=0)
+    max_steps: int = bounded(300_000, ge=1, help="Budget in vectorised steps, over all "
+                                                 "stages")
+    rollout_steps: int = bounded(256, ge=1, help="Vectorised steps per rollout (per env "
+                                                 "copy); one PPO update follows each")
+    # With fresh episodes after each evaluation a run resumed from a checkpoint repeats
+    # the uninterrupted run exactly; without (the authors' loop) a resume restarts them once.
+    restart_envs_at_eval: bool = described(
+        True, "Start fresh training episodes after each evaluation (exact resumes); "
+              "false keeps them running (the authors' loop)")
+    # 0: one thread while stepping envs and evaluating; for the update one on up to 2
+    # cores, else half the cores (measured, see ccrl.threads).
+    num_threads: int = bounded(0, ge=0, help="torch threads: 0 chooses per phase "
+                                             "(ccrl.threads), N uses N throughout")
 
 
 @dataclass
 class LossConfig:
-    epochs: int = bounded(10, ge=1)
-    minibatches: int = bounded(8, ge=1)
-    gamma: float = bounded(0.995, ge=0.0, le=1.0)
-    lmbda: float = bounded(0.95, ge=0.0, le=1.0)
-    clip_epsilon: float = bounded(0.2, gt=0.0)
-    entropy_coeff: float = bounded(0.01, ge=0.0)
-    #: Weight of 0.5 * MSE(value, target).
-    critic_coeff: float = bounded(1.0, ge=0.0)
-    normalize_advantage: bool = True
-    max_grad_norm: float = bounded(0.5, gt=0.0)
-    #: Bootstrap the value at the step limit (a truncation); false treats it as terminal,
-    #: as the authors' code does.
-    bootstrap_truncation: bool = True
-    #: DrAC rotation term; 0 turns it off.
-    drac_coeff: float = bounded(0.1, ge=0.0)
-    #: torch.compile the loss after the encoder (heads, ClipPPOLoss, DrAC): faster updates
-    #: after a compile of some seconds (again when a stage changes the minibatch size).
-    #: Needs a C++ compiler.
-    compile: bool = True
+    epochs: int = bounded(10, ge=1, help="PPO epochs over each rollout")
+    minibatches: int = bounded(8, ge=1, help="Minibatches per epoch; must divide "
+                                             "train.rollout_steps x env.num_envs_per_map")
+    gamma: float = bounded(0.995, ge=0.0, le=1.0, help="Discount factor")
+    lmbda: float = bounded(0.95, ge=0.0, le=1.0, help="GAE lambda")
+    clip_epsilon: float = bounded(0.2, gt=0.0, help="PPO clip range of the probability "
+                                                    "ratio")
+    entropy_coeff: float = bounded(0.01, ge=0.0, help="Weight of the entropy bonus")
+    critic_coeff: float = bounded(1.0, ge=0.0, help="Weight of 0.5 * MSE(value, target)")
+    normalize_advantage: bool = described(True, "Normalise the advantages of each "
+                                                "minibatch")
+    max_grad_norm: float = bounded(0.5, gt=0.0, help="Gradient norm clip")
+    bootstrap_truncation: bool = described(
+        True, "Bootstrap the value at the step limit; false treats it as terminal, as "
+              "the authors' code does")
+    drac_coeff: float = bounded(0.1, ge=0.0, help="Weight of the DrAC rotation term; 0 "
+                                                  "turns it off")
+    # Faster updates after a compile of some seconds (again when a stage changes the
+    # minibatch size); without a C++ compiler the loss runs eagerly.
+    compile: bool = described(True, "torch.compile the loss after the encoder (heads, "
+                                    "ClipPPOLoss, DrAC)")
 
 
 @dataclass
 class OptimConfig:
-    lr: float = bounded(3e-4, gt=0.0)
-    eps: float = bounded(1e-5, gt=0.0)
-    weight_decay: float = bounded(1e-3, ge=0.0)
+    lr: float = bounded(3e-4, gt=0.0, help="AdamW learning rate")
+    eps: float = bounded(1e-5, gt=0.0, help="AdamW epsilon")
+    weight_decay: float = bounded(1e-3, ge=0.0, help="AdamW weight decay")
 
 
 @dataclass
 class ModelConfig:
-    #: A name from ccrl.agent.models.MAP_ENCODERS / SENSOR_ENCODERS or "package.module:Class".
-    map_encoder: str = "conv"
-    sensor_encoder: str = "mlp"
-    channels: list[int] = field(default_factory=lambda: [8, 16])
-    hidden_size: int = bounded(32, ge=1)
-    #: Compute precision of the map encoder: float32, or bfloat16 (autocast; float32
-    #: weights), about 1.2x faster updates on CPUs with bf16 units (AMX, AVX512-BF16).
-    precision: Precision = Precision.float32
+    map_encoder: str = described("conv", "Map encoder: a name in ccrl.agent.models."
+                                         "MAP_ENCODERS or package.module:Class")
+    sensor_encoder: str = described("mlp", "Sensor encoder: a name in ccrl.agent.models."
+                                           "SENSOR_ENCODERS or package.module:Class")
+    channels: list[int] = described([8, 16], "Output channels of the map encoder's two "
+                                             "convolutions")
+    hidden_size: int = bounded(32, ge=1, help="Features of each encoder (map, sensors)")
+    # bfloat16 updates are about 1.2x faster on CPUs with bf16 units (AMX, AVX512-BF16).
+    precision: Precision = described(Precision.float32, "Map encoder compute precision: "
+                                     "float32, or bfloat16 (autocast; float32 weights)")
 
 
 @dataclass
 class EvalConfig:
-    #: Evaluate after the rollout that reaches or crosses each multiple of this many
-    #: vectorised steps.
-    every: int = bounded(1000, ge=1)
-    episodes: int = bounded(3, ge=1)
-    success_threshold: float = bounded(1.0, gt=0.0, le=1.0)
+    every: int = bounded(1000, ge=1, help="Evaluate after the rollout that reaches or "
+                                          "crosses each multiple of this many vectorised steps")
+    episodes: int = bounded(3, ge=1, help="Episodes per evaluated level (one per env copy)")
+    success_threshold: float = bounded(1.0, gt=0.0, le=1.0, help="Exploration rate that "
+                                       "ends an evaluation episode")
 
 
 @dataclass
 class CurriculumConfig:
-    window: int = bounded(10, ge=1)
-    threshold: float = bounded(0.95, ge=0.0, le=1.0)
-    #: End the run once the last stage meets the switch rule, before train.max_steps.
-    stop_when_converged: bool = False
+    window: int = bounded(10, ge=1, help="Latest evaluations of a level that the switch "
+                                         "rule averages")
+    threshold: float = bounded(0.95, ge=0.0, le=1.0, help="Windowed mean exploration rate "
+                               "of a stage's new levels that moves to the next stage")
+    stop_when_converged: bool = described(False, "End the run once the last stage meets "
+                                                 "the switch rule, before train.max_steps")
 
 
 @dataclass
 class Config:
     algorithm: AlgorithmConfig = field(default_factory=AlgorithmConfig)
-    seed: int = bounded(1, ge=0)
-    #: Device of the network and the learner; the simulator runs on the CPU.
-    device: str = "cpu"
+    seed: int = bounded(1, ge=0, help="Seed of the network, the env streams and the "
+                                      "sampled actions")
+    device: str = described("cpu", "Device of the network and the learner; the simulator "
+                                   "runs on the CPU")
     maps: MapsConfig = field(default_factory=MapsConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
@@ -224,16 +257,65 @@ class Config:
     model: ModelConfig = field(default_factory=ModelConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
-    logger: Logger = Logger.csv
-    #: A checkpoint (``.../checkpoints/last.pt``) or a run directory to continue.
-    resume: str | None = None
-    #: tqdm progress bar on stderr.
-    progress: bool = True
+    logger: Logger = described(Logger.csv, "TorchRL logger beside metrics.csv: csv, "
+                                           "tensorboard or none")
+    resume: str | None = described(None, "A checkpoint (.../checkpoints/last.pt) or a run "
+                                         "directory to continue")
+    progress: bool = described(True, "tqdm progress bar on stderr")
 
 
 def register_configs() -> None:
-    """Registers the schema as ``base_config`` (``conf/config.yaml`` builds on it)."""
+    """Registers the schema as ``base_config`` (``conf/config.yaml`` builds on it) and the
+    ``--help`` resolver."""
     ConfigStore.instance().store(name="base_config", node=Config)
+    register_help_resolver()
+
+
+def register_help_resolver() -> None:
+    """``${ccrl.keys:}``: every key of the composed config's schema with its description
+    and value, one per line (the ``--help`` template in ``conf/ccrl_help.yaml``)."""
+    OmegaConf.register_new_resolver("ccrl.keys", _keys_help, replace=True)
+
+
+def describe_keys(schema: type, values: Any = None, prefix: str = ""
+                  ) -> list[tuple[str, str, Any]]:
+    """``(key, description, value)`` of every leaf key of the dataclass ``schema``, in
+    declaration order; the values are those of ``values`` (a config or an instance of the
+    schema), else the defaults."""
+    values = schema() if values is None else values
+    hints = typing.get_type_hints(schema)
+    keys = []
+    for spec in dataclasses.fields(schema):
+        key, value = f"{prefix}{spec.name}", getattr(values, spec.name)
+        if dataclasses.is_dataclass(hints[spec.name]):
+            keys += describe_keys(hints[spec.name], value, f"{key}.")
+        else:
+            keys.append((key, spec.metadata.get("help", ""), value))
+    return keys
+
+
+def _keys_help(*, _root_: DictConfig) -> str:
+    schema = OmegaConf.get_type(_root_)
+    lines = [f"  {key + '=' + _override_syntax(value):<36} {text}".rstrip()
+             for key, text, value in describe_keys(schema, _root_)]
+    return "\n".join(lines).replace("$", "$$")  # Hydra fills the template with string.Template
+
+
+def _override_syntax(value: Any) -> str:
+    """``value`` as one would write it on the command line."""
+    if OmegaConf.is_config(value):
+        value = OmegaConf.to_container(value, resolve=True)
+    if isinstance(value, Enum):
+        return value.name
+    if isinstance(value, bool):
+        return str(value).lower()
+    if value is None:
+        return "null"
+    if isinstance(value, list):
+        return "[" + ",".join(_override_syntax(item) for item in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ",".join(f"{k}:{_override_syntax(v)}" for k, v in value.items()) + "}"
+    return str(value)
 
 
 def check_bounds(node: Any, prefix: str = "") -> None:
@@ -256,6 +338,11 @@ def check_bounds(node: Any, prefix: str = "") -> None:
 def _check_rules(config: Config) -> None:
     if not config.maps.train:
         raise ConfigError("maps.train must name at least one map")
+    try:
+        make_stages(make_schedule(config.algorithm.schedule), len(config.maps.train),
+                    config.env.num_envs_per_map)
+    except ValueError as error:
+        raise ConfigError(f"algorithm.schedule: {error}") from None
     if len(config.model.channels) != 2 or min(config.model.channels) < 1:
         raise ConfigError(
             f"model.channels must be two positive widths, got {list(config.model.channels)}"

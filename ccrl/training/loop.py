@@ -1,12 +1,14 @@
 """``ccrl-train``: CCPPO, CPPO or PPO on the curriculum of training maps (Hydra config).
 
-Reads top to bottom: maps -> agent -> loss and optimiser -> curriculum -> loop. Each pass
-of the loop collects one rollout from the current stage's envs (a TorchRL ``Collector``
-on :func:`ccrl.env.builders.make_parallel_env`), runs one PPO+DrAC update on it, and after the
-rollout that reaches or crosses a multiple of ``eval.every`` vectorised steps evaluates
-every level met so far, writes ``metrics.csv`` and ``checkpoints/last.pt`` and applies the
-curriculum's switch rule. A stage switch rebuilds the envs and the collector; the agent,
-the optimiser and the counters carry over.
+:func:`train` reads top to bottom: maps -> agent -> loss and optimiser -> curriculum ->
+loop. Each pass of the loop collects one rollout from the current stage's envs (a TorchRL
+``Collector`` on :func:`ccrl.env.builders.make_parallel_env`), runs one PPO+DrAC update on
+it, and after the rollout that reaches or crosses a multiple of ``eval.every`` vectorised
+steps evaluates every level met so far, writes ``metrics.csv`` and ``checkpoints/last.pt``
+and applies the curriculum's switch rule. A stage switch rebuilds the envs and the
+collector; the agent, the optimiser and the counters carry over. The run ends at
+``train.max_steps``, or once the last stage has converged with
+``curriculum.stop_when_converged`` (:func:`should_stop`, the one place that decides).
 
 Evaluation: ``eval.episodes`` copies of each evaluated level (success threshold
 ``eval.success_threshold``, 1.0), sampled actions, one episode per copy; a level's
@@ -29,11 +31,13 @@ import json
 import logging
 import time
 from collections import defaultdict
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import torch
 from omegaconf import OmegaConf
+from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.record.loggers import get_logger
@@ -57,7 +61,13 @@ from ccrl.training.config import (
     EnvConfig,
     Logger,
 )
-from ccrl.training.curriculum import Curriculum, Stage, make_stages
+from ccrl.training.curriculum import (
+    SCHEDULE_NAMES,
+    Curriculum,
+    Stage,
+    make_schedule,
+    make_stages,
+)
 
 log = logging.getLogger(__name__)
 
@@ -74,6 +84,67 @@ RESUME_KEYS = (
 )
 
 
+def train(config: Config, run_dir: str | Path) -> dict:
+    """Runs (or resumes) one training run, writing its outputs into ``run_dir``; returns
+    the summary (counters, timings) also written to ``summary.json``."""
+    state = load_checkpoint(config.resume) if config.resume else None
+    if state is not None:
+        _check_resumable(config, state["config"])
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    threads = ThreadPlan.from_setting(config.train.num_threads)
+    torch.manual_seed(config.seed)
+    maps = [load_map(name) for name in config.maps.train]
+
+    agent = make_agent_for(config)
+    policy = ActingPolicy(agent)
+    update = make_update(agent, config)
+    curriculum = make_curriculum(config, len(maps))
+    counters, rows, saved_rng = _restore(config, state, agent, update.optimizer, curriculum)
+    report = Report(config, run_dir, rows, counters["vector_step"])
+
+    envs = None
+    while not should_stop(config, counters, curriculum):
+        if envs is None:
+            envs = _open_stage(config, maps, curriculum, policy, counters, report)
+            if saved_rng is not None:  # resumed: every generator as the checkpoint left it
+                set_rng_states(saved_rng)
+                saved_rng = None
+        threads.step()
+        with report.timed("collect"):
+            data = envs.collect()
+        threads.learn()
+        stats = _learn(update, data, config, report)
+        _count(config, counters, curriculum, data)
+        report.trained(stats, config.train.rollout_steps, counters["vector_step"])
+        if counters["vector_step"] // config.eval.every == counters["eval_mark"]:
+            continue  # no evaluation due
+
+        threads.step()
+        with report.timed("evaluate"):
+            result = _evaluate_stage(config, envs.eval_env, policy, curriculum, counters)
+        report.evaluated(result, curriculum, counters["vector_step"])
+        switched = curriculum.advance()
+        save_checkpoint(run_dir / CHECKPOINT_NAME, _checkpoint(
+            config, agent, update.optimizer, curriculum, counters, report.metrics.rows))
+        if switched:
+            with report.timed("switch"):
+                envs.close()
+            envs = None
+        elif config.train.restart_envs_at_eval:
+            envs.restart(derive_seed(config.seed, TRAIN_STREAM, counters["evaluations"]))
+
+    if envs is not None:
+        envs.close()
+    report.close()
+    return _write_summary(run_dir, counters, curriculum, report.seconds)
+
+
+def should_stop(config: Config, counters: dict, curriculum: Curriculum) -> bool:
+    """Whether the run ends now: the step budget is spent, or the last stage has converged
+    and ``curriculum.stop_when_converged`` is set."""
+    return (counters["vector_step"] >= config.train.max_steps
+            or (config.curriculum.stop_when_converged and curriculum.finished))
 
 
 def derive_seed(seed: int, *stream: int) -> int:
@@ -81,116 +152,7 @@ def derive_seed(seed: int, *stream: int) -> int:
     return int(np.random.SeedSequence([seed, *stream]).generate_state(1)[0])
 
 
-# -- environments ----------------------------------------------------------------------
-def make_collector(config: Config, maps: list[GridMap], stage: Stage, policy, seed: int):
-    """A collector of ``train.rollout_steps`` vectorised steps on the stage's envs."""
-    env = make_parallel_env(
-        [maps[level] for level in stage.levels],
-        stage.copies,
-        num_workers=config.env.num_workers,
-        seed=seed,
-        success_threshold=config.env.success_threshold,
-        **config.env.simulator_kwargs(),
-    )
-    return Collector(
-        env,
-        policy,
-        frames_per_batch=config.train.rollout_steps * env.batch_size.numel(),
-        total_frames=-1,
-        policy_device=config.device,
-        env_device="cpu",
-        storing_device=config.device,
-        auto_register_policy_transforms=False,
-    )
-
-
-def make_eval_env(config: Config, maps: list[GridMap], stage: Stage) -> EnvBase:
-    """``eval.episodes`` copies of every level the stage evaluates, batch [levels, copies]."""
-    return make_parallel_env(
-        [maps[level] for level in stage.evaluated],
-        config.eval.episodes,
-        num_workers=0,
-        success_threshold=config.eval.success_threshold,
-        **config.env.simulator_kwargs(),
-    )
-
-
-@torch.no_grad()
-def evaluate(env: EnvBase, policy, max_steps: int) -> dict[str, torch.Tensor]:
-    """One episode on every copy of a ``[levels, copies]`` env with sampled actions.
-
-    Returns, per level (``[levels]``), the mean final exploration rate, the mean episode
-    return and the mean episode length.
-    """
-    with set_exploration_type(ExplorationType.RANDOM):
-        # Copies that end early restart (batched envs cannot step part of a worker);
-        # only the steps up to each copy's first ``done`` count.
-        rollout = env.rollout(max_steps, policy, break_when_any_done=False,
-                              auto_cast_to_device=True)
-    done = rollout["next", "done"].squeeze(-1)
-    after_end = (done.cumsum(-1) - done.long()) > 0
-    returns = rollout["next", "reward"].squeeze(-1).masked_fill(after_end, 0.0).sum(-1)
-    steps = (~after_end).sum(-1)
-    rates = rollout["next", "explore_rate"].gather(-1, (steps - 1).unsqueeze(-1)).squeeze(-1)
-    return {
-        "explore_rate": rates.mean(-1),
-        "return": returns.mean(-1),
-        "episode_steps": steps.float().mean(-1),
-    }
-
-
-# -- outputs ---------------------------------------------------------------------------
-class MetricsFile:
-    """``metrics.csv``: one row per evaluation per level, rewritten from ``rows`` on open."""
-
-    def __init__(self, path: Path, rows: list[dict]):
-        self.rows = list(rows)
-        self.file = open(path, "w", newline="")
-        self.writer = csv.DictWriter(self.file, fieldnames=METRIC_COLUMNS)
-        self.writer.writeheader()
-        self.writer.writerows(self.rows)
-        self.file.flush()
-
-    def write(self, rows: list[dict]) -> None:
-        self.rows.extend(rows)
-        self.writer.writerows(rows)
-        self.file.flush()
-
-    def close(self) -> None:
-        self.file.close()
-
-
-def make_logger(kind: Logger, run_dir: Path):
-    if kind is Logger.none:
-        return None
-    return get_logger(kind.value, logger_name=str(run_dir), experiment_name="logs")
-
-
-def _log_scalars(logger, scalars: dict[str, float], step: int) -> None:
-    if logger is not None:
-        for name, value in scalars.items():
-            logger.log_scalar(name, value, step=step)
-
-
-def _check_resumable(config: Config, saved: dict) -> None:
-    current = OmegaConf.to_container(OmegaConf.structured(config), enum_to_str=True)
-    current = OmegaConf.create(current)
-    # A checkpoint from before the sensor keys existed ran with their defaults.
-    sensor = OmegaConf.masked_copy(OmegaConf.structured(EnvConfig), ["lidar", "agent_mark"])
-    saved = OmegaConf.merge({"env": OmegaConf.to_container(sensor, enum_to_str=True)},
-                            OmegaConf.create(saved))
-    for key in RESUME_KEYS:
-        now, then = OmegaConf.select(current, key), OmegaConf.select(saved, key)
-        if now != then:
-            raise ConfigError(f"resume: {key} is {_plain(then)!r} in the checkpoint, "
-                              f"{_plain(now)!r} now")
-
-
-def _plain(value):
-    return OmegaConf.to_container(value) if OmegaConf.is_config(value) else value
-
-
-# -- the run ---------------------------------------------------------------------------
+# -- agent, loss and optimiser, curriculum -----------------------------------------------
 def make_agent_for(config: Config):
     """The actor-critic of ``config.model``, on ``config.device``."""
     return make_agent(
@@ -233,140 +195,166 @@ def make_update(agent, config: Config) -> PPOUpdate:
     )
 
 
-def train(config: Config, run_dir: str | Path) -> dict:
-    """Runs (or resumes) one training run, writing its outputs into ``run_dir``; returns
-    the summary (counters, timings) also written to ``summary.json``."""
-    state = load_checkpoint(config.resume) if config.resume else None
-    if state is not None:
-        _check_resumable(config, state["config"])
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    threads = ThreadPlan.from_setting(config.train.num_threads)
-    torch.manual_seed(config.seed)
-    maps = [load_map(name) for name in config.maps.train]
+def make_curriculum(config: Config, num_levels: int) -> Curriculum:
+    """The curriculum of ``config.algorithm.schedule`` over ``num_levels`` levels."""
+    stages = make_stages(make_schedule(config.algorithm.schedule), num_levels,
+                         config.env.num_envs_per_map)
+    return Curriculum(stages, window=config.curriculum.window,
+                      threshold=config.curriculum.threshold)
 
-    agent = make_agent_for(config)
-    policy = ActingPolicy(agent)
-    update = make_update(agent, config)
-    optimizer = update.optimizer
-    curriculum = Curriculum(
-        make_stages(config.algorithm.schedule, len(maps), config.env.num_envs_per_map),
-        window=config.curriculum.window,
-        threshold=config.curriculum.threshold,
-    )
 
+def _restore(config: Config, state: dict | None, agent, optimizer, curriculum: Curriculum
+             ) -> tuple[dict, list[dict], dict | None]:
+    """The counters, metrics rows and RNG states to start from: a fresh run's, or those of
+    the checkpoint ``state`` after loading its agent, optimiser and curriculum."""
     # vector_step: vectorised steps so far; eval_mark: vector_step // eval.every at the
     # last evaluation; evaluations: how many so far (it indexes the env seeds).
     counters = {"vector_step": 0, "transitions": 0, "eval_mark": 0, "evaluations": 0}
-    rows, saved_rng = [], None
-    if state is not None:
-        agent.load_state_dict(state["agent"])
-        optimizer.load_state_dict(state["optimizer"])
-        curriculum.load_state_dict(state["curriculum"])
-        counters.update(state["counters"])
-        rows, saved_rng = state["metrics"], state["rng"]
-        log.info("resumed %s at vector step %d", config.resume, counters["vector_step"])
-    metrics = MetricsFile(run_dir / "metrics.csv", rows)
-    logger = make_logger(config.logger, run_dir)
-    seconds = defaultdict(float)
-    bar = tqdm(total=config.train.max_steps, initial=counters["vector_step"],
-               unit="step", disable=not config.progress, dynamic_ncols=True)
-    latest: dict[int, float] = {}
-    stop = counters["vector_step"] >= config.train.max_steps
+    if state is None:
+        return counters, [], None
+    agent.load_state_dict(state["agent"])
+    optimizer.load_state_dict(state["optimizer"])
+    curriculum.load_state_dict(state["curriculum"])
+    counters.update(state["counters"])
+    log.info("resumed %s at vector step %d", config.resume, counters["vector_step"])
+    return counters, state["metrics"], state["rng"]
 
-    switch_started = time.perf_counter()
-    while not stop:
-        stage = curriculum.stage
+
+# -- one stage's envs --------------------------------------------------------------------
+class StageEnvs:
+    """The training collector and the evaluation env of one stage."""
+
+    def __init__(self, config: Config, maps: list[GridMap], stage: Stage, policy, seed: int):
         # Building envs must not move the global generator, or a resumed run would drift.
         with torch.random.fork_rng(devices=[]):
-            collector = make_collector(
-                config, maps, stage, policy,
-                derive_seed(config.seed, TRAIN_STREAM, counters["evaluations"]),
-            )
-            eval_env = make_eval_env(config, maps, stage)
-        switch_seconds = time.perf_counter() - switch_started
-        seconds["switch"] += switch_seconds
-        log.info(
-            "vector step %d: stage %d/%d trains on %s x %d copies, evaluates %s "
-            "(envs rebuilt in %.2f s)", counters["vector_step"], curriculum.stage_index + 1,
-            len(curriculum.stages), _names(stage.levels), stage.copies,
-            _names(stage.evaluated), switch_seconds,
-        )
-        _log_scalars(logger, {"curriculum/stage": curriculum.stage_index + 1,
-                              "curriculum/switch_seconds": switch_seconds},
-                     counters["vector_step"])
-        if saved_rng is not None:
-            set_rng_states(saved_rng)
-            saved_rng = None
+            self.collector = make_collector(config, maps, stage, policy, seed)
+            self.eval_env = make_eval_env(config, maps, stage)
+        self.rollouts = iter(self.collector)
+        self.restart_seed: int | None = None
 
-        rollouts = iter(collector)
-        while not stop:
-            started = time.perf_counter()
-            threads.step()
-            data = next(rollouts)
-            seconds["collect"] += time.perf_counter() - started
-            started = time.perf_counter()
-            threads.learn()
-            # torch.compile runs inside the first update: say so, or it looks hung.
-            compiling = config.loss.compile and "first_update" not in seconds
-            if compiling:
-                message = "compiling the loss for the first update (once per process)"
-                log.info(message)
-                bar.set_postfix_str(message)
-            stats = update(data)
-            if compiling:
-                bar.set_postfix_str(_progress_text(curriculum, latest))
-            seconds["update"] += time.perf_counter() - started
-            # The first update of a process also compiles the loss: report it apart.
-            seconds.setdefault("first_update", time.perf_counter() - started)
+    def collect(self) -> TensorDictBase:
+        """The next rollout; it starts fresh episodes if :meth:`restart` came before."""
+        if self.restart_seed is not None:
+            self.collector.set_seed(self.restart_seed)
+            self.collector.reset()
+            self.restart_seed = None
+        return next(self.rollouts)
 
-            counters["vector_step"] += config.train.rollout_steps
-            counters["transitions"] += data.numel()
-            curriculum.count(config.train.rollout_steps)
-            bar.update(config.train.rollout_steps)
-            _log_scalars(logger, {f"train/{k}": v for k, v in stats.items()},
-                         counters["vector_step"])
-            stop = counters["vector_step"] >= config.train.max_steps
-            if counters["vector_step"] // config.eval.every == counters["eval_mark"]:
-                continue
+    def restart(self, seed: int) -> None:
+        """Fresh training episodes, seeded with ``seed``, from the next rollout on (none
+        are started if the run ends first)."""
+        self.restart_seed = seed
 
-            started = time.perf_counter()
-            threads.step()
-            result = _evaluate_stage(config, eval_env, policy, curriculum, counters)
-            seconds["evaluate"] += time.perf_counter() - started
-            latest.update(result["explore_rate"])
-            metrics.write(result["rows"])
-            _log_scalars(logger, result["scalars"], counters["vector_step"])
-            bar.set_postfix_str(_progress_text(curriculum, latest))
-            switched = curriculum.advance()
-            save_checkpoint(run_dir / CHECKPOINT_NAME, {
-                "agent": agent.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "curriculum": curriculum.state_dict(),
-                "counters": dict(counters),
-                "metrics": metrics.rows,
-                "rng": rng_states(),
-                "config": OmegaConf.to_container(OmegaConf.structured(config),
-                                                 enum_to_str=True),
-            })
-            stop = stop or (curriculum.finished and config.curriculum.stop_when_converged)
-            if switched:
-                break
-            if config.train.restart_envs_at_eval and not stop:
-                collector.set_seed(
-                    derive_seed(config.seed, TRAIN_STREAM, counters["evaluations"])
-                )
-                collector.reset()
-        switch_started = time.perf_counter()
-        collector.shutdown()
-        eval_env.close(raise_if_closed=False)  # never started if no evaluation fell in the stage
+    def close(self) -> None:
+        self.collector.shutdown()
+        # The eval env never started if no evaluation fell in the stage.
+        self.eval_env.close(raise_if_closed=False)
 
-    bar.close()
-    metrics.close()
-    summary = _summary(counters, curriculum, seconds)
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    log.info("done: %s", json.dumps(summary))
-    return summary
+
+def _open_stage(config: Config, maps: list[GridMap], curriculum: Curriculum, policy,
+                counters: dict, report: Report) -> StageEnvs:
+    """The current stage's envs, seeded by the evaluations so far; logged with the time
+    building them took."""
+    stage = curriculum.stage
+    started = time.perf_counter()
+    envs = StageEnvs(config, maps, stage, policy,
+                     derive_seed(config.seed, TRAIN_STREAM, counters["evaluations"]))
+    seconds = time.perf_counter() - started
+    report.seconds["switch"] += seconds
+    log.info(
+        "vector step %d: stage %d/%d trains on %s x %d copies, evaluates %s "
+        "(envs built in %.2f s)", counters["vector_step"], curriculum.stage_index + 1,
+        len(curriculum.stages), _names(stage.levels), stage.copies, _names(stage.evaluated),
+        seconds,
+    )
+    report.scalars({"curriculum/stage": curriculum.stage_index + 1,
+                    "curriculum/switch_seconds": seconds}, counters["vector_step"])
+    report.show(_progress_text(curriculum, report.latest))
+    return envs
+
+
+def make_collector(config: Config, maps: list[GridMap], stage: Stage, policy, seed: int):
+    """A collector of ``train.rollout_steps`` vectorised steps on the stage's envs."""
+    env = make_parallel_env(
+        [maps[level] for level in stage.levels],
+        stage.copies,
+        num_workers=config.env.num_workers,
+        seed=seed,
+        success_threshold=config.env.success_threshold,
+        **config.env.simulator_kwargs(),
+    )
+    return Collector(
+        env,
+        policy,
+        frames_per_batch=config.train.rollout_steps * env.batch_size.numel(),
+        total_frames=-1,
+        policy_device=config.device,
+        env_device="cpu",
+        storing_device=config.device,
+        auto_register_policy_transforms=False,
+    )
+
+
+def make_eval_env(config: Config, maps: list[GridMap], stage: Stage) -> EnvBase:
+    """``eval.episodes`` copies of every level the stage evaluates, batch [levels, copies]."""
+    return make_parallel_env(
+        [maps[level] for level in stage.evaluated],
+        config.eval.episodes,
+        num_workers=0,
+        success_threshold=config.eval.success_threshold,
+        **config.env.simulator_kwargs(),
+    )
+
+
+# -- update and evaluation ---------------------------------------------------------------
+def _learn(update: PPOUpdate, data: TensorDictBase, config: Config, report: Report) -> dict:
+    """One PPO+DrAC update on ``data``, timed. The first update of a process also compiles
+    the loss: it is announced (or it would look hung) and its time reported apart."""
+    started = time.perf_counter()
+    compiling = config.loss.compile and "first_update" not in report.seconds
+    if compiling:
+        message = "compiling the loss for the first update (once per process)"
+        log.info(message)
+        report.bar.set_postfix_str(message)
+    stats = update(data)
+    if compiling:
+        report.bar.set_postfix_str(report.postfix)
+    elapsed = time.perf_counter() - started
+    report.seconds["update"] += elapsed
+    report.seconds.setdefault("first_update", elapsed)
+    return stats
+
+
+def _count(config: Config, counters: dict, curriculum: Curriculum, data: TensorDictBase
+           ) -> None:
+    """Counts the rollout ``data`` of ``train.rollout_steps`` vectorised steps."""
+    counters["vector_step"] += config.train.rollout_steps
+    counters["transitions"] += data.numel()
+    curriculum.count(config.train.rollout_steps)
+
+
+@torch.no_grad()
+def evaluate(env: EnvBase, policy, max_steps: int) -> dict[str, torch.Tensor]:
+    """One episode on every copy of a ``[levels, copies]`` env with sampled actions.
+
+    Returns, per level (``[levels]``), the mean final exploration rate, the mean episode
+    return and the mean episode length.
+    """
+    with set_exploration_type(ExplorationType.RANDOM):
+        # Copies that end early restart (batched envs cannot step part of a worker);
+        # only the steps up to each copy's first ``done`` count.
+        rollout = env.rollout(max_steps, policy, break_when_any_done=False,
+                              auto_cast_to_device=True)
+    done = rollout["next", "done"].squeeze(-1)
+    after_end = (done.cumsum(-1) - done.long()) > 0
+    returns = rollout["next", "reward"].squeeze(-1).masked_fill(after_end, 0.0).sum(-1)
+    steps = (~after_end).sum(-1)
+    rates = rollout["next", "explore_rate"].gather(-1, (steps - 1).unsqueeze(-1)).squeeze(-1)
+    return {
+        "explore_rate": rates.mean(-1),
+        "return": returns.mean(-1),
+        "episode_steps": steps.float().mean(-1),
+    }
 
 
 def _evaluate_stage(config, eval_env, policy, curriculum, counters) -> dict:
@@ -396,6 +384,116 @@ def _evaluate_stage(config, eval_env, policy, curriculum, counters) -> dict:
     return {"rows": rows, "scalars": scalars, "explore_rate": rates}
 
 
+# -- outputs ---------------------------------------------------------------------------
+class MetricsFile:
+    """``metrics.csv``: one row per evaluation per level, rewritten from ``rows`` on open."""
+
+    def __init__(self, path: Path, rows: list[dict]):
+        self.rows = list(rows)
+        self.file = open(path, "w", newline="")
+        self.writer = csv.DictWriter(self.file, fieldnames=METRIC_COLUMNS)
+        self.writer.writeheader()
+        self.writer.writerows(self.rows)
+        self.file.flush()
+
+    def write(self, rows: list[dict]) -> None:
+        self.rows.extend(rows)
+        self.writer.writerows(rows)
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
+class Report:
+    """What a run shows and writes as it goes: ``metrics.csv``, the TorchRL logger, the
+    progress bar and the seconds spent per phase."""
+
+    def __init__(self, config: Config, run_dir: Path, rows: list[dict], vector_step: int):
+        self.metrics = MetricsFile(run_dir / "metrics.csv", rows)
+        self.logger = make_logger(config.logger, run_dir)
+        self.bar = tqdm(total=config.train.max_steps, initial=vector_step, unit="step",
+                        disable=not config.progress, dynamic_ncols=True)
+        self.seconds: dict[str, float] = defaultdict(float)
+        #: The latest exploration rate of each level evaluated so far, and the bar's text.
+        self.latest: dict[int, float] = {}
+        self.postfix = ""
+
+    @contextmanager
+    def timed(self, phase: str):
+        started = time.perf_counter()
+        yield
+        self.seconds[phase] += time.perf_counter() - started
+
+    def scalars(self, scalars: dict[str, float], step: int) -> None:
+        if self.logger is not None:
+            for name, value in scalars.items():
+                self.logger.log_scalar(name, value, step=step)
+
+    def show(self, text: str) -> None:
+        """``text`` beside the progress bar."""
+        self.bar.set_postfix_str(text)
+        self.postfix = text
+
+    def trained(self, stats: dict[str, float], steps: int, vector_step: int) -> None:
+        """An update after ``steps`` more vectorised steps, with its loss statistics."""
+        self.bar.update(steps)
+        self.scalars({f"train/{k}": v for k, v in stats.items()}, vector_step)
+
+    def evaluated(self, result: dict, curriculum: Curriculum, vector_step: int) -> None:
+        """An evaluation (:func:`_evaluate_stage`)."""
+        self.latest.update(result["explore_rate"])
+        self.metrics.write(result["rows"])
+        self.scalars(result["scalars"], vector_step)
+        self.show(_progress_text(curriculum, self.latest))
+
+    def close(self) -> None:
+        self.bar.close()
+        self.metrics.close()
+
+
+def make_logger(kind: Logger, run_dir: Path):
+    if kind is Logger.none:
+        return None
+    return get_logger(kind.value, logger_name=str(run_dir), experiment_name="logs")
+
+
+def _checkpoint(config: Config, agent, optimizer, curriculum: Curriculum, counters: dict,
+                rows: list[dict]) -> dict:
+    """Everything :func:`train` needs to continue from here (``resume=``)."""
+    return {
+        "agent": agent.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "curriculum": curriculum.state_dict(),
+        "counters": dict(counters),
+        "metrics": rows,
+        "rng": rng_states(),
+        "config": OmegaConf.to_container(OmegaConf.structured(config), enum_to_str=True),
+    }
+
+
+def _check_resumable(config: Config, saved: dict) -> None:
+    current = OmegaConf.to_container(OmegaConf.structured(config), enum_to_str=True)
+    current = OmegaConf.create(current)
+    # A checkpoint from before the sensor keys existed ran with their defaults.
+    sensor = OmegaConf.masked_copy(OmegaConf.structured(EnvConfig), ["lidar", "agent_mark"])
+    saved = OmegaConf.merge({"env": OmegaConf.to_container(sensor, enum_to_str=True)},
+                            OmegaConf.create(saved))
+    # One from before schedules had a _target_ names its schedule.
+    schedule = OmegaConf.select(saved, "algorithm.schedule")
+    if isinstance(schedule, str) and schedule in SCHEDULE_NAMES:
+        saved.algorithm.schedule = SCHEDULE_NAMES[schedule]
+    for key in RESUME_KEYS:
+        now, then = OmegaConf.select(current, key), OmegaConf.select(saved, key)
+        if now != then:
+            raise ConfigError(f"resume: {key} is {_plain(then)!r} in the checkpoint, "
+                              f"{_plain(now)!r} now")
+
+
+def _plain(value):
+    return OmegaConf.to_container(value) if OmegaConf.is_config(value) else value
+
+
 def _names(levels) -> str:
     return ",".join(f"L{level + 1}" for level in levels)
 
@@ -405,9 +503,11 @@ def _progress_text(curriculum: Curriculum, latest: dict[int, float]) -> str:
     return f"stage {curriculum.stage_index + 1}/{len(curriculum.stages)} | {rates}"
 
 
-def _summary(counters: dict, curriculum: Curriculum, seconds: dict) -> dict:
+def _write_summary(run_dir: Path, counters: dict, curriculum: Curriculum, seconds: dict
+                   ) -> dict:
+    """The run's counters and timings, written to ``summary.json`` and logged."""
     total = sum(value for key, value in seconds.items() if key != "first_update")
-    return {
+    summary = {
         **counters,
         "stage": curriculum.stage_index + 1,
         "finished": curriculum.finished,
@@ -415,3 +515,6 @@ def _summary(counters: dict, curriculum: Curriculum, seconds: dict) -> dict:
         "seconds": {key: round(value, 2) for key, value in seconds.items()},
         "transitions_per_s": round(counters["transitions"] / total, 1) if total else None,
     }
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    log.info("done: %s", json.dumps(summary))
+    return summary
