@@ -52,7 +52,7 @@ def test_paper_preset_selects_the_papers_maps_lidar_and_agent_mark():
     assert paper.loss == default.loss and paper.train == default.train
     assert load_config(["preset=paper", "env.lidar.model=exact"]).env.lidar.model is (
         LidarModelName.exact)
-    assert paper.env.simulator_kwargs()["lidar"].model == "sampled"
+    assert paper.env.settings().lidar.model == "sampled"
 
 
 @pytest.mark.parametrize("name, schedule", [

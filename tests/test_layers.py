@@ -16,8 +16,8 @@ PACKAGE = Path(ccrl.__file__).parent
 #: Lowest first. ``ccrl`` itself (the id registration) and ``ccrl.threads`` are the base.
 LAYERS = ("env", "agent", "training", "experiments", "cli")
 #: Inside ccrl.env, lowest first.
-ENV_ORDER = ("maps", "actions", "lidar", "kernels", "rendering", "dynamics", "episodes",
-             "rewards", "simulator", "transforms", "builders", "gym")
+ENV_ORDER = ("maps", "actions", "lidar", "kernels", "rendering", "episodes", "rewards",
+             "dynamics", "simulator", "transforms", "builders", "gym")
 
 
 def module_name(path: Path) -> str:

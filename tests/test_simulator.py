@@ -5,15 +5,11 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs, step_mdp
 
+from ccrl.env.actions import FORWARD, TURN_LEFT, TURN_RIGHT
 from ccrl.env.lidar import LidarConfig
 from ccrl.env.maps import FREE, OCCUPIED, UNKNOWN, load_map, obstacle_candidates
-from ccrl.env.simulator import (
-    FORWARD,
-    TURN_LEFT,
-    TURN_RIGHT,
-    ExplorationEnv,
-    step_reward,
-)
+from ccrl.env.rewards import step_reward
+from ccrl.env.simulator import ExplorationEnv
 
 BACKENDS = ["numba", "torch"]
 
@@ -22,9 +18,7 @@ def place(env, copy, row, col, orientation):
     """Put the agent of one copy at a pose (and rescan), for hand-made situations."""
     env.position[copy] = torch.tensor([row, col])
     env.orientation[copy] = orientation
-    env._scan(torch.tensor([copy]))
-
-
+    env.dynamics.scan(torch.tensor([copy]))
 
 def free_cell_facing_wall(env):
     grid = env.ground_truth[0].numpy()

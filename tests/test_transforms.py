@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from ccrl.env.builders import make_env, make_parallel_env
@@ -221,3 +222,31 @@ def test_parallel_workers_with_maps_of_different_sizes_stack():
     assert rollout["next", "aux_obs"].shape == (2, 2, 20, 32)
     # Different maps: the two workers see different worlds.
     assert not torch.equal(rollout["map_obs"][0], rollout["map_obs"][1])
+
+
+@pytest.mark.parametrize("env_backend, option, kernel_runs", [
+    ("numba", "auto", True), ("torch", "auto", False), ("numba", "torch", False),
+    ("torch", "numba", True),
+])
+def test_state_transform_follows_the_env_backend_unless_told(monkeypatch, env_backend, option,
+                                                              kernel_runs):
+    import ccrl.env.transforms as transforms
+
+    calls = []
+    kernel = transforms._size_adaptive_state_numba
+    monkeypatch.setattr(transforms, "_size_adaptive_state_numba",
+                        lambda *args: calls.append(1) or kernel(*args))
+    env = TransformedEnv(ExplorationEnv("train/l3_rooms", 3, backend=env_backend, seed=1),
+                         SizeAdaptiveState(backend=option))
+    torch.manual_seed(0)  # rollout's random actions
+    maps = env.rollout(5, break_when_any_done=False)["map_obs"]
+    assert bool(calls) == kernel_runs
+    reference = TransformedEnv(ExplorationEnv("train/l3_rooms", 3, backend="numba", seed=1),
+                               SizeAdaptiveState())
+    torch.manual_seed(0)
+    assert torch.equal(maps, reference.rollout(5, break_when_any_done=False)["map_obs"])
+
+
+def test_state_transform_rejects_an_unknown_backend():
+    with pytest.raises(ValueError, match="backend"):
+        SizeAdaptiveState(backend="cuda")

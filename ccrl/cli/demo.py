@@ -13,8 +13,9 @@ from pathlib import Path
 import torch
 from PIL import Image
 
+from ccrl.env.actions import FORWARD, TURN_RIGHT
 from ccrl.env.maps import MapError
-from ccrl.env.simulator import FORWARD, TURN_RIGHT, ExplorationEnv
+from ccrl.env.simulator import ExplorationEnv
 
 
 def safe_random_actions(lidar: torch.Tensor, generator: torch.Generator) -> torch.Tensor:

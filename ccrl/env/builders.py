@@ -29,8 +29,10 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
+from ccrl.env.episodes import EpisodeGenerator
 from ccrl.env.lidar import LidarConfig, LidarModel
 from ccrl.env.maps import GridMap
+from ccrl.env.rewards import Reward
 from ccrl.env.simulator import ExplorationEnv
 from ccrl.env.transforms import RandomRotation, SizeAdaptiveState
 
@@ -67,6 +69,10 @@ class EnvSettings:
     #: "numba", "torch" or "auto" (numba on the CPU).
     backend: str = "auto"
     device: str = "cpu"
+    #: The episode generator (:mod:`ccrl.env.episodes`); None: random obstacles.
+    episodes: EpisodeGenerator | None = None
+    #: The reward (:mod:`ccrl.env.rewards`); None: the paper's, at ``success_threshold``.
+    reward: Reward | None = None
 
     def replace(self, **changes) -> EnvSettings:
         """These settings with some fields changed; an unknown name is a one-line error."""
@@ -79,7 +85,8 @@ class EnvSettings:
     def simulator_kwargs(self) -> dict:
         return {"max_steps": self.max_steps, "num_obstacles": self.num_obstacles,
                 "success_threshold": self.success_threshold, "lidar": self.lidar,
-                "backend": self.backend, "device": self.device}
+                "backend": self.backend, "device": self.device, "episodes": self.episodes,
+                "reward": self.reward}
 
 
 class NativeAutoResetEnv(TransformedEnv):

@@ -1,6 +1,6 @@
 """Compiled CPU kernels (numba) for the simulator's hot path.
 
-They implement exactly the dynamics of the torch code in :mod:`ccrl.env.simulator` and
+They implement exactly the dynamics of the torch code in :mod:`ccrl.env.dynamics` and
 :func:`ccrl.env.lidar.scan_torch` — the tests run both and compare bit for bit — but touch
 each copy once per step instead of launching dozens of small tensor operations, which is
 what bounds the torch path on a CPU. All arrays are numpy views of the env's tensors and
@@ -12,13 +12,12 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from ccrl.env.actions import FORWARD, HEADINGS, TURN_LEFT, TURN_RIGHT
 from ccrl.env.lidar import NO_STOP
 from ccrl.env.maps import FREE, OCCUPIED, UNKNOWN
 
-FORWARD = 1
-# (d_row, d_col) for orientations 0..3: +col, +row, -col, -row.
-_HEADING_ROW = np.array([0, 1, 0, -1], dtype=np.int64)
-_HEADING_COL = np.array([1, 0, -1, 0], dtype=np.int64)
+_HEADING_ROW = np.array([d_row for d_row, _ in HEADINGS], dtype=np.int64)
+_HEADING_COL = np.array([d_col for _, d_col in HEADINGS], dtype=np.int64)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -85,8 +84,10 @@ def advance(actions, ground_truth, known, position, orientation, step_count, tra
             if not hit:
                 position[n, 0] = r
                 position[n, 1] = c
-        else:
-            orientation[n] = (o + a + 3) % 4  # action 0 -> o-1 (left), 2 -> o+1 (right)
+        elif a == TURN_LEFT:
+            orientation[n] = (o + 3) % 4
+        elif a == TURN_RIGHT:
+            orientation[n] = (o + 1) % 4
         collision[n] = hit
         step_count[n] += 1
         t = min(step_count[n], max_steps)
@@ -98,7 +99,7 @@ def advance(actions, ground_truth, known, position, orientation, step_count, tra
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _pick_allowed(allowed, draw):
-    """Index of the ``floor(draw * count)``-th True entry (see the torch ``_pick_allowed``)."""
+    """Index of the ``floor(draw * count)``-th True entry (see :func:`ccrl.env.episodes.pick_allowed`)."""
     count = 0
     for i in range(allowed.shape[0]):
         count += allowed[i]

@@ -30,10 +30,26 @@ to even), and only an occupied cell stops it; unknown (outside) cells do not. Co
 samples can skip a cell, so a beam can pass diagonally between two wall cells that touch at
 a corner and see what lies behind. Should such a beam reach the edge of the padded map
 array, it ends at the last cell inside.
+
+A new sensor model is a :class:`LidarModel` subclass, named in :class:`LidarConfig` by its
+import path (``"package.module:ClassName"``), so it plugs in without editing this package:
+``trace`` and ``stop_on_unknown`` say where beams go (both backends walk the same table),
+and :meth:`LidarModel.observe` turns what the beams measured into what the robot reads
+(noise, dropouts), after every scan on both backends.
+
+Example:
+    >>> class HalfRange(ExactLidar):  # the robot reads half of every distance
+    ...     def observe(self, readings, generator):
+    ...         return readings / 2
+    >>> HalfRange(LidarConfig()).observe(torch.ones(2, 31), None).max().item()
+    0.5
+    >>> lidar_model_class("ccrl.env.lidar:SampledLidar") is SampledLidar
+    True
 """
 
 from __future__ import annotations
 
+import importlib
 import math
 from dataclasses import dataclass
 from typing import ClassVar
@@ -46,14 +62,19 @@ from ccrl.env.maps import FREE, OCCUPIED
 # Two boundary crossings closer than this (in cells along the beam) are one corner crossing.
 _CORNER_TOLERANCE = 1e-9
 NO_STOP = np.iinfo(np.int32).max
-#: The models :class:`LidarConfig` can name (classes in :data:`LIDAR_MODELS`).
+#: The models :class:`LidarConfig` can name without an import path (:data:`LIDAR_MODELS`).
 MODEL_NAMES = ("exact", "sampled")
 
 
 @dataclass(frozen=True)
 class LidarConfig:
-    """The lidar model (``"exact"`` or ``"sampled"``) and its beam layout: ``num_beams``
-    beams spaced ``step_deg`` apart, centred on the heading, ``max_range`` cells long."""
+    """The lidar model and its beam layout: ``num_beams`` beams spaced ``step_deg`` apart,
+    centred on the heading, ``max_range`` cells long.
+
+    ``model`` is a registered name (``"exact"``, ``"sampled"``) or the import path of a
+    :class:`LidarModel` subclass, ``"package.module:ClassName"`` or
+    ``"package.module.ClassName"`` (see :func:`lidar_model_class`).
+    """
 
     model: str = "exact"
     num_beams: int = 31
@@ -62,7 +83,7 @@ class LidarConfig:
 
     def __post_init__(self):
         if self.model not in MODEL_NAMES:
-            raise ValueError(f"lidar model must be one of {MODEL_NAMES}, got {self.model!r}")
+            lidar_model_class(self.model)  # a one-line ValueError now, not at the first env
         if self.num_beams < 1:
             raise ValueError(f"lidar num_beams must be >= 1, got {self.num_beams}")
         if self.max_range <= 0:
@@ -182,6 +203,7 @@ class LidarModel:
 
     Subclasses say how a beam is traced (``trace``) and whether unknown cells stop a beam
     (``stop_on_unknown``); scanning is the same table walk for every model, on both backends.
+    :meth:`observe` is the hook for what the robot reads of it (identity here).
     """
 
     name: ClassVar[str]
@@ -204,6 +226,18 @@ class LidarModel:
         """:func:`scan_torch` with this model's table."""
         return scan_torch(self.table, ground_truth, known, position, orientation)
 
+    def observe(self, readings: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        """What the robot reads, from what the beams measured; the identity here.
+
+        The env calls it after every scan, on either backend, with the readings of the
+        copies just scanned (float32 [n, B], distance / ``max_range`` in [0, 1]) and its
+        own sensor generator (on the env's device, reseeded by ``set_seed``: draw noise
+        from it and rollouts stay reproducible). Return a new tensor of the same shape,
+        values in [0, 1] (the observation spec's bounds). It changes only the readings:
+        which cells became known was settled by the scan.
+        """
+        return readings
+
 
 class ExactLidar(LidarModel):
     """Cell-exact segment traversal; anything not free stops a beam (ccrl's default)."""
@@ -222,16 +256,41 @@ class SampledLidar(LidarModel):
 LIDAR_MODELS: dict[str, type[LidarModel]] = {model.name: model for model in (ExactLidar, SampledLidar)}
 
 
+def lidar_model_class(model: str) -> type[LidarModel]:
+    """The :class:`LidarModel` subclass ``model`` names: a key of :data:`LIDAR_MODELS` or an
+    import path, ``"package.module:ClassName"`` or ``"package.module.ClassName"`` (the
+    module must be importable: installed, or its folder on ``sys.path``).
+
+    Raises a one-line ``ValueError`` naming ``model`` when it is neither.
+    """
+    if model in LIDAR_MODELS:
+        return LIDAR_MODELS[model]
+    module_name, _, class_name = model.partition(":") if ":" in model else model.rpartition(".")
+    expected = f"one of {MODEL_NAMES} or an import path 'package.module:ClassName'"
+    if not module_name or not class_name:
+        raise ValueError(f"lidar model must be {expected}, got {model!r}")
+    try:
+        found = getattr(importlib.import_module(module_name), class_name)
+    except (ImportError, AttributeError) as error:
+        reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise ValueError(f"lidar model {model!r} cannot be imported ({reason}); "
+                         f"give {expected}") from None
+    if not (isinstance(found, type) and issubclass(found, LidarModel)):
+        raise ValueError(f"lidar model {model!r} is not a LidarModel subclass, got {found!r}")
+    return found
+
+
 def make_lidar(lidar: LidarConfig | LidarModel | dict = LidarConfig(),
                device: torch.device | str = "cpu") -> LidarModel:
     """The model a :class:`LidarConfig` (or a dict of its fields, as configs and
-    ``gym.make`` pass it) names; a :class:`LidarModel` is moved to ``device``."""
+    ``gym.make`` pass it) names, by registered name or import path; a ready
+    :class:`LidarModel` is moved to ``device``."""
     if isinstance(lidar, LidarModel):
         lidar.table.to(device)
         return lidar
     if isinstance(lidar, dict):
         lidar = LidarConfig(**lidar)
-    return LIDAR_MODELS[lidar.model](lidar, device)
+    return lidar_model_class(lidar.model)(lidar, device)
 
 
 def scan_torch(

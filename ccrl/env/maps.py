@@ -47,6 +47,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+import torch
 import yaml
 from PIL import Image, UnidentifiedImageError
 
@@ -197,6 +198,24 @@ def check_room(grid: np.ndarray, num_obstacles: int, source: str) -> None:
             f"{source}: too small for {num_obstacles} random obstacles: {candidates} free cells "
             f"with an all-free 3x3 neighbourhood, need {needed} (widen a room or use fewer obstacles)"
         )
+
+
+def explored_box(known: torch.Tensor) -> torch.Tensor:
+    """(top, left, bottom, right), inclusive, of the cells of ``known`` that are not unknown:
+    long [..., 4] from uint8 [..., H, W]. The simulator keeps it up to date as
+    ``explored_box``; the GEM crops to it (:mod:`ccrl.env.transforms`)."""
+    map_h, map_w = known.shape[-2:]
+    explored = known != UNKNOWN
+    rows, cols = explored.any(-1), explored.any(-2)
+    return torch.stack(
+        [_first_true(rows), _first_true(cols), map_h - 1 - _first_true(rows.flip(-1)),
+         map_w - 1 - _first_true(cols.flip(-1))],
+        dim=-1,
+    )
+
+
+def _first_true(mask: torch.Tensor) -> torch.Tensor:
+    return mask.byte().argmax(-1)
 
 
 def inner_shape(grid: np.ndarray) -> tuple[int, int]:

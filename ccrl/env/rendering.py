@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ccrl.env.actions import HEADINGS
 from ccrl.env.maps import FREE, OCCUPIED, UNKNOWN
 
 # The paper's display convention: obstacles black, unknown gray, free white.
@@ -37,7 +38,8 @@ def render_exploration(
 ) -> np.ndarray:
     """Picture of one copy: ground truth, known map, random obstacles, trail and agent.
 
-    ``trail`` is long [T, 2] (row, col), the agent's cells from the episode start to now.
+    ``trail`` is long [T, 2] (row, col), the agent's cells from the episode start to now;
+    ``orientation`` 0..3 as in :mod:`ccrl.env.actions`.
     """
     seen = known != UNKNOWN
     rgb = np.where(seen[..., None], map_to_rgb(known), map_to_rgb(ground_truth, UNSEEN_COLOURS))
@@ -51,7 +53,7 @@ def render_exploration(
     top, left = row * scale, col * scale
     margin = max(scale // 5, 0)
     image[top + margin : top + scale - margin, left + margin : left + scale - margin] = AGENT_COLOUR
-    d_row, d_col = ((0, 1), (1, 0), (0, -1), (-1, 0))[orientation]
+    d_row, d_col = HEADINGS[orientation]
     centre_r, centre_c = top + scale // 2, left + scale // 2
     for t in range(scale // 2 + 1):
         r = np.clip(centre_r + d_row * t, 0, image.shape[0] - 1)

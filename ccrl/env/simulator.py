@@ -4,8 +4,12 @@ One :class:`ExplorationEnv` steps ``N`` independent copies of one map at once. T
 one cell with a 2-D lidar (:mod:`ccrl.env.lidar`); the known map grows as it scans.
 
 Conventions (``docs/DESIGN.md``): cells free 0 / unknown 128 / occupied 255; positions are
-``(row, col)``; orientation 0 = +col (right), 1 = +row (down), 2 = -col, 3 = -row;
-actions 0 = turn left ``(o+3)%4``, 1 = one cell forward, 2 = turn right ``(o+1)%4``.
+``(row, col)``; orientations and actions as in :mod:`ccrl.env.actions` (0 = +col, 1 = +row,
+2 = -col, 3 = -row; turn left, forward, turn right).
+
+Its parts are replaceable without editing it: the backend (:mod:`ccrl.env.dynamics`), the
+episodes (:mod:`ccrl.env.episodes`), the reward (:mod:`ccrl.env.rewards`) and the lidar
+model (:mod:`ccrl.env.lidar`, also by import path).
 
 Example:
     >>> from ccrl.env.simulator import ExplorationEnv
@@ -23,41 +27,17 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from ccrl.env.actions import FORWARD, HEADINGS, NUM_ACTIONS, TURN_LEFT, TURN_RIGHT
+from ccrl.env.dynamics import DYNAMICS
+from ccrl.env.episodes import EpisodeGenerator, RandomObstacles
 from ccrl.env.lidar import LidarConfig, LidarModel, make_lidar
-from ccrl.env.maps import (
-    FREE,
-    OCCUPIED,
-    UNKNOWN,
-    GridMap,
-    check_room,
-    load_map,
-    obstacle_candidates,
-)
-from ccrl.env.transforms import explored_box
+from ccrl.env.maps import FREE, UNKNOWN, GridMap, load_map, obstacle_candidates
+from ccrl.env.rendering import render_exploration
+from ccrl.env.rewards import PaperReward, Reward
 
-TURN_LEFT, FORWARD, TURN_RIGHT = 0, 1, 2
-#: Unit step (d_row, d_col) for each orientation.
-HEADINGS = ((0, 1), (1, 0), (0, -1), (-1, 0))
-
-
-def step_reward(
-    previous_rate: torch.Tensor,
-    rate: torch.Tensor,
-    collision: torch.Tensor,
-    success_threshold: float,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """The paper's reward and the success flag, per copy.
-
-    ``clip(10 * (rate^2 - previous^2), 0, 1)`` when the exploration rate grew, else
-    -0.005; -1 for a collision instead; +1 on top when the rate reaches the success
-    threshold without a collision.
-    """
-    gain = (10.0 * (rate.square() - previous_rate.square())).clamp(0.0, 1.0)
-    reward = torch.where(rate > previous_rate, gain, torch.full_like(gain, -0.005))
-    success = ~collision & (rate >= success_threshold)
-    reward = torch.where(collision, torch.full_like(gain, -1.0), reward) + success.to(gain.dtype)
-    return reward, success
-
+# The action names stay importable from here, where callers found them before ccrl.env.actions.
+__all__ = ["ExplorationEnv", "restarted_copies", "replace_rows",
+           "TURN_LEFT", "FORWARD", "TURN_RIGHT", "HEADINGS"]
 
 def restarted_copies(tensordict: TensorDictBase) -> torch.Tensor:
     """Indices of the copies TorchRL flags in ``"_reset"``, in copy order."""
@@ -77,29 +57,25 @@ def replace_rows(
     return tensordict
 
 
-def _pick_allowed(allowed: torch.Tensor, draw: torch.Tensor) -> torch.Tensor:
-    """Index of the ``floor(draw * count)``-th True entry of each row of ``allowed``."""
-    count = allowed.sum(-1)
-    rank = (draw * count).long().clamp(max=count - 1)
-    return (allowed.cumsum(-1) > rank.unsqueeze(-1)).byte().argmax(-1)
-
-
 class ExplorationEnv(EnvBase):
-    """N copies of one map; each episode places random obstacles and a random start pose.
+    """N copies of one map; by default each episode places random obstacles and a random
+    start pose.
 
     Args:
         map: a :class:`~ccrl.env.maps.GridMap`, a bundled map name or a map file path.
         num_envs: copies simulated in one batch (``batch_size=[num_envs]``).
         success_threshold: exploration rate that ends an episode with success (+1 reward);
-            0.99 for training, 1.0 for evaluation.
+            0.99 for training, 1.0 for evaluation. Builds the default ``reward``.
         max_steps: step limit; reaching it truncates (``truncated``), it does not terminate.
         num_obstacles: single-cell obstacles per episode, each on a free cell whose 3x3
-            neighbourhood is free.
+            neighbourhood is free. Builds the default ``episodes``.
         lidar: the lidar model and its beams: a :class:`~ccrl.env.lidar.LidarConfig`
-            (``LidarConfig(model="sampled")`` for the paper's sampled beams), a dict of its
+            (``LidarConfig(model="sampled")`` for the paper's sampled beams, or
+            ``model="package.module:ClassName"`` for a model of one's own), a dict of its
             fields, or a ready :class:`~ccrl.env.lidar.LidarModel`.
         backend: ``"numba"`` (compiled CPU kernels), ``"torch"`` (batched tensor code, any
-            device) or ``"auto"`` (numba on the CPU, torch elsewhere).
+            device) or ``"auto"`` (numba on the CPU, torch elsewhere); see
+            :mod:`ccrl.env.dynamics`.
         native_autoreset: use TorchRL's native auto-reset route: ``step_and_maybe_reset`` (and
             so ``rollout`` and collectors) restarts the finished copies through
             :meth:`_reset_on_native_autoreset` instead of a masked ``reset`` call. ``"next"``
@@ -110,11 +86,18 @@ class ExplorationEnv(EnvBase):
             never restarts a copy. Wrappers must keep the final observation too: use
             :func:`ccrl.env.builders.make_env`, whose :class:`~ccrl.env.builders.NativeAutoResetEnv` does; a plain
             ``TransformedEnv`` inherits the flag and blanks ``"next"`` of finished copies.
+        episodes: draws each new episode's obstacles and start pose, an
+            :class:`~ccrl.env.episodes.EpisodeGenerator`; default
+            ``RandomObstacles(num_obstacles)``.
+        reward: the step reward and success rule, a :class:`~ccrl.env.rewards.Reward` or a
+            function of the same signature; default ``PaperReward(success_threshold)``.
 
     Output keys: ``known_map`` uint8 [N, H, W], ``position`` long [N, 2], ``orientation``
     long [N], ``lidar`` float32 [N, B] in [0, 1], ``explored_box`` long [N, 4] (top, left,
     bottom, right of the known cells, inclusive), ``explore_rate`` float32 [N],
     ``collision`` bool [N, 1], plus ``reward``, ``done``, ``terminated``, ``truncated``.
+    The state tensors behind them (``ground_truth``, ``known``, ``position``, ...; listed in
+    :mod:`ccrl.env.dynamics`) are attributes, allocated once and updated in place.
     """
 
     batch_locked = True
@@ -132,31 +115,31 @@ class ExplorationEnv(EnvBase):
         device: torch.device | str = "cpu",
         seed: int | None = None,
         native_autoreset: bool = False,
+        episodes: EpisodeGenerator | None = None,
+        reward: Reward | None = None,
     ):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
-        if not 0.0 < success_threshold <= 1.0:
-            raise ValueError(f"success_threshold must be in (0, 1], got {success_threshold}")
         if max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
-        if backend not in ("auto", "numba", "torch"):
+        if backend not in ("auto", *DYNAMICS):
             raise ValueError(f"backend must be 'auto', 'numba' or 'torch', got {backend!r}")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.grid_map = map if isinstance(map, GridMap) else load_map(map)
-        check_room(self.grid_map.grid, num_obstacles, self.grid_map.source)
+        self.episodes = RandomObstacles(num_obstacles) if episodes is None else episodes
+        self.episodes.check(self.grid_map)
+        self.reward = PaperReward(success_threshold) if reward is None else reward
         if backend == "auto":
             backend = "numba" if self.device.type == "cpu" else "torch"
-        if backend == "numba" and self.device.type != "cpu":
-            raise ValueError(f"backend 'numba' runs on the CPU only, got device {self.device}")
         self.backend = backend
         self.num_envs = num_envs
-        self.success_threshold = success_threshold
         self.max_steps = max_steps
-        self.num_obstacles = num_obstacles
         self.lidar = make_lidar(lidar, self.device)
-        self._numba_rays = self.lidar.table.kernel_arguments()
+        # The default hook is skipped: it would gather and scatter the readings every step.
+        self._observes = type(self.lidar).observe is not LidarModel.observe
         self._init_map_tensors()
         self._init_state()
+        self.dynamics = DYNAMICS[backend](self)
         self._make_spec()
         self.set_seed(0 if seed is None else seed)
         self.native_autoreset = native_autoreset
@@ -166,15 +149,16 @@ class ExplorationEnv(EnvBase):
 
     # -- set-up -----------------------------------------------------------------------
     def _init_map_tensors(self):
-        grid = self.grid_map.grid
-        device = self.device
+        """The map as tensors, for the episode generator: ``base_grid`` uint8 [H, W],
+        ``free_cells`` and ``obstacle_cells`` (free cells with a free 3x3 neighbourhood)
+        long [K, 2] (row, col)."""
+        grid, device = self.grid_map.grid, self.device
         self.base_grid = torch.as_tensor(np.array(grid), device=device)
         self.num_cells = self.grid_map.num_cells
-        free_cells = np.argwhere(grid == FREE)
-        self.free_cells = torch.as_tensor(free_cells, dtype=torch.long, device=device)
-        candidates = np.argwhere(obstacle_candidates(grid))
-        self.obstacle_cells = torch.as_tensor(candidates, dtype=torch.long, device=device)
-        self.headings = torch.tensor(HEADINGS, dtype=torch.long, device=device)
+        self.free_cells = torch.as_tensor(np.argwhere(grid == FREE), dtype=torch.long,
+                                          device=device)
+        self.obstacle_cells = torch.as_tensor(np.argwhere(obstacle_candidates(grid)),
+                                              dtype=torch.long, device=device)
 
     def _init_state(self):
         n, (height, width) = self.num_envs, self.grid_map.shape
@@ -217,7 +201,7 @@ class ExplorationEnv(EnvBase):
             shape=shape,
             device=device,
         )
-        self.action_spec = Categorical(3, shape=shape, device=device)
+        self.action_spec = Categorical(NUM_ACTIONS, shape=shape, device=device)
         self.reward_spec = Unbounded(shape=(n, 1), device=device)
         self.done_spec = Composite(
             done=Categorical(2, shape=(n, 1), dtype=torch.bool, device=device),
@@ -228,62 +212,55 @@ class ExplorationEnv(EnvBase):
         )
 
     def _set_seed(self, seed: int | None):
-        self.rng = torch.Generator(device=self.device)
-        self.rng.manual_seed(int(seed) if seed is not None else 0)
+        seed = int(seed) if seed is not None else 0
+        # Two streams, so that a noisy lidar leaves the episodes as they were.
+        self.rng = torch.Generator(device=self.device).manual_seed(seed)
+        sensor_seed = int(np.random.SeedSequence((seed, 1)).generate_state(1, np.uint64)[0])
+        self.sensor_rng = torch.Generator(device=self.device).manual_seed(sensor_seed)
 
-    # -- dynamics ---------------------------------------------------------------------
-    def _scan(self, copies: torch.Tensor):
-        """Scan from the listed copies, updating known map, readings and known-cell counts."""
-        if self.backend == "numba":
-            from ccrl.env import kernels
-
-            kernels.scan_copies(copies.numpy(), *self._numba_state(), self._numba_rays,
-                                self.readings.numpy(), self.known_cells.numpy(),
-                                self.explored_box.numpy())
-            return
-        if copies.numel() == self.num_envs:  # every copy (a step): no gather and scatter back
-            self.readings = self.lidar.scan(self.ground_truth, self.known, self.position,
-                                            self.orientation)
-            self.known_cells = (self.known != UNKNOWN).flatten(1).sum(-1)
-            self.explored_box = explored_box(self.known)
-            return
-        known = self.known[copies]
-        self.readings[copies] = self.lidar.scan(
-            self.ground_truth[copies], known, self.position[copies], self.orientation[copies]
+    # -- reset and step ---------------------------------------------------------------
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        if reset is None:
+            copies = torch.arange(self.num_envs, device=self.device)
+        else:
+            copies = reset.reshape(self.num_envs).nonzero().squeeze(-1)
+        if copies.numel():
+            self._start_episodes(copies)
+        no = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
+        return self._tensordict(
+            {**self._observation(no, self._explore_rate()), "done": no, "terminated": no,
+             "truncated": no.clone()}
         )
-        self.known[copies] = known
-        self.known_cells[copies] = (known != UNKNOWN).flatten(1).sum(-1)
-        self.explored_box[copies] = explored_box(known)
 
-    def _numba_state(self):
-        return (self.ground_truth.numpy(), self.known.numpy(), self.position.numpy(),
-                self.orientation.numpy())
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action").reshape(self.num_envs)
+        previous_rate = self._explore_rate()
 
-    def _advance(self, action: torch.Tensor) -> torch.Tensor:
-        """Turn or move every copy, then scan; returns the collision flags (bool [N])."""
-        if self.backend == "numba":
-            from ccrl.env import kernels
+        collision = self.dynamics.advance(action)
+        if self._observes:
+            self.readings.copy_(self.lidar.observe(self.readings, self.sensor_rng))
 
-            collision = torch.empty(self.num_envs, dtype=torch.bool)
-            ground_truth, known, position, orientation = self._numba_state()
-            kernels.advance(
-                action.numpy(), ground_truth, known, position, orientation,
-                self.step_count.numpy(), self.trail.numpy(), self._numba_rays,
-                self.readings.numpy(), self.known_cells.numpy(), self.explored_box.numpy(),
-                collision.numpy(),
-            )
-            return collision
-        forward = action == FORWARD
-        target = self.position + self.headings[self.orientation] * forward.unsqueeze(-1)
-        copy = torch.arange(self.num_envs, device=self.device)
-        collision = forward & (self.ground_truth[copy, target[:, 0], target[:, 1]] != FREE)
-        self.position = torch.where(collision.unsqueeze(-1), self.position, target)
-        turn = (action == TURN_RIGHT).long() - (action == TURN_LEFT).long()
-        self.orientation = (self.orientation + turn) % 4
-        self.step_count += 1
-        self.trail[copy, self.step_count.clamp(max=self.max_steps)] = self.position
-        self._scan(copy)
-        return collision
+        rate = self._explore_rate()
+        reward, success = self.reward(previous_rate, rate, collision, self)
+        terminated = collision | success
+        truncated = ~terminated & (self.step_count >= self.max_steps)
+        collision = collision.unsqueeze(-1)
+        return self._tensordict(
+            {
+                **self._observation(collision, rate),
+                "reward": reward.float().unsqueeze(-1),
+                "done": (terminated | truncated).unsqueeze(-1),
+                "terminated": terminated.unsqueeze(-1),
+                "truncated": truncated.unsqueeze(-1),
+            }
+        )
+
+    def _start_episodes(self, copies: torch.Tensor):
+        """New episodes for the listed copies (long [n]), drawn by ``self.episodes``."""
+        self.dynamics.start_episodes(copies, self.episodes, self.rng)
+        if self._observes:
+            self.readings[copies] = self.lidar.observe(self.readings[copies], self.sensor_rng)
 
     def _explore_rate(self) -> torch.Tensor:
         return self.known_cells.double() / self.num_cells
@@ -302,19 +279,11 @@ class ExplorationEnv(EnvBase):
         state = {key: value.clone() for key, value in self._state_entries().items()}
         return {**state, "explore_rate": rate.float(), "collision": collision}
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        reset = None if tensordict is None else tensordict.get("_reset", None)
-        if reset is None:
-            copies = torch.arange(self.num_envs, device=self.device)
-        else:
-            copies = reset.reshape(self.num_envs).nonzero().squeeze(-1)
-        if copies.numel():
-            self._start_episodes(copies)
-        no = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
-        return self._tensordict(
-            {**self._observation(no, self._explore_rate()), "done": no, "terminated": no,
-             "truncated": no.clone()}
-        )
+    def _tensordict(self, entries: dict) -> TensorDict:
+        # Every entry is built here with the batch shape and device, so the per-entry
+        # validation of the public constructor (a tenth of a step) is skipped, as TorchRL's
+        # own gym wrapper does.
+        return TensorDict._new_unsafe(entries, batch_size=self.batch_size, device=self.device)
 
     def restart(self, copies: torch.Tensor) -> TensorDict:
         """New episodes for the listed copies; their first observation, batch ``[count]``.
@@ -355,79 +324,6 @@ class ExplorationEnv(EnvBase):
             first = observe(tensordict, first)
         return replace_rows(tensordict, copies, first, keys)
 
-    def _tensordict(self, entries: dict) -> TensorDict:
-        # Every entry is built here with the batch shape and device, so the per-entry
-        # validation of the public constructor (a tenth of a step) is skipped, as TorchRL's
-        # own gym wrapper does.
-        return TensorDict._new_unsafe(entries, batch_size=self.batch_size, device=self.device)
-
-    def _start_episodes(self, copies: torch.Tensor):
-        """New episodes for the listed copies: random obstacles, then a random start pose.
-
-        Every choice takes one uniform draw ``u`` per copy and picks the
-        ``floor(u * allowed)``-th allowed cell — uniform over the allowed cells with a
-        handful of random numbers per copy, no Python loop over copies, and the same
-        draws for both backends. Float64 draws keep ``u * allowed`` below ``allowed``.
-        """
-        count = copies.numel()
-        draws = torch.rand(count, self.num_obstacles + 2, generator=self.rng,
-                           dtype=torch.float64, device=self.device)
-        if self.backend == "numba":
-            from ccrl.env import kernels
-
-            kernels.start_episodes(
-                copies.numpy(), self.grid_map.grid, self.obstacle_cells.numpy(),
-                self.free_cells.numpy(), draws.numpy(), self.num_obstacles,
-                *self._numba_state(), self.step_count.numpy(), self.trail.numpy(),
-                self.known_cells.numpy(), self.explored_box.numpy(),
-            )
-        else:
-            truth = self.base_grid.expand(count, *self.base_grid.shape).clone()
-            self._place_obstacles(truth, draws[:, : self.num_obstacles])
-            free = self.free_cells
-            still_free = truth[:, free[:, 0], free[:, 1]] == FREE
-            start = free[_pick_allowed(still_free, draws[:, -2])]
-            self.ground_truth[copies] = truth
-            self.position[copies] = start
-            self.orientation[copies] = (draws[:, -1] * 4).long()
-            self.known[copies] = UNKNOWN
-            self.known_cells[copies] = 0
-            self.explored_box[copies] = start.repeat(1, 2)
-            self.step_count[copies] = 0
-            self.trail[copies, 0] = start
-        self._scan(copies)
-
-    def _place_obstacles(self, truth: torch.Tensor, draws: torch.Tensor):
-        cells = self.obstacle_cells
-        rows = torch.arange(len(truth), device=self.device)
-        allowed = torch.ones(len(truth), len(cells), dtype=torch.bool, device=self.device)
-        for j in range(self.num_obstacles):
-            chosen = cells[_pick_allowed(allowed, draws[:, j])]  # [count, 2]
-            truth[rows, chosen[:, 0], chosen[:, 1]] = OCCUPIED
-            # A later obstacle needs a free 3x3 neighbourhood: drop candidates next to this one.
-            allowed &= (cells[None] - chosen[:, None]).abs().amax(-1) > 1
-
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action").reshape(self.num_envs)
-        previous_rate = self._explore_rate()
-
-        collision = self._advance(action)
-
-        rate = self._explore_rate()
-        reward, success = step_reward(previous_rate, rate, collision, self.success_threshold)
-        terminated = collision | success
-        truncated = ~terminated & (self.step_count >= self.max_steps)
-        collision = collision.unsqueeze(-1)
-        return self._tensordict(
-            {
-                **self._observation(collision, rate),
-                "reward": reward.float().unsqueeze(-1),
-                "done": (terminated | truncated).unsqueeze(-1),
-                "terminated": terminated.unsqueeze(-1),
-                "truncated": truncated.unsqueeze(-1),
-            }
-        )
-
     # -- pictures ---------------------------------------------------------------------
     def render(self, index: int = 0, scale: int = 8) -> np.ndarray:
         """RGB picture (uint8 [H*scale, W*scale, 3]) of copy ``index``.
@@ -436,8 +332,6 @@ class ExplorationEnv(EnvBase):
         pale versions of their true colour, random obstacles blue, the trajectory of the
         current episode red and the agent dark red with a tick towards its heading.
         """
-        from ccrl.env.rendering import render_exploration
-
         steps = int(self.step_count[index].clamp(max=self.max_steps))
         return render_exploration(
             base_grid=self.grid_map.grid,

@@ -24,19 +24,17 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
 from torchrl.envs.transforms import Transform
 
-from ccrl.env.maps import UNKNOWN
+from ccrl.env.maps import UNKNOWN, explored_box
 
 EXPLORED, UNEXPLORED, AGENT_MARK = 255, 0, 128
 RESIZE_MODES = ("floor", "centred")
 #: Where the GEM marks the agent: under its cell's centre, or the authors' formula.
 AGENT_MARKS = ("centre", "paper")
+#: Who builds the maps of :class:`SizeAdaptiveState` ("auto": the env's backend).
+BACKENDS = ("auto", "numba", "torch")
 
 
 # -- pure functions --------------------------------------------------------------------
-def _first_true(mask: torch.Tensor) -> torch.Tensor:
-    return mask.byte().argmax(-1)
-
-
 def local_egocentric_map(
     known: torch.Tensor, position: torch.Tensor, size: tuple[int, int] = (24, 24)
 ) -> torch.Tensor:
@@ -91,18 +89,6 @@ def _paper_mark_index(offset: torch.Tensor, extent: torch.Tensor, size: int) -> 
     box, where the centre rule stands in."""
     paper = (offset * size) // (extent - 1).clamp(min=1)
     return torch.where(extent > 1, paper, _scaled_index(offset, extent, size))
-
-
-def explored_box(known: torch.Tensor) -> torch.Tensor:
-    """(top, left, bottom, right), inclusive, of the known cells: long [..., 4]."""
-    map_h, map_w = known.shape[-2:]
-    explored = known != UNKNOWN
-    rows, cols = explored.any(-1), explored.any(-2)
-    return torch.stack(
-        [_first_true(rows), _first_true(cols), map_h - 1 - _first_true(rows.flip(-1)),
-         map_w - 1 - _first_true(cols.flip(-1))],
-        dim=-1,
-    )
 
 
 def global_exploration_map(
@@ -190,7 +176,7 @@ def rotate_state(
 def _size_adaptive_state_numba(known, position, box, size, mark, resize, agent_mark
                                ) -> torch.Tensor:
     """The CPU fast path: the same state as the torch functions, from one compiled pass."""
-    from ccrl.env import kernels
+    from ccrl.env import kernels  # numba loads only where this path runs
 
     batch, (map_h, map_w) = known.shape[:-2], known.shape[-2:]
     out = torch.empty(*batch, 2, *size, dtype=torch.uint8)
@@ -207,11 +193,14 @@ class SizeAdaptiveState(Transform):
     """Builds ``map_obs`` (uint8 [..., 2, H, W]: GEM, LEM) and ``aux_obs`` (float32
     [..., B + 1]: lidar, orientation / 4) from the simulator's ``known_map``,
     ``position``, ``orientation`` and ``lidar`` (and ``explored_box`` when present, which
-    spares a pass over the map). On the CPU one compiled kernel builds both maps; on other
-    devices, or without ``explored_box``, the torch functions of this module do — with
-    identical results. ``mark`` is the agent mark's width in cells, ``resize`` and
+    spares a pass over the map). ``mark`` is the agent mark's width in cells, ``resize`` and
     ``agent_mark`` the GEM's rules (see :func:`global_exploration_map`;
     ``agent_mark="paper"`` makes the state equal the authors' pixel for pixel).
+
+    ``backend`` picks who builds the maps, with identical results: ``"numba"`` one compiled
+    CPU pass, ``"torch"`` the functions of this module (any device), ``"auto"`` the
+    backend of the env the transform sits on (its base env's ``backend``), and without such
+    an env numba on the CPU when ``explored_box`` is present, torch otherwise.
 
     Example:
         >>> from torchrl.envs import TransformedEnv
@@ -229,8 +218,11 @@ class SizeAdaptiveState(Transform):
         map_key: str = "map_obs",
         aux_key: str = "aux_obs",
         agent_mark: str = "centre",
+        backend: str = "auto",
     ):
         _check_choices(resize, agent_mark)
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if min(size) < 1 or mark < 1:
             raise ValueError(f"state size and mark must be >= 1, got size={size}, mark={mark}")
         super().__init__(
@@ -238,13 +230,26 @@ class SizeAdaptiveState(Transform):
             out_keys=[map_key, aux_key],
         )
         self.size, self.mark, self.resize = tuple(size), mark, resize
-        self.agent_mark = agent_mark
+        self.agent_mark, self.backend = agent_mark, backend
         self.map_key, self.aux_key = map_key, aux_key
+
+    def _chosen_backend(self, known: torch.Tensor, box: torch.Tensor | None) -> str:
+        if self.backend != "auto":
+            return self.backend
+        env = getattr(self.container, "base_env", None)  # None when not in an env
+        backend = getattr(env, "backend", None)
+        if backend in ("numba", "torch"):
+            return backend
+        return "numba" if box is not None and known.device.type == "cpu" else "torch"
 
     def build(self, tensordict: TensorDictBase) -> TensorDictBase:
         known, position = tensordict.get("known_map"), tensordict.get("position")
         box = tensordict.get("explored_box", None)
-        if box is not None and known.device.type == "cpu":
+        if self._chosen_backend(known, box) == "numba":
+            if known.device.type != "cpu":
+                raise ValueError(f"SizeAdaptiveState backend 'numba' runs on the CPU only, "
+                                 f"got known_map on {known.device}")
+            box = explored_box(known) if box is None else box
             maps = _size_adaptive_state_numba(known, position, box, self.size, self.mark,
                                               self.resize, self.agent_mark)
         else:

@@ -48,8 +48,8 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from ccrl.env.actions import FORWARD, HEADINGS, TURN_LEFT, TURN_RIGHT
 from ccrl.env.maps import FREE, UNKNOWN
-from ccrl.env.simulator import FORWARD, HEADINGS, TURN_LEFT, TURN_RIGHT
 
 _HEADING_ROW = np.array([d[0] for d in HEADINGS], dtype=np.int64)
 _HEADING_COL = np.array([d[1] for d in HEADINGS], dtype=np.int64)

@@ -26,7 +26,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from ccrl.env.simulator import FORWARD
+from ccrl.env.actions import FORWARD
 
 #: The paper's exploration-steps threshold, with Explore-Bench's 0.90 and 0.99 beside it.
 REACH_THRESHOLDS = {"90": 0.90, "95": 0.95, "99": 0.99}

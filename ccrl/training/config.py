@@ -36,6 +36,7 @@ import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
+from ccrl.env.builders import EnvSettings
 from ccrl.env.lidar import LidarConfig
 from ccrl.training.curriculum import SCHEDULE_NAMES, make_schedule, make_stages
 
@@ -153,11 +154,14 @@ class EnvConfig:
         AgentMark.centre, "GEM agent mark: centre (under the agent's cell centre) or "
                           "paper (the authors' formula, their states pixel for pixel)")
 
-    def simulator_kwargs(self) -> dict:
-        """Keyword arguments of :func:`ccrl.env.builders.make_env` that these keys set (the
-        success threshold aside: training and evaluation differ there)."""
-        return {"max_steps": self.max_episode_steps, "num_obstacles": self.num_obstacles,
-                "lidar": self.lidar.to_lidar_config(), "agent_mark": self.agent_mark.value}
+    def settings(self, success_threshold: float | None = None) -> EnvSettings:
+        """These keys as the env builder's :class:`~ccrl.env.builders.EnvSettings`; the
+        evaluation envs pass their own ``success_threshold`` (``eval.success_threshold``)."""
+        return EnvSettings(
+            max_steps=self.max_episode_steps, num_obstacles=self.num_obstacles,
+            success_threshold=(self.success_threshold if success_threshold is None
+                               else success_threshold),
+            lidar=self.lidar.to_lidar_config(), agent_mark=self.agent_mark.value)
 
 
 @dataclass

@@ -44,9 +44,9 @@ from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 from ccrl.agent.losses import PPODrACLoss, PPOUpdate, make_advantage
-from ccrl.agent.models import ActingPolicy, make_agent
-from ccrl.env.builders import make_parallel_env
-from ccrl.env.maps import GridMap, load_map
+from ccrl.agent.models import ActingPolicy, make_agent, sizes_from_specs
+from ccrl.env.builders import make_env, make_parallel_env
+from ccrl.env.maps import GridMap, load_maps
 from ccrl.threads import ThreadPlan
 from ccrl.training.checkpoint import (
     CHECKPOINT_NAME,
@@ -94,7 +94,7 @@ def train(config: Config, run_dir: str | Path) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     threads = ThreadPlan.from_setting(config.train.num_threads)
     torch.manual_seed(config.seed)
-    maps = [load_map(name) for name in config.maps.train]
+    maps = load_maps(config.maps.train, num_obstacles=config.env.num_obstacles)
 
     agent = make_agent_for(config)
     policy = ActingPolicy(agent)
@@ -154,13 +154,16 @@ def derive_seed(seed: int, *stream: int) -> int:
 
 # -- agent, loss and optimiser, curriculum -----------------------------------------------
 def make_agent_for(config: Config):
-    """The actor-critic of ``config.model``, on ``config.device``."""
+    """The actor-critic of ``config.model``, on ``config.device``, sized from the specs of
+    the env it will see (one copy of the first level, as ``env.*`` configure it)."""
+    specimen = make_env(config.maps.train[0], 1, config.env.settings())
     return make_agent(
         map_encoder=config.model.map_encoder,
         sensor_encoder=config.model.sensor_encoder,
         channels=config.model.channels,
         hidden_size=config.model.hidden_size,
         precision=config.model.precision.value,
+        **sizes_from_specs(specimen.observation_spec, specimen.action_spec),
     ).to(config.device)
 
 
@@ -275,14 +278,9 @@ def _open_stage(config: Config, maps: list[GridMap], curriculum: Curriculum, pol
 
 def make_collector(config: Config, maps: list[GridMap], stage: Stage, policy, seed: int):
     """A collector of ``train.rollout_steps`` vectorised steps on the stage's envs."""
-    env = make_parallel_env(
-        [maps[level] for level in stage.levels],
-        stage.copies,
-        num_workers=config.env.num_workers,
-        seed=seed,
-        success_threshold=config.env.success_threshold,
-        **config.env.simulator_kwargs(),
-    )
+    env = make_parallel_env([maps[level] for level in stage.levels], stage.copies,
+                            config.env.settings(), num_workers=config.env.num_workers,
+                            seed=seed)
     return Collector(
         env,
         policy,
@@ -297,13 +295,8 @@ def make_collector(config: Config, maps: list[GridMap], stage: Stage, policy, se
 
 def make_eval_env(config: Config, maps: list[GridMap], stage: Stage) -> EnvBase:
     """``eval.episodes`` copies of every level the stage evaluates, batch [levels, copies]."""
-    return make_parallel_env(
-        [maps[level] for level in stage.evaluated],
-        config.eval.episodes,
-        num_workers=0,
-        success_threshold=config.eval.success_threshold,
-        **config.env.simulator_kwargs(),
-    )
+    return make_parallel_env([maps[level] for level in stage.evaluated], config.eval.episodes,
+                             config.env.settings(config.eval.success_threshold), num_workers=0)
 
 
 # -- update and evaluation ---------------------------------------------------------------

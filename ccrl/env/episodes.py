@@ -1,0 +1,104 @@
+"""Episode generators: the ground truth and the start pose of every new episode.
+
+The env calls ``generator.draw(env, copies, rng)`` whenever copies restart (``reset``, a
+masked reset, the native auto-reset). ``env`` is the :class:`~ccrl.env.simulator.ExplorationEnv`
+(read its map tensors: ``base_grid`` uint8 [H, W], ``free_cells`` and ``obstacle_cells``
+long [K, 2] ``(row, col)``, and ``grid_map``), ``copies`` the long [n] indices of the
+restarting copies and ``rng`` the env's ``torch.Generator`` (reseeded by ``set_seed``; draw
+every random number from it and episodes are reproducible). It returns an
+:class:`EpisodeStart`. Cells are free 0 / unknown 128 / occupied 255 and orientations 0..3
+as in :mod:`ccrl.env.actions` (``docs/DESIGN.md``). A generator in plain torch runs on both
+backends; :class:`RandomObstacles`, the default, also has a compiled path on the numba one.
+
+Example:
+    >>> from ccrl.env.simulator import ExplorationEnv
+    >>> env = ExplorationEnv("tiny/box", 2, episodes=RandomObstacles(num_obstacles=0))
+    >>> td = env.reset()
+    >>> bool((env.ground_truth == env.base_grid).all())
+    True
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+
+from ccrl.env.maps import FREE, OCCUPIED, GridMap, check_room
+
+
+class EpisodeStart(NamedTuple):
+    """New episodes for ``n`` copies: ``ground_truth`` uint8 [n, H, W] (the map with this
+    episode's obstacles), ``position`` long [n, 2] (row, col; a free cell) and
+    ``orientation`` long [n] (0..3)."""
+
+    ground_truth: torch.Tensor
+    position: torch.Tensor
+    orientation: torch.Tensor
+
+
+class EpisodeGenerator:
+    """The interface of an episode generator (see the module docstring)."""
+
+    def check(self, grid_map: GridMap) -> None:
+        """Raise a one-line :class:`~ccrl.env.maps.MapError` or ``ValueError`` when the map
+        cannot host these episodes; the env calls it once, when it is built."""
+
+    def draw(self, env, copies: torch.Tensor, generator: torch.Generator) -> EpisodeStart:
+        raise NotImplementedError
+
+
+class RandomObstacles(EpisodeGenerator):
+    """The paper's episodes: ``num_obstacles`` single-cell obstacles placed one after the
+    other, each on a free cell whose 3x3 neighbourhood is still free, then the robot on a
+    random free cell with a random heading.
+
+    Every choice takes one uniform draw ``u`` per copy (:meth:`uniforms`) and picks the
+    ``floor(u * allowed)``-th allowed cell (:func:`pick_allowed`): uniform over the allowed
+    cells with a handful of random numbers per copy, no Python loop over copies, and the
+    same draws for the torch code here and the numba kernel
+    (:func:`ccrl.env.kernels.start_episodes`), which the numba backend runs instead.
+    """
+
+    def __init__(self, num_obstacles: int = 4):
+        if num_obstacles < 0:
+            raise ValueError(f"num_obstacles must be >= 0, got {num_obstacles}")
+        self.num_obstacles = num_obstacles
+
+    def __repr__(self) -> str:
+        return f"RandomObstacles(num_obstacles={self.num_obstacles})"
+
+    def check(self, grid_map: GridMap) -> None:
+        check_room(grid_map.grid, self.num_obstacles, grid_map.source)
+
+    def uniforms(self, count: int, generator: torch.Generator) -> torch.Tensor:
+        """float64 [count, num_obstacles + 2]: one draw per obstacle, then the start cell
+        and the heading. Float64 keeps ``u * allowed`` below ``allowed``."""
+        return torch.rand(count, self.num_obstacles + 2, generator=generator,
+                          dtype=torch.float64, device=generator.device)
+
+    def draw(self, env, copies: torch.Tensor, generator: torch.Generator) -> EpisodeStart:
+        draws = self.uniforms(copies.numel(), generator)
+        truth = env.base_grid.expand(copies.numel(), *env.base_grid.shape).clone()
+        self._place_obstacles(truth, env.obstacle_cells, draws[:, : self.num_obstacles])
+        free = env.free_cells
+        still_free = truth[:, free[:, 0], free[:, 1]] == FREE
+        start = free[pick_allowed(still_free, draws[:, -2])]
+        return EpisodeStart(truth, start, (draws[:, -1] * 4).long())
+
+    def _place_obstacles(self, truth: torch.Tensor, cells: torch.Tensor, draws: torch.Tensor):
+        rows = torch.arange(len(truth), device=truth.device)
+        allowed = torch.ones(len(truth), len(cells), dtype=torch.bool, device=truth.device)
+        for j in range(self.num_obstacles):
+            chosen = cells[pick_allowed(allowed, draws[:, j])]  # [count, 2]
+            truth[rows, chosen[:, 0], chosen[:, 1]] = OCCUPIED
+            # A later obstacle needs a free 3x3 neighbourhood: drop candidates next to this one.
+            allowed &= (cells[None] - chosen[:, None]).abs().amax(-1) > 1
+
+
+def pick_allowed(allowed: torch.Tensor, draw: torch.Tensor) -> torch.Tensor:
+    """Index of the ``floor(draw * count)``-th True entry of each row of ``allowed``
+    (bool [n, K]; ``draw`` float64 [n] in [0, 1))."""
+    count = allowed.sum(-1)
+    rank = (draw * count).long().clamp(max=count - 1)
+    return (allowed.cumsum(-1) > rank.unsqueeze(-1)).byte().argmax(-1)
