@@ -11,7 +11,6 @@ from ccrl.training.config import (
     AgentMark,
     Config,
     ConfigError,
-    LidarModelName,
     Logger,
     describe_keys,
     load_config,
@@ -42,16 +41,15 @@ def test_defaults_are_the_papers():
 
 def test_paper_preset_selects_the_papers_maps_lidar_and_agent_mark():
     default, paper = load_config(), load_config(["preset=paper"])
-    assert (default.env.lidar.model, default.env.agent_mark) == (LidarModelName.exact,
+    assert (default.env.lidar.model, default.env.agent_mark) == ("exact",
                                                                AgentMark.centre)
-    assert (paper.env.lidar.model, paper.env.agent_mark) == (LidarModelName.sampled,
+    assert (paper.env.lidar.model, paper.env.agent_mark) == ("sampled",
                                                            AgentMark.paper)
     assert paper.maps.train == [f"paper/{name}" for name in (
         "l1_loop", "l2_corridor", "l3_rooms", "l4_corner", "l5_combination")]
     # Everything else stays at the (paper's) defaults; the command line still wins.
     assert paper.loss == default.loss and paper.train == default.train
-    assert load_config(["preset=paper", "env.lidar.model=exact"]).env.lidar.model is (
-        LidarModelName.exact)
+    assert load_config(["preset=paper", "env.lidar.model=exact"]).env.lidar.model == "exact"
     assert paper.env.settings().lidar.model == "sampled"
 
 

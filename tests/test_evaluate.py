@@ -25,7 +25,7 @@ from ccrl.experiments.evaluate import (
     write_results,
 )
 from ccrl.training.checkpoint import CheckpointError, save_checkpoint
-from ccrl.training.config import ConfigError, LidarModelName
+from ccrl.training.config import ConfigError
 
 TINY = EpisodesConfig(episodes=4, max_steps=25)
 
@@ -193,7 +193,7 @@ def test_a_checkpoint_senses_as_it_was_trained_unless_told_otherwise(tmp_path, c
     [old] = checkpoint_subjects(str(make_run(tmp_path, "old")), "cpu")  # no env keys saved
     assert (old.sensing.lidar.model, old.sensing.agent_mark) == ("exact", "centre")
 
-    told = EvalEnvConfig(lidar=SensorOverrides(model=LidarModelName.exact))
+    told = EvalEnvConfig(lidar=SensorOverrides(model="exact"))
     with caplog.at_level("WARNING"):
         [overridden] = checkpoint_subjects(str(sampled), "cpu", told)
     assert (overridden.sensing.lidar.model, overridden.sensing.agent_mark) == ("exact", "paper")
@@ -205,7 +205,7 @@ def test_a_checkpoint_senses_as_it_was_trained_unless_told_otherwise(tmp_path, c
 
 
 def test_baselines_sense_with_the_given_lidar():
-    env = EvalEnvConfig(lidar=SensorOverrides(model=LidarModelName.sampled))
+    env = EvalEnvConfig(lidar=SensorOverrides(model="sampled"))
     assert baseline(PolicyKind.frontier, env).sensing.lidar.model == "sampled"
     assert baseline(PolicyKind.random).sensing.lidar.model == "exact"
     metrics = evaluate_on_map(baseline(PolicyKind.frontier, env), "tiny/box", TINY, seed=0)[0]

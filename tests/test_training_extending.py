@@ -9,6 +9,7 @@ import textwrap
 
 import pytest
 
+from ccrl.training.checkpoint import load_checkpoint
 from ccrl.training.config import ConfigError, load_config
 from ccrl.training.curriculum import Cumulative, make_schedule
 from ccrl.training.loop import train
@@ -139,3 +140,40 @@ def test_ccrl_train_runs_a_schedule_from_a_new_file_on_pythonpath(toy_module, tm
                          f"hydra.run.dir={run_dir}", cwd=tmp_path, pythonpath=toy_module)
     assert result.returncode == 0, result.stderr[-2000:]
     assert _trained_levels(run_dir) == {1: [3], 2: [2], 3: [1]}
+
+
+#: A sensor of one's own: the exact lidar that reads every beam 10 % short, counting scans.
+SHORT_LIDAR = '''
+from ccrl.env.lidar import ExactLidar
+
+SCANS = []
+
+
+class ShortLidar(ExactLidar):
+    def observe(self, readings, generator):
+        SCANS.append(readings.shape[0])
+        return readings * 0.9
+'''
+
+
+def test_training_senses_with_a_lidar_from_a_new_file_named_in_the_config(tmp_path, monkeypatch):
+    (tmp_path / "short_lidar.py").write_text(SHORT_LIDAR)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "short_lidar", raising=False)
+    config = load_config([*TINY, "env.lidar.model=short_lidar:ShortLidar",
+                          "env.lidar.num_beams=9"])
+    run_dir = tmp_path / "run"
+    train(config, run_dir)
+    import short_lidar
+
+    assert short_lidar.SCANS  # every scan of training and evaluation went through it
+    state = load_checkpoint(run_dir)
+    assert state["config"]["env"]["lidar"]["model"] == "short_lidar:ShortLidar"
+    # The network was sized from the env: 9 beams + heading.
+    assert state["agent"]["module.0.module.sensor_encoder.net.0.weight"].shape[-1] == 10
+
+
+def test_a_lidar_model_that_cannot_be_imported_is_a_config_error_naming_the_key():
+    with pytest.raises(ConfigError, match=r"env\.lidar\.model: .*no_such_module") as error:
+        load_config([*TINY, "env.lidar.model=no_such_module:Lidar"])
+    assert "\n" not in str(error.value)

@@ -61,7 +61,6 @@ from ccrl.training.config import (
     AgentMark,
     ConfigError,
     EnvConfig,
-    LidarModelName,
     ModelConfig,
     Precision,
     bounded,
@@ -104,7 +103,7 @@ class EpisodesConfig:
 class SensorOverrides:
     """``env.lidar.*`` of the training config; unset keys keep the checkpoint's."""
 
-    model: LidarModelName | None = None
+    model: str | None = None
     num_beams: int | None = None
     step_deg: float | None = None
     max_range: float | None = None

@@ -37,7 +37,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from ccrl.env.builders import EnvSettings
-from ccrl.env.lidar import LidarConfig
+from ccrl.env.lidar import LidarConfig, lidar_model_class
 from ccrl.training.curriculum import SCHEDULE_NAMES, make_schedule, make_stages
 
 TRAIN_MAPS = [
@@ -59,13 +59,6 @@ class Precision(Enum):
 
     float32 = "float32"
     bfloat16 = "bfloat16"
-
-
-class LidarModelName(Enum):
-    """Lidar model (:mod:`ccrl.env.lidar`; member names are the config values)."""
-
-    exact = "exact"
-    sampled = "sampled"
 
 
 class AgentMark(Enum):
@@ -126,16 +119,16 @@ class MapsConfig:
 class LidarSettings:
     """:class:`ccrl.env.lidar.LidarConfig` as config keys: the model and its beams."""
 
-    model: LidarModelName = described(
-        LidarModelName.exact,
-        "Lidar model: exact (cell-exact traversal) or sampled (the authors' beams)")
+    model: str = described(
+        "exact", "Lidar model: exact (cell-exact traversal), sampled (the authors' beams) "
+                 "or package.module:Class of a LidarModel of your own")
     num_beams: int = bounded(31, ge=1, help="Beams, centred on the heading")
     step_deg: float = described(9.0, "Degrees between neighbouring beams")
     max_range: float = bounded(50.0, gt=0.0, help="Range in cells; readings are "
                                                   "distances divided by it")
 
     def to_lidar_config(self) -> LidarConfig:
-        return LidarConfig(self.model.value, self.num_beams, self.step_deg, self.max_range)
+        return LidarConfig(self.model, self.num_beams, self.step_deg, self.max_range)
 
 
 @dataclass
@@ -342,6 +335,10 @@ def check_bounds(node: Any, prefix: str = "") -> None:
 def _check_rules(config: Config) -> None:
     if not config.maps.train:
         raise ConfigError("maps.train must name at least one map")
+    try:
+        lidar_model_class(config.env.lidar.model)
+    except ValueError as error:
+        raise ConfigError(f"env.lidar.model: {error}") from None
     try:
         make_stages(make_schedule(config.algorithm.schedule), len(config.maps.train),
                     config.env.num_envs_per_map)
