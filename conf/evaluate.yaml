@@ -1,4 +1,4 @@
-# ccrl-evaluate: learned policies and baselines on the test maps (see ccrl/evaluate.py).
+# ccrl-evaluate: learned policies and baselines on the test maps (ccrl/experiments/evaluate.py).
 # Every key, its default and its range are in ccrl.experiments.evaluate.EvaluateConfig;
 # `ccrl-evaluate --cfg job` prints the composed config.
 #
@@ -10,6 +10,7 @@ defaults:
   - evaluate_base
   - preset: none
   - optional preset_evaluate@_global_: ${preset}
+  - ccrl_help
   - _self_
 
 hydra:
@@ -20,3 +21,15 @@ hydra:
   sweep:
     dir: outputs/evaluate/multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}
+  help:
+    # Only the groups ccrl-evaluate takes (the training groups share this directory).
+    template: |-
+      ${hydra.help.app_name} [preset=none|paper] [key=value ...]
+
+      == Config groups (group=option) ==
+      preset: none, paper
+
+      == Keys (with the values of this command line; key=value overrides one) ==
+      ${ccrl.keys:}
+
+      ${hydra.help.footer}

@@ -272,3 +272,15 @@ def test_a_bad_map_anywhere_in_the_list_fails_before_any_evaluation(tmp_path):
         run(config(policy=PolicyKind.random,
                    maps=EvalMapsConfig(test=["tiny/box", "tiny/corridor", str(bad)])), tmp_path)
     assert not (tmp_path / "evaluation.csv").exists()
+
+
+def test_help_lists_every_key_with_its_description_and_only_the_groups_it_takes(
+        monkeypatch, capsys):
+    monkeypatch.setattr(sys, "argv", ["ccrl-evaluate", "--help"])
+    with pytest.raises(SystemExit) as exit_:
+        main()
+    assert exit_.value.code in (0, None)
+    text = capsys.readouterr().out
+    assert "eval.episodes=20" in text and "one episode each" in text
+    assert "env.lidar.model=null" in text and "preset: none, paper" in text
+    assert "algorithm" not in text

@@ -65,6 +65,7 @@ from ccrl.training.config import (
     Precision,
     bounded,
     check_bounds,
+    described,
 )
 
 log = logging.getLogger(__name__)
@@ -90,23 +91,26 @@ class PolicyKind(Enum):
 
 @dataclass
 class EpisodesConfig:
-    #: Copies per map, one episode each (the paper: 20 per training seed).
-    episodes: int = bounded(20, ge=1)
-    max_steps: int = bounded(300, ge=1)
-    success_threshold: float = bounded(1.0, gt=0.0, le=1.0)
-    num_obstacles: int = bounded(4, ge=0)
-    #: The most likely action instead of a sample (learned policies only).
-    greedy: bool = False
+    episodes: int = bounded(20, ge=1, help="Copies per map, one episode each (the paper: 20 "
+                                           "per training seed)")
+    max_steps: int = bounded(300, ge=1, help="Step limit of an episode")
+    success_threshold: float = bounded(1.0, gt=0.0, le=1.0, help="Exploration rate that "
+                                       "ends an episode with success")
+    num_obstacles: int = bounded(4, ge=0, help="Random single-cell obstacles per episode")
+    greedy: bool = described(False, "The most likely action instead of a sample (learned "
+                                    "policies only)")
 
 
 @dataclass
 class SensorOverrides:
     """``env.lidar.*`` of the training config; unset keys keep the checkpoint's."""
 
-    model: str | None = None
-    num_beams: int | None = None
-    step_deg: float | None = None
-    max_range: float | None = None
+    model: str | None = described(None, "Lidar model (exact, sampled, package.module:Class); "
+                                        "null: the checkpoint's")
+    num_beams: int | None = described(None, "Beams; null: the checkpoint's (must fit its "
+                                            "network)")
+    step_deg: float | None = described(None, "Degrees between beams; null: the checkpoint's")
+    max_range: float | None = described(None, "Range in cells; null: the checkpoint's")
 
 
 @dataclass
@@ -115,34 +119,34 @@ class EvalEnvConfig:
     or ccrl's defaults for the baselines; a set key overrides the checkpoint's (logged)."""
 
     lidar: SensorOverrides = field(default_factory=SensorOverrides)
-    agent_mark: AgentMark | None = None
+    agent_mark: AgentMark | None = described(None, "GEM agent mark (centre, paper); null: "
+                                                   "the checkpoint's")
 
 
 @dataclass
 class EvalMapsConfig:
-    #: Bundled map names or map files.
-    test: list[str] = field(default_factory=lambda: list(TEST_MAPS))
+    test: list[str] = described(list(TEST_MAPS), "Maps to evaluate on: bundled names or "
+                                                 "map files")
 
 
 @dataclass
 class EvaluateConfig:
-    policy: PolicyKind = PolicyKind.checkpoint
-    #: With policy=checkpoint: a checkpoint file, a run directory, a sweep directory (every
-    #: run below it) or a list of these.
-    checkpoint: Any = None
+    policy: PolicyKind = described(PolicyKind.checkpoint, "checkpoint (a trained policy), "
+                                   "frontier or random")
+    checkpoint: Any = described(None, "With policy=checkpoint: a checkpoint file, a run or "
+                                      "sweep directory, or a list of these")
     maps: EvalMapsConfig = field(default_factory=EvalMapsConfig)
     eval: EpisodesConfig = field(default_factory=EpisodesConfig)
     env: EvalEnvConfig = field(default_factory=EvalEnvConfig)
-    #: Seed of the episodes (obstacles, start poses) and of sampled actions.
-    seed: int = 0
-    #: Device of the learned network; the simulator runs on the CPU.
-    device: str = "cpu"
-    #: torch threads (0: torch's default, all cores). Evaluation steps small batches, where
-    #: more threads mostly wait on each other: on a shared 2-core machine 1 thread ran the
-    #: frontier baseline 8x faster than 2.
-    num_threads: int = bounded(1, ge=0)
-    #: Where all results go besides the runs' own directories (default: Hydra's run dir).
-    out_dir: str | None = None
+    seed: int = described(0, "Seed of the episodes (obstacles, start poses) and of sampled "
+                             "actions")
+    device: str = described("cpu", "Device of the learned network; the simulator runs on "
+                                   "the CPU")
+    #: Evaluation steps small batches, where more threads mostly wait on each other: on a
+    #: shared 2-core machine 1 thread ran the frontier baseline 8x faster than 2.
+    num_threads: int = bounded(1, ge=0, help="torch threads (0: torch's default, all cores)")
+    out_dir: str | None = described(None, "Where all results go besides the runs' own "
+                                          "directories (null: Hydra's run directory)")
 
 
 ConfigStore.instance().store(name="evaluate_base", node=EvaluateConfig)
