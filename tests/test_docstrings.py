@@ -5,8 +5,10 @@ import importlib
 
 import pytest
 
-MODULES = ["ccrl.env.simulator", "ccrl.env.transforms", "ccrl.env.builders", "ccrl.env.gym", "ccrl.agent.losses",
-           "ccrl.experiments.frontier", "ccrl.experiments.metrics"]
+MODULES = ["ccrl.env.actions", "ccrl.env.lidar", "ccrl.env.episodes", "ccrl.env.rewards",
+           "ccrl.env.simulator", "ccrl.env.transforms", "ccrl.env.builders", "ccrl.env.gym",
+           "ccrl.agent.models", "ccrl.agent.losses", "ccrl.training.curriculum",
+           "ccrl.training.config", "ccrl.experiments.frontier", "ccrl.experiments.metrics"]
 
 
 @pytest.mark.parametrize("name", MODULES)

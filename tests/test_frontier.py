@@ -5,9 +5,9 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from ccrl.env.actions import FORWARD, HEADINGS, TURN_LEFT, TURN_RIGHT
 from ccrl.env.builders import make_env
 from ccrl.env.maps import FREE, OCCUPIED, UNKNOWN
-from ccrl.env.simulator import FORWARD, HEADINGS, TURN_LEFT, TURN_RIGHT
 from ccrl.experiments.frontier import (
     FrontierPolicy,
     corner_frontier_cells,

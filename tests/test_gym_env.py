@@ -83,3 +83,11 @@ def test_valid_actions_of_any_integer_type_are_taken():
     env.reset(seed=0)
     for action in (0, np.int64(2), np.array(1), Action.FORWARD):
         env.step(action)
+
+
+def test_no_obstacles_need_no_room_for_them(tmp_path):
+    corridor = tmp_path / "corridor.txt"
+    corridor.write_text("#######\n#.....#\n#######\n")  # no cell with a free 3x3 neighbourhood
+    env = gym.make(ENV_ID, map=str(corridor), num_obstacles=0)
+    obs, info = env.reset(seed=0)
+    assert 0 < info["explore_rate"] <= 1

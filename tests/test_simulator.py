@@ -236,3 +236,28 @@ def test_render_shows_the_building_in_rgb():
     rows, cols = inner.max(0) - inner.min(0) + 3
     assert image.shape == (rows * 4, cols * 4, 3) and image.dtype == np.uint8
     assert (image == (230, 60, 60)).all(-1).any() or (image == (140, 0, 0)).all(-1).any()
+
+
+@pytest.mark.parametrize("backend", ["numba", "torch"])
+@pytest.mark.parametrize("action", [torch.tensor([3, 1]), torch.tensor([1, -1]),
+                                    torch.tensor([7, 7]), torch.tensor([1.0, 1.7]),
+                                    torch.tensor([True, False])])
+def test_an_invalid_action_is_a_one_line_error_on_both_backends(backend, action):
+    env = ExplorationEnv("tiny/box", 2, backend=backend, seed=0)
+    td = env.reset()
+    before = env.position.clone(), env.orientation.clone()
+    with pytest.raises(ValueError, match=r"action must hold integers in 0\.\.2") as error:
+        env.step(td.set("action", action))
+    assert "\n" not in str(error.value)
+    assert torch.equal(env.position, before[0]) and torch.equal(env.orientation, before[1])
+
+
+@pytest.mark.parametrize("backend", ["numba", "torch"])
+def test_no_obstacles_need_no_room_for_them(backend, tmp_path):
+    # A one-cell corridor has no cell with a free 3x3 neighbourhood: room for 0 obstacles.
+    room = tmp_path / "room.txt"
+    room.write_text("#######\n#.....#\n#######\n")
+    env = ExplorationEnv(str(room), 2, num_obstacles=0, backend=backend, seed=0)
+    assert env.rollout(5, break_when_any_done=False)["next", "explore_rate"].shape == (2, 5)
+    with pytest.raises(Exception, match="room"):
+        ExplorationEnv(str(room), 2, num_obstacles=1, backend=backend)

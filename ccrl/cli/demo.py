@@ -14,16 +14,18 @@ import torch
 from PIL import Image
 
 from ccrl.env.actions import FORWARD, TURN_RIGHT
+from ccrl.env.builders import make_env
 from ccrl.env.maps import MapError
-from ccrl.env.simulator import ExplorationEnv
 
 
-def safe_random_actions(lidar: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-    """Random actions, forward replaced by a right turn where the next cell is blocked."""
+def safe_random_actions(lidar: torch.Tensor, max_range: float, generator: torch.Generator
+                        ) -> torch.Tensor:
+    """Random actions, forward replaced by a right turn where the next cell is blocked
+    (``lidar`` the readings, divided by ``max_range``)."""
     actions = torch.multinomial(torch.tensor([0.2, 0.6, 0.2]), len(lidar), True,
                                 generator=generator)
     ahead = lidar[:, lidar.shape[1] // 2]  # the middle beam points along the heading
-    blocked = ahead * 50.0 < 1.5  # the first blocked cell is the adjacent one
+    blocked = ahead * max_range < 1.5  # the first blocked cell is the adjacent one
     return torch.where((actions == FORWARD) & blocked, TURN_RIGHT, actions)
 
 
@@ -36,16 +38,18 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="outputs/demo.png", help="PNG of copy 0 at the end")
     args = parser.parse_args(argv)
     try:
-        env = ExplorationEnv(args.map, args.num_envs, seed=args.seed, max_steps=args.steps,
-                             success_threshold=1.0)
+        env = make_env(args.map, args.num_envs, seed=args.seed, keep_raw=True,
+                       max_steps=args.steps, success_threshold=1.0)
     except (MapError, ValueError) as error:
         parser.exit(1, f"ccrl-demo: {error}\n")
+    simulator = env.base_env
 
     generator = torch.Generator().manual_seed(args.seed)
     td = env.reset()
-    print(f"map {env.grid_map.name} ({env.num_cells} cells), {args.num_envs} copies")
+    print(f"map {simulator.grid_map.name} ({simulator.num_cells} cells), {args.num_envs} copies")
     for step in range(1, args.steps + 1):
-        td["action"] = safe_random_actions(td["lidar"], generator)
+        td["action"] = safe_random_actions(td["lidar"], simulator.lidar.config.max_range,
+                                           generator)
         td = env.step(td)["next"]
         done = td["done"].all()
         if step % 50 == 0 or done:
@@ -55,7 +59,7 @@ def main(argv=None) -> int:
             break
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(env.render(0)).save(out)
+    Image.fromarray(simulator.render(0)).save(out)
     print(f"final exploration rates: {td['explore_rate'].tolist()}; picture: {out}")
     return 0
 

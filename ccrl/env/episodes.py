@@ -102,3 +102,16 @@ def pick_allowed(allowed: torch.Tensor, draw: torch.Tensor) -> torch.Tensor:
     count = allowed.sum(-1)
     rank = (draw * count).long().clamp(max=count - 1)
     return (allowed.cumsum(-1) > rank.unsqueeze(-1)).byte().argmax(-1)
+
+
+def in_first_episode(done: torch.Tensor) -> torch.Tensor:
+    """The steps of each copy's first episode in a rollout, the step that ends it
+    included: bool ``[..., T]`` from ``done`` bool ``[..., T]``.
+
+    The one rule by which training's evaluations and ``ccrl-evaluate`` count a copy's
+    episode: a batched env restarts a finished copy while the others run on, and those
+    later steps belong to no evaluated episode. A copy with no ``done`` ran the whole
+    rollout.
+    """
+    done = done.to(torch.long)
+    return (done.cumsum(-1) - done) == 0

@@ -27,7 +27,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from ccrl.env.actions import FORWARD, HEADINGS, NUM_ACTIONS, TURN_LEFT, TURN_RIGHT
+from ccrl.env.actions import NUM_ACTIONS
 from ccrl.env.dynamics import DYNAMICS
 from ccrl.env.episodes import EpisodeGenerator, RandomObstacles
 from ccrl.env.lidar import LidarConfig, LidarModel, make_lidar
@@ -35,9 +35,20 @@ from ccrl.env.maps import FREE, UNKNOWN, GridMap, load_map, obstacle_candidates
 from ccrl.env.rendering import render_exploration
 from ccrl.env.rewards import PaperReward, Reward
 
-# The action names stay importable from here, where callers found them before ccrl.env.actions.
-__all__ = ["ExplorationEnv", "restarted_copies", "replace_rows",
-           "TURN_LEFT", "FORWARD", "TURN_RIGHT", "HEADINGS"]
+
+def _checked_actions(action: torch.Tensor) -> torch.Tensor:
+    """``action`` if it holds integers in 0..2, else a one-line ValueError: both backends
+    would otherwise act on garbage, each in its own way."""
+    if action.is_floating_point() or action.is_complex() or action.dtype == torch.bool:
+        raise ValueError(f"action must hold integers in 0..{NUM_ACTIONS - 1} "
+                         f"(0 left, 1 forward, 2 right), got dtype {action.dtype}")
+    outside = (action < 0) | (action >= NUM_ACTIONS)
+    if outside.any():
+        raise ValueError(f"action must hold integers in 0..{NUM_ACTIONS - 1} "
+                         f"(0 left, 1 forward, 2 right), got {action[outside][0].item()} "
+                         f"for copy {outside.nonzero()[0].item()}")
+    return action
+
 
 def restarted_copies(tensordict: TensorDictBase) -> torch.Tensor:
     """Indices of the copies TorchRL flags in ``"_reset"``, in copy order."""
@@ -125,7 +136,8 @@ class ExplorationEnv(EnvBase):
         if backend not in ("auto", *DYNAMICS):
             raise ValueError(f"backend must be 'auto', 'numba' or 'torch', got {backend!r}")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
-        self.grid_map = map if isinstance(map, GridMap) else load_map(map)
+        # The episode generator checks the room it needs (none for num_obstacles=0).
+        self.grid_map = map if isinstance(map, GridMap) else load_map(map, num_obstacles=0)
         self.episodes = RandomObstacles(num_obstacles) if episodes is None else episodes
         self.episodes.check(self.grid_map)
         self.reward = PaperReward(success_threshold) if reward is None else reward
@@ -234,7 +246,7 @@ class ExplorationEnv(EnvBase):
         )
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action").reshape(self.num_envs)
+        action = _checked_actions(tensordict.get("action").reshape(self.num_envs))
         previous_rate = self._explore_rate()
 
         collision = self.dynamics.advance(action)

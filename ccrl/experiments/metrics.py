@@ -25,8 +25,10 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+import torch
 
 from ccrl.env.actions import FORWARD
+from ccrl.env.episodes import in_first_episode
 
 #: The paper's exploration-steps threshold, with Explore-Bench's 0.90 and 0.99 beside it.
 REACH_THRESHOLDS = {"90": 0.90, "95": 0.95, "99": 0.99}
@@ -82,10 +84,10 @@ def transitions_to_reach(
 def episode_lengths(done: np.ndarray) -> np.ndarray:
     """Steps of each copy's first episode (int [N]) from ``done`` bool [N, T].
 
-    A copy with no ``done`` in the trace ran the whole trace: its length is ``T``.
+    A copy with no ``done`` in the trace ran the whole trace: its length is ``T``
+    (:func:`ccrl.env.episodes.in_first_episode`, the rule training's evaluations follow).
     """
-    done = np.asarray(done, dtype=bool)
-    return np.where(done.any(1), done.argmax(1) + 1, done.shape[1])
+    return in_first_episode(torch.as_tensor(np.asarray(done, dtype=bool))).sum(1).numpy()
 
 
 def steps_to_reach(initial_rate: np.ndarray, rates: np.ndarray, lengths: np.ndarray,

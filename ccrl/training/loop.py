@@ -46,6 +46,7 @@ from tqdm import tqdm
 from ccrl.agent.losses import PPODrACLoss, PPOUpdate, make_advantage
 from ccrl.agent.models import ActingPolicy, make_agent, sizes_from_specs
 from ccrl.env.builders import make_env, make_parallel_env
+from ccrl.env.episodes import in_first_episode
 from ccrl.env.maps import GridMap, load_maps
 from ccrl.threads import ThreadPlan
 from ccrl.training.checkpoint import (
@@ -338,10 +339,9 @@ def evaluate(env: EnvBase, policy, max_steps: int) -> dict[str, torch.Tensor]:
         # only the steps up to each copy's first ``done`` count.
         rollout = env.rollout(max_steps, policy, break_when_any_done=False,
                               auto_cast_to_device=True)
-    done = rollout["next", "done"].squeeze(-1)
-    after_end = (done.cumsum(-1) - done.long()) > 0
-    returns = rollout["next", "reward"].squeeze(-1).masked_fill(after_end, 0.0).sum(-1)
-    steps = (~after_end).sum(-1)
+    in_episode = in_first_episode(rollout["next", "done"].squeeze(-1))
+    returns = rollout["next", "reward"].squeeze(-1).masked_fill(~in_episode, 0.0).sum(-1)
+    steps = in_episode.sum(-1)
     rates = rollout["next", "explore_rate"].gather(-1, (steps - 1).unsqueeze(-1)).squeeze(-1)
     return {
         "explore_rate": rates.mean(-1),
