@@ -1,3 +1,4 @@
+import importlib.util
 import subprocess
 import sys
 
@@ -74,10 +75,30 @@ def test_documented_keys_accept_overrides():
         "seed=11", "device=cpu", "maps.train=[tiny/box,tiny/corridor]",
         "env.num_envs_per_map=2", "train.max_steps=100", "train.rollout_steps=16",
         "eval.every=32", "eval.episodes=1", "curriculum.window=3", "curriculum.threshold=0.5",
-        "logger=tensorboard",
+        "logger=none",
     ])
     assert config.seed == 11 and config.maps.train == ["tiny/box", "tiny/corridor"]
-    assert config.logger is Logger.tensorboard and config.curriculum.window == 3
+    assert config.logger is Logger.none and config.curriculum.window == 3
+
+
+@pytest.mark.parametrize("override, message", [
+    ("model.map_encoder=nope", "model.map_encoder: unknown encoder 'nope'"),
+    ("model.sensor_encoder=no_such_module:Encoder", "model.sensor_encoder: "),
+    ("device=cuda:9", "device=cuda:9: this machine has"),
+    ("device=banana", "device: "),
+])
+def test_values_that_cannot_work_here_are_one_line_errors(override, message):
+    with pytest.raises(ConfigError) as error:
+        load_config([override])
+    assert str(error.value).startswith(message) and "\n" not in str(error.value)
+
+
+def test_the_tensorboard_logger_needs_its_package():
+    if importlib.util.find_spec("tensorboard") is not None:
+        assert load_config(["logger=tensorboard"]).logger is Logger.tensorboard
+        return
+    with pytest.raises(ConfigError, match=r"logger=tensorboard needs .*ccrl\[tensorboard\]"):
+        load_config(["logger=tensorboard"])
 
 
 @pytest.mark.parametrize("override, key", [

@@ -1,15 +1,20 @@
 import csv
+import json
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 import torch
 
 from ccrl.agent.models import make_agent
 from ccrl.env.builders import make_parallel_env
+from ccrl.training import loop
 from ccrl.training.checkpoint import load_checkpoint, save_checkpoint
 from ccrl.training.config import ConfigError, load_config
 from ccrl.training.loop import evaluate, train
+from ccrl.training.rundir import LOCK_NAME, RunDirError
 
 #: A few seconds per run: one copy per level, 8-step rollouts, an evaluation after each,
 #: 10-step episodes, one minibatch step per update.
@@ -200,6 +205,8 @@ def test_a_run_that_ends_before_its_first_evaluation_still_ends_cleanly(tmp_path
     summary = _run(tmp_path, "train.max_steps=16", "eval.every=1000")
     assert summary["vector_step"] == 16 and summary["evaluations"] == 0
     assert (tmp_path / "summary.json").is_file()
+    # The updates after the last evaluation (here: all of them) are saved.
+    assert load_checkpoint(tmp_path)["counters"]["vector_step"] == 16
 
 
 @pytest.mark.slow
@@ -209,3 +216,96 @@ def test_the_paper_preset_trains_with_the_sampled_lidar_and_records_it(tmp_path)
     assert state["config"]["env"]["lidar"]["model"] == "sampled"
     assert state["config"]["env"]["agent_mark"] == "paper"
     assert {row["map"] for row in _metrics(tmp_path)} == {"paper/l1_loop"}
+
+
+# -- nothing lost, nothing silently wrong --------------------------------------------------
+def test_a_new_run_refuses_a_directory_that_holds_another_run(tmp_path):
+    _run(tmp_path, "train.max_steps=8")
+    before = (tmp_path / "metrics.csv").read_bytes(), (tmp_path / "checkpoints" / "last.pt").read_bytes()
+    with pytest.raises(RunDirError, match="already holds a run") as error:
+        _run(tmp_path, "train.max_steps=8")
+    assert "\n" not in str(error.value) and f"resume={tmp_path}" in str(error.value)
+    assert ((tmp_path / "metrics.csv").read_bytes(),
+            (tmp_path / "checkpoints" / "last.pt").read_bytes()) == before
+    # Continuing it there is what resume= is for.
+    assert _run(tmp_path, "train.max_steps=16", f"resume={tmp_path}")["vector_step"] == 16
+
+
+def test_a_directory_in_use_by_a_live_process_is_refused_and_a_stale_lock_taken_over(tmp_path):
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (tmp_path / LOCK_NAME).write_text(f"{live.pid}\n")
+        with pytest.raises(RunDirError, match=f"in use by process {live.pid}"):
+            _run(tmp_path, "train.max_steps=8")
+    finally:
+        live.kill()
+        live.wait()
+    # Its process gone (as after a kill -9), the lock is stale: the run takes it, and
+    # drops the half-written checkpoint the kill left.
+    (tmp_path / "checkpoints").mkdir()
+    (tmp_path / "checkpoints" / "last.pt.partial").write_bytes(b"half")
+    assert _run(tmp_path, "train.max_steps=8")["vector_step"] == 8
+    assert not (tmp_path / LOCK_NAME).exists()
+    assert not (tmp_path / "checkpoints" / "last.pt.partial").exists()
+
+
+def test_resume_applies_the_optimiser_settings_of_the_command_line(tmp_path):
+    _run(tmp_path / "a", "train.max_steps=8")
+    _run(tmp_path / "b", "train.max_steps=16", f"resume={tmp_path / 'a'}", "optim.lr=0.01",
+         "optim.eps=1e-6", "optim.weight_decay=0.0")
+    group = load_checkpoint(tmp_path / "b")["optimizer"]["param_groups"][0]
+    assert (group["lr"], group["eps"], group["weight_decay"]) == (0.01, 1e-6, 0.0)
+
+
+def test_a_nan_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
+    _run(tmp_path / "a", "train.max_steps=8")
+    good = (tmp_path / "a" / "checkpoints" / "last.pt").read_bytes()
+    real_learn = loop._learn
+
+    def nan_learn(*args):
+        return {**real_learn(*args), "loss_objective": float("nan")}
+
+    monkeypatch.setattr(loop, "_learn", nan_learn)
+    with pytest.raises(loop.TrainingError, match="vector step 16: loss_objective is NaN") as error:
+        _run(tmp_path / "a", "train.max_steps=24", f"resume={tmp_path / 'a'}")
+    assert "\n" not in str(error.value)
+    assert (tmp_path / "a" / "checkpoints" / "last.pt").read_bytes() == good
+
+
+def test_resume_of_a_checkpoint_of_another_model_is_a_config_error(tmp_path):
+    _run(tmp_path / "a", "train.max_steps=8")
+    with pytest.raises(ConfigError, match="another model") as error:
+        _run(tmp_path / "b", "train.max_steps=16", f"resume={tmp_path / 'a'}",
+             "model.hidden_size=16")
+    assert "\n" not in str(error.value)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_saves_a_checkpoint_and_prints_the_resume_command(tmp_path, signum, code):
+    run_dir = tmp_path / "run"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "ccrl.cli.train", *TINY, "logger=none",
+         "maps.train=[tiny/box]", "train.max_steps=100000", f"hydra.run.dir={run_dir}"],
+        stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    for _ in range(600):  # wait for its first evaluation
+        if len(_metrics(run_dir) if (run_dir / "metrics.csv").is_file() else []) >= 2:
+            break
+        time.sleep(0.2)
+    process.send_signal(signum)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == code, stderr[-2000:]
+    assert "Traceback" not in stderr and f"resume={run_dir}" in stderr
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["stopped_by"] == signal.Signals(signum).name
+    assert load_checkpoint(run_dir)["counters"]["vector_step"] == summary["vector_step"]
+    assert not (run_dir / LOCK_NAME).exists()
+
+
+@pytest.mark.slow
+def test_a_failed_config_check_leaves_no_directory_behind(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "ccrl.cli.train", "train.max_steps=0",
+         f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 2 and "train.max_steps must be >= 1" in result.stderr
+    assert not (tmp_path / "run").exists()

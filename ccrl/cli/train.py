@@ -6,7 +6,10 @@
 
 from __future__ import annotations
 
+import shlex
+import shutil
 import sys
+from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -15,20 +18,48 @@ from omegaconf import DictConfig
 from ccrl.env.maps import MapError
 from ccrl.training.checkpoint import CheckpointError
 from ccrl.training.config import ConfigError, register_configs, to_config
-from ccrl.training.loop import train
+from ccrl.training.loop import TrainingError, train
+from ccrl.training.rundir import LOCK_NAME, Interrupted, RunDirError
 
 register_configs()
 
 
 @hydra.main(config_path="pkg://ccrl.conf", config_name="config", version_base=None)
 def _hydra_main(cfg: DictConfig) -> None:
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
         config = to_config(cfg)
-        train(config, HydraConfig.get().runtime.output_dir)
+        train(config, run_dir)
     except (ConfigError, CheckpointError, MapError) as error:
-        # A mistake in the command line: one line, no traceback.
+        # A mistake in the command line: one line, no traceback, and no directory left
+        # behind that holds nothing but Hydra's record of the mistake.
+        if not isinstance(error, RunDirError):
+            _remove_if_only_hydra(run_dir)
         print(f"ccrl-train: error: {error}", file=sys.stderr)
         sys.exit(2)
+    except TrainingError as error:
+        print(f"ccrl-train: error: {error}", file=sys.stderr)
+        sys.exit(1)
+    except Interrupted as stop:
+        print(f"ccrl-train: {stop}; continue with:\n  {resume_command(stop.run_dir)}",
+              file=sys.stderr)
+        sys.exit(stop.exit_code)
+
+
+def resume_command(run_dir: Path) -> str:
+    """The command line that continues the run in ``run_dir``: this one's overrides with
+    ``resume=`` and ``hydra.run.dir=`` pointing there."""
+    kept = [arg for arg in HydraConfig.get().overrides.task
+            if not arg.split("=", 1)[0].lstrip("+~") in ("resume", "hydra.run.dir")]
+    return shlex.join(["ccrl-train", *kept, f"resume={run_dir}", f"hydra.run.dir={run_dir}"])
+
+
+def _remove_if_only_hydra(run_dir: Path) -> None:
+    """Removes ``run_dir`` if Hydra's ``.hydra/`` and log are all it holds."""
+    if not run_dir.is_dir():
+        return
+    if {path.name for path in run_dir.iterdir()} <= {".hydra", "train.log", LOCK_NAME}:
+        shutil.rmtree(run_dir, ignore_errors=True)
 
 
 def main() -> None:

@@ -65,6 +65,7 @@ from ccrl.training.config import (
     Precision,
     bounded,
     check_bounds,
+    check_device,
     described,
 )
 
@@ -430,10 +431,7 @@ def check_config(config: EvaluateConfig) -> None:
                           "directory), or policy=frontier or policy=random")
     if not (config.checkpoint is None or isinstance(config.checkpoint, (str, list))):
         raise ConfigError(f"checkpoint must be a path or a list of paths, got {config.checkpoint!r}")
-    try:
-        torch.device(config.device)
-    except RuntimeError as error:
-        raise ConfigError(f"device: {error}") from None
+    check_device(config.device)
 
 
 def run(config: EvaluateConfig, default_out: str | Path) -> list[dict]:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import importlib.util
 import typing
 from dataclasses import dataclass, field
 from enum import Enum
@@ -36,6 +37,7 @@ import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
+from ccrl.agent.models import MAP_ENCODERS, SENSOR_ENCODERS, resolve
 from ccrl.env.builders import EnvSettings
 from ccrl.env.lidar import LidarConfig, lidar_model_class
 from ccrl.training.curriculum import SCHEDULE_NAMES, make_schedule, make_stages
@@ -339,6 +341,14 @@ def _check_rules(config: Config) -> None:
         lidar_model_class(config.env.lidar.model)
     except ValueError as error:
         raise ConfigError(f"env.lidar.model: {error}") from None
+    for key, registry in (("map_encoder", MAP_ENCODERS), ("sensor_encoder", SENSOR_ENCODERS)):
+        try:
+            resolve(getattr(config.model, key), registry)
+        except (ValueError, ImportError, AttributeError) as error:
+            raise ConfigError(f"model.{key}: {str(error).splitlines()[0]}") from None
+    if config.logger is Logger.tensorboard and importlib.util.find_spec("tensorboard") is None:
+        raise ConfigError("logger=tensorboard needs the tensorboard package: "
+                          "pip install 'ccrl[tensorboard]' (or logger=csv)")
     try:
         make_stages(make_schedule(config.algorithm.schedule), len(config.maps.train),
                     config.env.num_envs_per_map)
@@ -354,10 +364,23 @@ def _check_rules(config: Config) -> None:
             f"loss.minibatches ({config.loss.minibatches}) must divide the transitions of a "
             f"rollout per map (train.rollout_steps x env.num_envs_per_map = {frames})"
         )
+    check_device(config.device)
+
+
+def check_device(name: str, key: str = "device") -> None:
+    """A :class:`ConfigError` unless ``name`` is a device this machine has."""
     try:
-        torch.device(config.device)
+        device = torch.device(name)
     except RuntimeError as error:
-        raise ConfigError(f"device: {error}") from None
+        raise ConfigError(f"{key}: {error}") from None
+    if device.type == "cpu":
+        return
+    backend = getattr(torch, device.type, None)
+    available = backend is not None and hasattr(backend, "is_available") and backend.is_available()
+    count = backend.device_count() if available and hasattr(backend, "device_count") else 0
+    if not available or (device.index is not None and device.index >= count):
+        have = f"{count} {device.type} device(s)" if available else f"no {device.type}"
+        raise ConfigError(f"{key}={name}: this machine has {have}")
 
 
 def to_config(cfg: DictConfig) -> Config:

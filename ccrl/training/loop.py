@@ -51,6 +51,7 @@ from ccrl.env.maps import GridMap, load_maps
 from ccrl.threads import ThreadPlan
 from ccrl.training.checkpoint import (
     CHECKPOINT_NAME,
+    discard_partial,
     load_checkpoint,
     rng_states,
     save_checkpoint,
@@ -69,6 +70,7 @@ from ccrl.training.curriculum import (
     make_schedule,
     make_stages,
 )
+from ccrl.training.rundir import Interrupted, StopSignals, check_new_run, owned
 
 log = logging.getLogger(__name__)
 
@@ -87,12 +89,30 @@ RESUME_KEYS = (
 
 def train(config: Config, run_dir: str | Path) -> dict:
     """Runs (or resumes) one training run, writing its outputs into ``run_dir``; returns
-    the summary (counters, timings) also written to ``summary.json``."""
+    the summary (counters, timings) also written to ``summary.json``.
+
+    The run owns ``run_dir`` while it runs (:mod:`ccrl.training.rundir`) and always ends
+    with a checkpoint of its last update and a summary: at the budget, at convergence, or
+    on SIGINT / SIGTERM, which then raise :class:`~ccrl.training.rundir.Interrupted`. A
+    NaN or infinite loss or weight stops it with :class:`TrainingError` and saves nothing
+    over the last good checkpoint.
+    """
     state = load_checkpoint(config.resume) if config.resume else None
     if state is not None:
         _check_resumable(config, state["config"])
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    check_new_run(run_dir, config.resume)
+    with owned(run_dir), StopSignals() as signals:
+        if discard_partial(run_dir / CHECKPOINT_NAME):
+            log.info("removed the half-written checkpoint of a killed run")
+        summary = _run(config, run_dir, state, signals)
+    if signals.received is not None:
+        raise Interrupted(signals.received, run_dir)
+    return summary
+
+
+def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals) -> dict:
     threads = ThreadPlan.from_setting(config.train.num_threads)
     torch.manual_seed(config.seed)
     maps = load_maps(config.maps.train, num_obstacles=config.env.num_obstacles)
@@ -104,8 +124,13 @@ def train(config: Config, run_dir: str | Path) -> dict:
     counters, rows, saved_rng = _restore(config, state, agent, update.optimizer, curriculum)
     report = Report(config, run_dir, rows, counters["vector_step"])
 
-    envs = None
-    while not should_stop(config, counters, curriculum):
+    def checkpoint() -> int:
+        save_checkpoint(run_dir / CHECKPOINT_NAME, _checkpoint(
+            config, agent, update.optimizer, curriculum, counters, report.metrics.rows))
+        return counters["vector_step"]
+
+    envs, saved_step = None, counters["vector_step"]
+    while not should_stop(config, counters, curriculum, signals):
         if envs is None:
             envs = _open_stage(config, maps, curriculum, policy, counters, report)
             if saved_rng is not None:  # resumed: every generator as the checkpoint left it
@@ -117,6 +142,7 @@ def train(config: Config, run_dir: str | Path) -> dict:
         threads.learn()
         stats = _learn(update, data, config, report)
         _count(config, counters, curriculum, data)
+        _check_finite(stats, agent, counters["vector_step"])
         report.trained(stats, config.train.rollout_steps, counters["vector_step"])
         if counters["vector_step"] // config.eval.every == counters["eval_mark"]:
             continue  # no evaluation due
@@ -126,8 +152,7 @@ def train(config: Config, run_dir: str | Path) -> dict:
             result = _evaluate_stage(config, envs.eval_env, policy, curriculum, counters)
         report.evaluated(result, curriculum, counters["vector_step"])
         switched = curriculum.advance()
-        save_checkpoint(run_dir / CHECKPOINT_NAME, _checkpoint(
-            config, agent, update.optimizer, curriculum, counters, report.metrics.rows))
+        saved_step = checkpoint()
         if switched:
             with report.timed("switch"):
                 envs.close()
@@ -135,17 +160,38 @@ def train(config: Config, run_dir: str | Path) -> dict:
         elif config.train.restart_envs_at_eval:
             envs.restart(derive_seed(config.seed, TRAIN_STREAM, counters["evaluations"]))
 
+    if counters["vector_step"] != saved_step:
+        # Updates since the last evaluation: kept, though resuming from here starts new
+        # episodes rather than repeating an uninterrupted run exactly.
+        checkpoint()
     if envs is not None:
         envs.close()
     report.close()
-    return _write_summary(run_dir, counters, curriculum, report.seconds)
+    return _write_summary(run_dir, counters, curriculum, report.seconds, signals.name)
 
 
-def should_stop(config: Config, counters: dict, curriculum: Curriculum) -> bool:
-    """Whether the run ends now: the step budget is spent, or the last stage has converged
-    and ``curriculum.stop_when_converged`` is set."""
+class TrainingError(RuntimeError):
+    """Training cannot go on (a NaN, say); the message is one line naming the step."""
+
+
+def _check_finite(stats: dict, agent: torch.nn.Module, vector_step: int) -> None:
+    """Stops the run at the first NaN or infinite loss or weight, before it is saved."""
+    bad = [name for name, value in stats.items() if not np.isfinite(value)]
+    bad += [name for name, value in agent.named_parameters()
+            if not torch.isfinite(value).all()]
+    if bad:
+        raise TrainingError(f"vector step {vector_step}: {bad[0]} is NaN or infinite after "
+                            f"the update ({len(bad)} value(s) in all); the last checkpoint "
+                            "is the last good one")
+
+
+def should_stop(config: Config, counters: dict, curriculum: Curriculum,
+                signals: StopSignals | None = None) -> bool:
+    """Whether the run ends now: the step budget is spent, the last stage has converged
+    and ``curriculum.stop_when_converged`` is set, or a stop signal came."""
     return (counters["vector_step"] >= config.train.max_steps
-            or (config.curriculum.stop_when_converged and curriculum.finished))
+            or (config.curriculum.stop_when_converged and curriculum.finished)
+            or (signals is not None and signals.received is not None))
 
 
 def derive_seed(seed: int, *stream: int) -> int:
@@ -216,8 +262,20 @@ def _restore(config: Config, state: dict | None, agent, optimizer, curriculum: C
     counters = {"vector_step": 0, "transitions": 0, "eval_mark": 0, "evaluations": 0}
     if state is None:
         return counters, [], None
-    agent.load_state_dict(state["agent"])
+    try:
+        agent.load_state_dict(state["agent"])
+    except (RuntimeError, KeyError) as error:
+        detail = str(error).strip().splitlines()[-1].strip()
+        raise ConfigError(f"resume: {config.resume} holds weights of another model than "
+                          f"model.* and env.* give ({detail})") from None
     optimizer.load_state_dict(state["optimizer"])
+    # The saved state brings back the old hyperparameters: the command line's win.
+    for group in optimizer.param_groups:
+        for key in ("lr", "eps", "weight_decay"):
+            if group[key] != getattr(config.optim, key):
+                log.info("resume: optim.%s is %s now (%s in the checkpoint)", key,
+                         getattr(config.optim, key), group[key])
+                group[key] = getattr(config.optim, key)
     curriculum.load_state_dict(state["curriculum"])
     counters.update(state["counters"])
     log.info("resumed %s at vector step %d", config.resume, counters["vector_step"])
@@ -496,8 +554,8 @@ def _progress_text(curriculum: Curriculum, latest: dict[int, float]) -> str:
     return f"stage {curriculum.stage_index + 1}/{len(curriculum.stages)} | {rates}"
 
 
-def _write_summary(run_dir: Path, counters: dict, curriculum: Curriculum, seconds: dict
-                   ) -> dict:
+def _write_summary(run_dir: Path, counters: dict, curriculum: Curriculum, seconds: dict,
+                   stopped_by: str | None = None) -> dict:
     """The run's counters and timings, written to ``summary.json`` and logged."""
     total = sum(value for key, value in seconds.items() if key != "first_update")
     summary = {
@@ -507,6 +565,7 @@ def _write_summary(run_dir: Path, counters: dict, curriculum: Curriculum, second
         "level_transitions": curriculum.level_transitions,
         "seconds": {key: round(value, 2) for key, value in seconds.items()},
         "transitions_per_s": round(counters["transitions"] / total, 1) if total else None,
+        "stopped_by": stopped_by,
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     log.info("done: %s", json.dumps(summary))
