@@ -373,3 +373,18 @@ def test_arrays_of_the_wrong_shape_or_type():
         map_from_array(np.zeros((2, 3, 3), np.uint8))
     with pytest.raises(MapError, match="dtype float64"):
         map_from_array(room(8, 8).astype(float))
+
+
+def test_a_large_map_with_a_cut_off_room_is_refused_naming_a_cell_of_it(tmp_path):
+    # A 600x600 floor with a walled-in room far from the first free cell.
+    cells = np.full((600, 600), OCCUPIED, dtype=np.uint8)
+    cells[1:-1, 1:-1] = FREE
+    cells[500:520, 500:520] = OCCUPIED
+    cells[505:515, 505:515] = FREE
+    np.save(tmp_path / "floor.npy", cells)
+    with pytest.raises(MapError, match=r"floor\.npy: the free cell at .* cannot be reached"):
+        load_map(tmp_path / "floor.npy")
+    cells[505:515, 505:515] = OCCUPIED
+    np.save(tmp_path / "floor.npy", cells)
+    # Filled in, it loads; the block's inner walls, seen from nowhere, do not count.
+    assert load_map(tmp_path / "floor.npy").num_cells == 600 * 600 - 18 * 18

@@ -250,3 +250,13 @@ def test_state_transform_follows_the_env_backend_unless_told(monkeypatch, env_ba
 def test_state_transform_rejects_an_unknown_backend():
     with pytest.raises(ValueError, match="backend"):
         SizeAdaptiveState(backend="cuda")
+
+
+def test_the_state_names_a_missing_simulator_key():
+    from tensordict import TensorDict
+
+    td = TensorDict({"known_map": torch.zeros(1, 30, 30, dtype=torch.uint8),
+                     "position": torch.zeros(1, 2, dtype=torch.long),
+                     "lidar": torch.zeros(1, 31)}, batch_size=[1])
+    with pytest.raises(KeyError, match="needs the simulator's 'orientation'"):
+        SizeAdaptiveState().build(td)

@@ -40,12 +40,12 @@ from __future__ import annotations
 
 import importlib.resources
 import os
-from collections import deque
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
+import numba
 import numpy as np
 import torch
 import yaml
@@ -524,17 +524,27 @@ def _touches(mask: np.ndarray, *, padded: bool = False, diagonal: bool = False) 
 
 
 def _reachable(free: np.ndarray, start: tuple[int, int]) -> np.ndarray:
-    """Free cells 4-connected to ``start`` (breadth-first; maps are a few thousand cells)."""
+    """Free cells 4-connected to ``start``: a compiled breadth-first fill, since a ROS map
+    of a whole floor (2000x2000 cells) took 22 s in a Python loop."""
+    return _flood_fill(np.ascontiguousarray(free, dtype=np.bool_), start[0], start[1])
+
+
+@numba.njit(cache=True, nogil=True)
+def _flood_fill(free, row0, col0):
     height, width = free.shape
     reached = np.zeros_like(free)
-    reached[start] = True
-    queue = deque([start])
-    while queue:
-        row, col = queue.popleft()
+    queue = np.empty((free.sum() + 1, 2), dtype=np.int64)
+    reached[row0, col0] = True
+    queue[0, 0], queue[0, 1] = row0, col0
+    head, tail = 0, 1
+    while head < tail:
+        row, col = queue[head, 0], queue[head, 1]
+        head += 1
         for r, c in ((row - 1, col), (row + 1, col), (row, col - 1), (row, col + 1)):
             if 0 <= r < height and 0 <= c < width and free[r, c] and not reached[r, c]:
                 reached[r, c] = True
-                queue.append((r, c))
+                queue[tail, 0], queue[tail, 1] = r, c
+                tail += 1
     return reached
 
 

@@ -189,6 +189,10 @@ def _size_adaptive_state_numba(known, position, box, size, mark, resize, agent_m
 
 
 # -- transforms ------------------------------------------------------------------------
+#: The simulator's keys the state is built from (``explored_box`` is optional).
+RAW_KEYS = ("known_map", "position", "orientation", "lidar")
+
+
 class SizeAdaptiveState(Transform):
     """Builds ``map_obs`` (uint8 [..., 2, H, W]: GEM, LEM) and ``aux_obs`` (float32
     [..., B + 1]: lidar, orientation / 4) from the simulator's ``known_map``,
@@ -226,7 +230,7 @@ class SizeAdaptiveState(Transform):
         if min(size) < 1 or mark < 1:
             raise ValueError(f"state size and mark must be >= 1, got size={size}, mark={mark}")
         super().__init__(
-            in_keys=["known_map", "position", "orientation", "lidar"],
+            in_keys=list(RAW_KEYS),
             out_keys=[map_key, aux_key],
         )
         self.size, self.mark, self.resize = tuple(size), mark, resize
@@ -243,6 +247,11 @@ class SizeAdaptiveState(Transform):
         return "numba" if box is not None and known.device.type == "cpu" else "torch"
 
     def build(self, tensordict: TensorDictBase) -> TensorDictBase:
+        missing = [key for key in RAW_KEYS if key not in tensordict.keys()]
+        if missing:
+            raise KeyError(f"SizeAdaptiveState needs the simulator's {missing[0]!r} "
+                           f"(it reads {', '.join(RAW_KEYS)}); the env gives "
+                           f"{sorted(map(str, tensordict.keys()))}")
         known, position = tensordict.get("known_map"), tensordict.get("position")
         box = tensordict.get("explored_box", None)
         if self._chosen_backend(known, box) == "numba":
