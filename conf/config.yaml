@@ -24,3 +24,8 @@ hydra:
   sweep:
     dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${algorithm.name}_seed${seed}
+  job_logging:
+    formatters:
+      simple:
+        # The run's name in every line: a parallel sweep's jobs share one terminal.
+        format: "[%(asctime)s][${algorithm.name}_seed${seed}][%(levelname)s] - %(message)s"

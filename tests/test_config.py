@@ -198,3 +198,11 @@ def test_ccrl_train_help_shows_the_groups_and_the_keys(tmp_path):
     assert "algorithm: ccppo, cppo, ppo" in lines
     assert any(line.split() == ["loss.gamma=0.995", "Discount", "factor"] for line in lines)
     assert any(line.startswith("  progress=false ") for line in lines)
+
+
+def test_every_log_line_names_its_run():
+    # A parallel sweep's jobs write to one terminal: each line says which run it is.
+    register_configs()
+    with initialize_config_module("ccrl.conf", version_base=None):
+        cfg = compose("config", overrides=["algorithm=ppo", "seed=7"], return_hydra_config=True)
+    assert "[ppo_seed7]" in cfg.hydra.job_logging.formatters.simple.format

@@ -309,3 +309,17 @@ def test_a_failed_config_check_leaves_no_directory_behind(tmp_path):
          f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True, timeout=300)
     assert result.returncode == 2 and "train.max_steps must be >= 1" in result.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_a_resumed_run_logs_no_step_twice(tmp_path):
+    _run(tmp_path, "train.max_steps=16", "logger=csv")
+    # As after a kill between two evaluations: the checkpoint is older than the logs.
+    state = load_checkpoint(tmp_path)
+    _run(tmp_path / "early", "train.max_steps=8", "logger=none")
+    (tmp_path / "checkpoints" / "last.pt").write_bytes(
+        (tmp_path / "early" / "checkpoints" / "last.pt").read_bytes())
+    assert state["counters"]["vector_step"] == 16
+    _run(tmp_path, "train.max_steps=24", "logger=csv", f"resume={tmp_path}")
+    for path in (tmp_path / "logs").glob("**/scalars/**/*.csv"):
+        steps = [line.split(",")[0] for line in path.read_text().splitlines()]
+        assert len(steps) == len(set(steps)), f"{path.name}: {steps}"

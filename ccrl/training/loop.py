@@ -78,6 +78,8 @@ METRIC_COLUMNS = (
     "vector_step", "transitions", "stage", "level", "map", "level_transitions",
     "explore_rate", "return", "episode_steps",
 )
+#: The TorchRL logger's directory inside a run directory.
+LOGS_DIR = "logs"
 #: Seed streams: training envs and evaluation envs, each re-seeded per evaluation index.
 TRAIN_STREAM, EVAL_STREAM = 0, 1
 #: Config keys a resumed run must share with its checkpoint.
@@ -462,6 +464,8 @@ class Report:
 
     def __init__(self, config: Config, run_dir: Path, rows: list[dict], vector_step: int):
         self.metrics = MetricsFile(run_dir / "metrics.csv", rows)
+        # A resumed run logs again from its checkpoint on: drop what came after it.
+        trim_logged_scalars(run_dir / LOGS_DIR, vector_step)
         self.logger = make_logger(config.logger, run_dir)
         self.bar = tqdm(total=config.train.max_steps, initial=vector_step, unit="step",
                         disable=not config.progress, dynamic_ncols=True)
@@ -503,10 +507,20 @@ class Report:
         self.metrics.close()
 
 
+def trim_logged_scalars(logs: Path, vector_step: int) -> None:
+    """Keeps, in every CSV of TorchRL's CSV logger under ``logs`` (rows ``step,value``),
+    the rows logged at or before ``vector_step``."""
+    for path in logs.glob("**/scalars/**/*.csv"):
+        lines = path.read_text().splitlines(keepends=True)
+        kept = [line for line in lines if float(line.split(",", 1)[0]) <= vector_step]
+        if len(kept) != len(lines):
+            path.write_text("".join(kept))
+
+
 def make_logger(kind: Logger, run_dir: Path):
     if kind is Logger.none:
         return None
-    return get_logger(kind.value, logger_name=str(run_dir), experiment_name="logs")
+    return get_logger(kind.value, logger_name=str(run_dir), experiment_name=LOGS_DIR)
 
 
 def _checkpoint(config: Config, agent, optimizer, curriculum: Curriculum, counters: dict,
