@@ -1,5 +1,7 @@
 import csv
 import json
+import os
+import re
 import signal
 import subprocess
 import sys
@@ -323,3 +325,28 @@ def test_a_resumed_run_logs_no_step_twice(tmp_path):
     for path in (tmp_path / "logs").glob("**/scalars/**/*.csv"):
         steps = [line.split(",")[0] for line in path.read_text().splitlines()]
         assert len(steps) == len(set(steps)), f"{path.name}: {steps}"
+
+
+@pytest.mark.slow
+def test_a_killed_env_worker_is_one_line_naming_it_and_its_map(tmp_path):
+    run_dir = tmp_path / "run"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "ccrl.cli.train", *TINY, "logger=none", "algorithm=ppo",
+         "maps.train=[tiny/box,tiny/corridor]", "env.num_workers=2", "train.max_steps=100000",
+         f"hydra.run.dir={run_dir}"], stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    for _ in range(600):  # wait for its first evaluation: the workers run by then
+        if (run_dir / "metrics.csv").is_file() and len(_metrics(run_dir)) >= 2:
+            break
+        time.sleep(0.2)
+    children = subprocess.run(["pgrep", "-P", str(process.pid)], capture_output=True,
+                              text=True).stdout.split()
+    workers = [pid for pid in children
+               if "ccrl" not in open(f"/proc/{pid}/cmdline").read().replace("\0", " ")
+               or "multiprocessing" in open(f"/proc/{pid}/cmdline").read()]
+    assert workers, children
+    os.kill(int(workers[-1]), signal.SIGKILL)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 1, stderr[-2000:]
+    last = stderr.strip().splitlines()[-1]
+    assert re.search(r"env worker \d \(map tiny/(box|corridor)\) died", last), stderr[-2000:]
+    assert "Traceback" not in stderr

@@ -295,14 +295,33 @@ class StageEnvs:
             self.eval_env = make_eval_env(config, maps, stage)
         self.rollouts = iter(self.collector)
         self.restart_seed: int | None = None
+        self.map_names = [maps[level].name for level in stage.levels]
 
     def collect(self) -> TensorDictBase:
         """The next rollout; it starts fresh episodes if :meth:`restart` came before."""
-        if self.restart_seed is not None:
-            self.collector.set_seed(self.restart_seed)
-            self.collector.reset()
-            self.restart_seed = None
-        return next(self.rollouts)
+        with self._workers_checked():
+            if self.restart_seed is not None:
+                self.collector.set_seed(self.restart_seed)
+                self.collector.reset()
+                self.restart_seed = None
+            return next(self.rollouts)
+
+    @contextmanager
+    def _workers_checked(self):
+        """A worker process that died (killed, out of memory) becomes one line naming it
+        and its map, instead of the pipe's bare EOFError."""
+        try:
+            yield
+        except (EOFError, BrokenPipeError, ConnectionError, RuntimeError) as error:
+            workers = getattr(self.collector.env, "_workers", [])
+            dead = [index for index, process in enumerate(workers) if not process.is_alive()]
+            if not dead:
+                raise
+            index = dead[0]
+            raise TrainingError(
+                f"env worker {index} (map {self.map_names[index]}) died with exit code "
+                f"{workers[index].exitcode}; resume= continues from the last checkpoint"
+            ) from error
 
     def restart(self, seed: int) -> None:
         """Fresh training episodes, seeded with ``seed``, from the next rollout on (none
@@ -310,7 +329,8 @@ class StageEnvs:
         self.restart_seed = seed
 
     def close(self) -> None:
-        self.collector.shutdown()
+        with self._workers_checked():
+            self.collector.shutdown()
         # The eval env never started if no evaluation fell in the stage.
         self.eval_env.close(raise_if_closed=False)
 
