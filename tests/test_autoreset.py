@@ -55,6 +55,7 @@ def _both_protocols(make, **kwargs):
 
 
 # -- the same rollouts as the masked-reset protocol ---------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_simulator_rollouts_match_the_masked_reset_protocol(backend):
     def make(**kwargs):
@@ -65,6 +66,7 @@ def test_simulator_rollouts_match_the_masked_reset_protocol(backend):
     assert_identical(old_roots, new_roots)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("options", [{}, {"rotation": True}, {"keep_raw": True}])
 def test_make_env_rollouts_match_the_masked_reset_protocol(backend, options):
@@ -77,6 +79,7 @@ def test_make_env_rollouts_match_the_masked_reset_protocol(backend, options):
     assert_identical(old_roots, new_roots)
 
 
+@pytest.mark.slow
 def test_serial_env_rollouts_match_the_masked_reset_protocol():
     def make(**kwargs):
         return make_parallel_env(["train/l1_loop", "train/l2_corridor"], 3, num_workers=0,
@@ -88,6 +91,7 @@ def test_serial_env_rollouts_match_the_masked_reset_protocol():
     assert_identical(old_roots, new_roots)
 
 
+@pytest.mark.slow
 def test_parallel_env_rollouts_match_the_masked_reset_protocol():
     rollouts = []
     for native in (False, True):
@@ -103,6 +107,7 @@ def test_parallel_env_rollouts_match_the_masked_reset_protocol():
     assert_identical(old_roots, new_roots)
 
 
+@pytest.mark.slow
 def test_backends_agree_under_native_autoreset():
     numba_run = _rollout(make_env("train/l2_corridor", 6, backend="numba", seed=3, **SHORT))
     torch_run = _rollout(make_env("train/l2_corridor", 6, backend="torch", seed=3, **SHORT))
@@ -197,6 +202,7 @@ def _collect(native: bool) -> tuple:
     return batch
 
 
+@pytest.mark.slow
 def test_collector_batches_and_gae_match_the_masked_reset_protocol():
     old, new = _collect(False), _collect(True)
     assert old["next", "truncated"].any() and old["next", "terminated"].any()

@@ -207,6 +207,7 @@ def test_set_seed_restarts_the_episode_stream():
     ("paper/l5_combination", LidarConfig(model="sampled")),
     ("test/t5_irregular", LidarConfig(model="sampled")),
 ])
+@pytest.mark.slow
 def test_numba_and_torch_backends_agree_bit_for_bit(map_name, lidar):
     numba_run = _rollout(ExplorationEnv(map_name, 6, backend="numba", seed=2, lidar=lidar), 300)
     torch_run = _rollout(ExplorationEnv(map_name, 6, backend="torch", seed=2, lidar=lidar), 300)

@@ -221,6 +221,7 @@ def test_the_paper_preset_trains_with_the_sampled_lidar_and_records_it(tmp_path)
 
 
 # -- nothing lost, nothing silently wrong --------------------------------------------------
+@pytest.mark.slow
 def test_a_new_run_refuses_a_directory_that_holds_another_run(tmp_path):
     _run(tmp_path, "train.max_steps=8")
     before = (tmp_path / "metrics.csv").read_bytes(), (tmp_path / "checkpoints" / "last.pt").read_bytes()
@@ -233,6 +234,7 @@ def test_a_new_run_refuses_a_directory_that_holds_another_run(tmp_path):
     assert _run(tmp_path, "train.max_steps=16", f"resume={tmp_path}")["vector_step"] == 16
 
 
+@pytest.mark.slow
 def test_a_directory_in_use_by_a_live_process_is_refused_and_a_stale_lock_taken_over(tmp_path):
     live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:
@@ -251,6 +253,7 @@ def test_a_directory_in_use_by_a_live_process_is_refused_and_a_stale_lock_taken_
     assert not (tmp_path / "checkpoints" / "last.pt.partial").exists()
 
 
+@pytest.mark.slow
 def test_resume_applies_the_optimiser_settings_of_the_command_line(tmp_path):
     _run(tmp_path / "a", "train.max_steps=8")
     _run(tmp_path / "b", "train.max_steps=16", f"resume={tmp_path / 'a'}", "optim.lr=0.01",
@@ -259,6 +262,7 @@ def test_resume_applies_the_optimiser_settings_of_the_command_line(tmp_path):
     assert (group["lr"], group["eps"], group["weight_decay"]) == (0.01, 1e-6, 0.0)
 
 
+@pytest.mark.slow
 def test_a_nan_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
     _run(tmp_path / "a", "train.max_steps=8")
     good = (tmp_path / "a" / "checkpoints" / "last.pt").read_bytes()
@@ -274,6 +278,7 @@ def test_a_nan_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, m
     assert (tmp_path / "a" / "checkpoints" / "last.pt").read_bytes() == good
 
 
+@pytest.mark.slow
 def test_resume_of_a_checkpoint_of_another_model_is_a_config_error(tmp_path):
     _run(tmp_path / "a", "train.max_steps=8")
     with pytest.raises(ConfigError, match="another model") as error:
@@ -313,6 +318,7 @@ def test_a_failed_config_check_leaves_no_directory_behind(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 def test_a_resumed_run_logs_no_step_twice(tmp_path):
     _run(tmp_path, "train.max_steps=16", "logger=csv")
     # As after a kill between two evaluations: the checkpoint is older than the logs.

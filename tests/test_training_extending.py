@@ -156,6 +156,7 @@ class ShortLidar(ExactLidar):
 '''
 
 
+@pytest.mark.slow
 def test_training_senses_with_a_lidar_from_a_new_file_named_in_the_config(tmp_path, monkeypatch):
     (tmp_path / "short_lidar.py").write_text(SHORT_LIDAR)
     monkeypatch.syspath_prepend(str(tmp_path))

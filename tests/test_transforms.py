@@ -212,6 +212,7 @@ def test_transformed_env_passes_spec_checks(num_envs, rotation):
     assert "known_map" not in td.keys()
 
 
+@pytest.mark.slow
 def test_parallel_workers_with_maps_of_different_sizes_stack():
     env = make_parallel_env(["tiny/box", "test/t4_large_hall"], 2, num_workers=2, seed=0)
     try:
