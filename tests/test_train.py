@@ -356,3 +356,15 @@ def test_a_killed_env_worker_is_one_line_naming_it_and_its_map(tmp_path):
     last = stderr.strip().splitlines()[-1]
     assert re.search(r"env worker \d \(map tiny/(box|corridor)\) died", last), stderr[-2000:]
     assert "Traceback" not in stderr
+
+
+@pytest.mark.slow
+def test_the_command_refuses_a_directory_of_another_run_before_hydra_writes_there(tmp_path):
+    command = [sys.executable, "-m", "ccrl.cli.train", *TINY, "logger=none",
+               "maps.train=[tiny/box]", "train.max_steps=8", f"hydra.run.dir={tmp_path}"]
+    assert subprocess.run(command, capture_output=True, timeout=300).returncode == 0
+    record = (tmp_path / ".hydra" / "config.yaml").read_text()
+    again = subprocess.run([*command, "seed=2"], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 2 and "already holds a run" in again.stderr
+    assert len(again.stderr.strip().splitlines()) == 1
+    assert (tmp_path / ".hydra" / "config.yaml").read_text() == record

@@ -12,14 +12,15 @@ import sys
 from pathlib import Path
 
 import hydra
+from hydra import compose, initialize_config_module
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from ccrl.env.maps import MapError
 from ccrl.training.checkpoint import CheckpointError
 from ccrl.training.config import ConfigError, register_configs, to_config
 from ccrl.training.loop import TrainingError, train
-from ccrl.training.rundir import LOCK_NAME, Interrupted, RunDirError
+from ccrl.training.rundir import LOCK_NAME, Interrupted, RunDirError, check_new_run
 
 register_configs()
 
@@ -62,8 +63,28 @@ def _remove_if_only_hydra(run_dir: Path) -> None:
         shutil.rmtree(run_dir, ignore_errors=True)
 
 
+def check_run_dir(overrides: list[str]) -> None:
+    """Refuses, before Hydra writes its ``.hydra/`` record there, a single run into a
+    directory that holds another run (a sweep's jobs are checked in the job)."""
+    if any(arg.startswith("-") for arg in overrides):
+        return  # --help, --cfg, -m ...
+    try:
+        with initialize_config_module("ccrl.conf", version_base=None):
+            cfg = compose("config", overrides=overrides, return_hydra_config=True)
+        run_dir = Path(str(OmegaConf.select(cfg, "hydra.run.dir")))
+        resume = OmegaConf.select(cfg, "resume")
+    except Exception:  # noqa: BLE001 - a bad command line: Hydra reports it in full below
+        return
+    check_new_run(run_dir, resume)
+
+
 def main() -> None:
     """``ccrl-train [overrides]`` / ``python -m ccrl.cli.train [overrides]``."""
+    try:
+        check_run_dir(sys.argv[1:])
+    except (RunDirError, CheckpointError) as error:
+        print(f"ccrl-train: error: {error}", file=sys.stderr)
+        sys.exit(2)
     _hydra_main()
 
 
