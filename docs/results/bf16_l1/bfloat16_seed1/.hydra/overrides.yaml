@@ -1,0 +1,9 @@
+- train.num_threads=1
+- progress=False
+- logger=none
+- preset=paper
+- algorithm=ccppo
+- model.precision=bfloat16
+- curriculum.stop_when_converged=True
+- maps.train=[paper/l1_loop]
+- seed=1
