@@ -368,3 +368,27 @@ def test_the_command_refuses_a_directory_of_another_run_before_hydra_writes_ther
     assert again.returncode == 2 and "already holds a run" in again.stderr
     assert len(again.stderr.strip().splitlines()) == 1
     assert (tmp_path / ".hydra" / "config.yaml").read_text() == record
+
+
+def test_resume_auto_starts_a_new_run_or_continues_the_directorys_own(tmp_path):
+    first = _run(tmp_path, "train.max_steps=8", "resume=auto")  # nothing there: a new run
+    assert first["vector_step"] == 8
+    rows = _metrics(tmp_path)
+    assert _run(tmp_path, "train.max_steps=16", "resume=auto")["vector_step"] == 16
+    assert _metrics(tmp_path)[: len(rows)] == rows and len(_metrics(tmp_path)) == 2 * len(rows)
+
+
+@pytest.mark.slow
+def test_a_rerun_sweep_with_resume_auto_continues_every_run(tmp_path):
+    sweep = tmp_path / "sweep"
+    command = [sys.executable, "-m", "ccrl.cli.train", "-m", "seed=1,2", *TINY, "logger=none",
+               "maps.train=[tiny/box]", "resume=auto", f"hydra.sweep.dir={sweep}"]
+    first = subprocess.run([*command, "train.max_steps=8"], capture_output=True, text=True,
+                           timeout=300)
+    assert first.returncode == 0, first.stderr[-2000:]
+    again = subprocess.run([*command, "train.max_steps=16"], capture_output=True, text=True,
+                           timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    for seed in (1, 2):
+        state = load_checkpoint(sweep / f"ccppo_seed{seed}")
+        assert state["counters"]["vector_step"] == 16 and len(state["metrics"]) == 2

@@ -19,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from ccrl.env.maps import MapError
 from ccrl.training.checkpoint import CheckpointError
 from ccrl.training.config import ConfigError, register_configs, to_config
-from ccrl.training.loop import TrainingError, train
+from ccrl.training.loop import AUTO_RESUME, TrainingError, auto_resume, train
 from ccrl.training.rundir import LOCK_NAME, Interrupted, RunDirError, check_new_run
 
 register_configs()
@@ -75,7 +75,7 @@ def check_run_dir(overrides: list[str]) -> None:
         resume = OmegaConf.select(cfg, "resume")
     except Exception:  # noqa: BLE001 - a bad command line: Hydra reports it in full below
         return
-    check_new_run(run_dir, resume)
+    check_new_run(run_dir, auto_resume(run_dir) if resume == AUTO_RESUME else resume)
 
 
 def main() -> None:

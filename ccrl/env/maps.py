@@ -21,6 +21,10 @@ or as a file; the loader is chosen by suffix:
 ``.npy``
     A 2-D integer array already holding 0/128/255.
 
+An image with a yaml can be loaded at a coarser grid than one cell per pixel: ``cell_size``
+(metres) groups the pixels into cells by :func:`resample_occupancy`, using the yaml's
+``resolution`` (metres per pixel).
+
 Every loaded map is validated, then cropped to the building and padded with
 :data:`DEFAULT_PADDING` unknown cells on every side (callers never pad by hand). A bad map
 raises :class:`MapError` with a one-line message naming the file and, where it applies, the
@@ -102,6 +106,7 @@ def load_map(
     yaml_path: str | os.PathLike[str] | None = None,
     padding: int = DEFAULT_PADDING,
     num_obstacles: int = 4,
+    cell_size: float | None = None,
 ) -> GridMap:
     """Load, validate and pad one map.
 
@@ -109,24 +114,68 @@ def load_map(
     (returned unchanged). ``yaml_path`` gives the ROS map_server description of an image
     explicitly; without it a ``.yaml`` with the image's stem beside it is used if present.
     ``num_obstacles`` is the number of random single-cell obstacles the map must have room
-    for (see :func:`check_room`).
+    for (see :func:`check_room`). ``cell_size`` (metres, > 0) resamples the pixels to cells
+    of that size by :func:`resample_occupancy`; it needs a yaml with a ``resolution`` no
+    coarser than the cell. ``None`` keeps one cell per pixel. Error messages of a resampled
+    map give cell rows and columns and name the file with its cell size.
     """
     if isinstance(spec, GridMap):
         return spec
-    path, name = _resolve(spec)
-    suffix = path.suffix.lower()
-    if yaml_path is not None and suffix not in _IMAGE_SUFFIXES:
-        raise MapError(f"{path}: a yaml description applies only to {'/'.join(_IMAGE_SUFFIXES)} images")
-    if suffix not in _SUPPORTED_SUFFIXES:
-        raise MapError(
-            f"{path}: unsupported map file suffix {repr(suffix) if suffix else '(none)'}; "
-            f"supported: {', '.join(_SUPPORTED_SUFFIXES)}"
-        )
-    if not path.is_file():
-        raise MapError(f"{path}: no such map file")
+    if cell_size is not None and not cell_size > 0:
+        raise ValueError(f"cell_size must be > 0 metres, got {cell_size}")
+    path, name = _map_file(spec, yaml_path)
+    cells, row_numbers, resolution = _read_cells(path, yaml_path)
+    source = str(path)
+    if cell_size is not None:
+        cells, row_numbers = resample_occupancy(cells, _cell_factor(cell_size, resolution, path)), None
+        source = f"{path} at {cell_size:g} m cells"
+    return _build_map(cells, name, source, padding, num_obstacles, row_numbers)
 
-    cells, row_numbers = _read_cells(path, yaml_path)
-    return _build_map(cells, name, str(path), padding, num_obstacles, row_numbers)
+
+def read_occupancy(
+    spec: str | os.PathLike[str], *, yaml_path: str | os.PathLike[str] | None = None
+) -> tuple[np.ndarray, float | None]:
+    """The cells of a map file as read, before validation, cropping and padding, and the
+    yaml's ``resolution`` (metres per pixel; ``None`` without a yaml or a valid resolution).
+
+    For an image with a yaml these are its pixels classified 0/128/255. Raises
+    :class:`MapError` for a file that cannot be read.
+    """
+    path, _ = _map_file(spec, yaml_path)
+    cells, _, resolution = _read_cells(path, yaml_path)
+    return cells, None if resolution is None else resolution.metres
+
+
+def resample_occupancy(cells: np.ndarray, factor: float) -> np.ndarray:
+    """Group ``[row, column]`` cells of 0/128/255 into coarser cells ``factor`` (>= 1) times
+    as wide: pixels of ``r`` metres into cells of ``c = factor * r`` metres.
+
+    The grid starts at the array's top-left corner. Coarse cell ``(i, j)`` takes the block
+    of fine cells whose centres lie in ``[i, i + 1) * factor`` by ``[j, j + 1) * factor``
+    (fine-cell units), so a non-integer factor gives blocks of ``floor(factor)`` or
+    ``ceil(factor)`` cells a side, and every fine cell is in exactly one block. A block is
+    OCCUPIED if any of its cells is occupied, else FREE if any is free, else UNKNOWN (the
+    last blocks may reach past the array; the missing part counts as nothing). The result
+    has ``floor((n - 0.5) / factor) + 1`` rows for ``n`` input rows, likewise columns.
+
+    What this guarantees. Walls: 4-adjacent free blocks hold no occupied cell, so a path of
+    free coarse cells always lies over a 4-connected path of non-occupied fine cells; what
+    occupied fine cells separate stays separated, however thin the wall. The same argument
+    shows that a map whose free cells touch no unknown cell and no edge keeps that property.
+    Doors: a straight free passage at least ``2 * factor - 1`` fine cells wide (``2c - r``
+    metres) holds a whole row or column of blocks at every alignment, so it stays open;
+    a passage exactly one coarse cell wide (``factor`` fine cells) stays open only when it
+    lines up with the grid and otherwise closes, because each block it overlaps also
+    holds wall. A closed passage shows up as a disconnected area when the map is validated.
+    """
+    cells = np.asarray(cells)
+    if cells.ndim != 2 or cells.size == 0:
+        raise ValueError(f"cells must be a non-empty 2-D array, got shape {cells.shape}")
+    if not factor >= 1:
+        raise ValueError(f"factor must be >= 1 (cells no finer than the pixels), got {factor}")
+    occupied = _any_in_blocks(cells == OCCUPIED, factor)
+    free = _any_in_blocks(cells == FREE, factor)
+    return np.select([occupied, free], [OCCUPIED, FREE], default=UNKNOWN).astype(np.uint8)
 
 
 def load_maps(
@@ -276,6 +325,22 @@ def _resolve(spec: str | os.PathLike[str]) -> tuple[Path, str]:
     return path, path.stem
 
 
+def _map_file(spec: str | os.PathLike[str], yaml_path: str | os.PathLike[str] | None) -> tuple[Path, str]:
+    """(existing map file of a supported kind, map name)."""
+    path, name = _resolve(spec)
+    suffix = path.suffix.lower()
+    if yaml_path is not None and suffix not in _IMAGE_SUFFIXES:
+        raise MapError(f"{path}: a yaml description applies only to {'/'.join(_IMAGE_SUFFIXES)} images")
+    if suffix not in _SUPPORTED_SUFFIXES:
+        raise MapError(
+            f"{path}: unsupported map file suffix {repr(suffix) if suffix else '(none)'}; "
+            f"supported: {', '.join(_SUPPORTED_SUFFIXES)}"
+        )
+    if not path.is_file():
+        raise MapError(f"{path}: no such map file")
+    return path, name
+
+
 def _sidecar_yaml(image_path: Path) -> Path | None:
     for suffix in _YAML_SUFFIXES:
         candidate = image_path.with_suffix(suffix)
@@ -288,25 +353,29 @@ def _sidecar_yaml(image_path: Path) -> Path | None:
 # File readers: each returns the raw cell array (before validation)
 
 
-def _read_cells(path: Path, yaml_path: str | os.PathLike[str] | None) -> tuple[np.ndarray, list[int] | None]:
-    """The raw cell array of a map file and, for text, the file line of each cell row."""
+def _read_cells(
+    path: Path, yaml_path: str | os.PathLike[str] | None
+) -> tuple[np.ndarray, list[int] | None, _Resolution | None]:
+    """The raw cell array of a map file, for text the file line of each cell row, and the
+    yaml's resolution where there is a yaml."""
     suffix = path.suffix.lower()
     if suffix == ".txt":
-        return _read_text(path)
+        return (*_read_text(path), None)
     if suffix == ".npy":
-        return _read_npy(path), None
+        return _read_npy(path), None, None
     if suffix in _YAML_SUFFIXES:
         description = _read_ros_yaml(path)
         if "image" not in description:
             raise MapError(f"{path}: the yaml names no 'image'")
-        return _read_ros_image(_image_named_by(description, path), description, path), None
+        cells = _read_ros_image(_image_named_by(description, path), description, path)
+        return cells, None, _Resolution(description.get("resolution"), path)
     yaml_path = _sidecar_yaml(path) if yaml_path is None else Path(yaml_path)
     if yaml_path is None:
-        return _read_plain_image(path), None
+        return _read_plain_image(path), None, None
     description = _read_ros_yaml(yaml_path)
     if "image" in description and _image_named_by(description, yaml_path).resolve() != path.resolve():
         raise MapError(f"{yaml_path}: names image {description['image']!r}, not {path.name!r} that it came with")
-    return _read_ros_image(path, description, yaml_path), None
+    return _read_ros_image(path, description, yaml_path), None, _Resolution(description.get("resolution"), yaml_path)
 
 
 def _read_text(path: Path) -> tuple[np.ndarray, list[int]]:
@@ -430,6 +499,60 @@ def _read_ros_image(image_path: Path, description: dict, yaml_path: Path) -> np.
     cells[occupancy > description["occupied_thresh"]] = OCCUPIED
     cells[occupancy < description["free_thresh"]] = FREE
     return cells
+
+
+# --------------------------------------------------------------------------------------------
+# Resolution: pixels to cells
+
+
+@dataclass(frozen=True)
+class _Resolution:
+    """A yaml's ``resolution`` entry as read (metres per pixel, unchecked) and the yaml's path."""
+
+    value: object
+    yaml_path: Path
+
+    @property
+    def metres(self) -> float | None:
+        """The resolution if it is a positive number, else ``None``."""
+        value = self.value
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+            return None
+        return float(value)
+
+
+def _cell_factor(cell_size: float, resolution: _Resolution | None, path: Path) -> float:
+    """Pixels per cell side for cells of ``cell_size`` metres; integral when it nearly is,
+    so that 0.15 m over 0.05 m/px (2.9999999999999996 in floating point) groups 3 pixels."""
+    if resolution is None:
+        raise MapError(f"{path}: a cell size needs a ROS yaml with the image's resolution (metres per pixel)")
+    if resolution.value is None:
+        raise MapError(f"{resolution.yaml_path}: no 'resolution' (metres per pixel), which a cell size needs")
+    value = resolution.metres
+    if value is None:
+        raise MapError(
+            f"{resolution.yaml_path}: resolution must be a positive number of metres per pixel, "
+            f"got {resolution.value!r}"
+        )
+    factor = cell_size / value
+    if abs(factor - round(factor)) < 1e-9 * factor:
+        factor = float(round(factor))
+    if factor < 1:
+        raise MapError(
+            f"{resolution.yaml_path}: cell size {cell_size:g} m is finer than the map's resolution "
+            f"{value:g} m per pixel; use a cell size of at least {value:g} m"
+        )
+    return factor
+
+
+def _any_in_blocks(mask: np.ndarray, factor: float) -> np.ndarray:
+    """Whether each block of :func:`resample_occupancy` holds a true cell of ``mask``."""
+    for axis in (0, 1):
+        size = mask.shape[axis]
+        block = np.floor((np.arange(size) + 0.5) / factor).astype(np.int64)
+        starts = np.flatnonzero(np.diff(block, prepend=-1))  # factor >= 1: no block is empty
+        mask = np.logical_or.reduceat(mask, starts, axis=axis)
+    return mask
 
 
 # --------------------------------------------------------------------------------------------

@@ -259,7 +259,8 @@ class Config:
     logger: Logger = described(Logger.csv, "TorchRL logger beside metrics.csv: csv, "
                                            "tensorboard or none")
     resume: str | None = described(None, "A checkpoint (.../checkpoints/last.pt) or a run "
-                                         "directory to continue")
+                                         "directory to continue; auto: this run's own "
+                                         "directory if it has a checkpoint, else a new run")
     progress: bool = described(True, "tqdm progress bar on stderr")
 
 

@@ -27,6 +27,7 @@ files under ``logs/`` and Hydra's ``train.log`` and ``.hydra/``.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import logging
 import time
@@ -99,10 +100,13 @@ def train(config: Config, run_dir: str | Path) -> dict:
     NaN or infinite loss or weight stops it with :class:`TrainingError` and saves nothing
     over the last good checkpoint.
     """
+    run_dir = Path(run_dir)
+    if config.resume == AUTO_RESUME:
+        # A re-run sweep: every job continues its own run if it has one.
+        config = dataclasses.replace(config, resume=auto_resume(run_dir))
     state = load_checkpoint(config.resume) if config.resume else None
     if state is not None:
         _check_resumable(config, state["config"])
-    run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     check_new_run(run_dir, config.resume)
     with owned(run_dir), StopSignals() as signals:
@@ -170,6 +174,15 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
         envs.close()
     report.close()
     return _write_summary(run_dir, counters, curriculum, report.seconds, signals.name)
+
+
+#: ``resume=auto``: continue the run directory's own checkpoint when it has one.
+AUTO_RESUME = "auto"
+
+
+def auto_resume(run_dir: Path) -> str | None:
+    """What ``resume=auto`` means in ``run_dir``: its checkpoint, or None (a new run)."""
+    return str(run_dir) if (run_dir / CHECKPOINT_NAME).is_file() else None
 
 
 class TrainingError(RuntimeError):
