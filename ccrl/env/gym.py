@@ -39,9 +39,13 @@ class ExplorationGymEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, map: str = "train/l1_loop", render_mode: str | None = None, **env_kwargs):
+    def __init__(self, map: str = "train/l1_loop", render_mode: str | None = None,
+                 frameskip: int = 1, **env_kwargs):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        # TorchRL's GymEnv passes frameskip=1; a step here is always one action.
+        if frameskip != 1:
+            raise ValueError(f"frameskip must be 1 (one action per step), got {frameskip!r}")
         self.render_mode = render_mode
         self._env = make_env(map, 1, **env_kwargs)
         specs = self._env.observation_spec
@@ -61,8 +65,9 @@ class ExplorationGymEnv(gym.Env):
 
     @staticmethod
     def _info(td) -> dict:
-        return {"explore_rate": float(td["explore_rate"][0]),
-                "collision": bool(td["collision"][0])}
+        # numpy scalars: TorchRL's info readers take their dtype.
+        return {"explore_rate": np.float32(td["explore_rate"][0]),
+                "collision": np.bool_(bool(td["collision"][0]))}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
