@@ -392,3 +392,34 @@ def test_a_rerun_sweep_with_resume_auto_continues_every_run(tmp_path):
     for seed in (1, 2):
         state = load_checkpoint(sweep / f"ccppo_seed{seed}")
         assert state["counters"]["vector_step"] == 16 and len(state["metrics"]) == 2
+
+
+@pytest.mark.slow
+def test_a_sweep_on_submitits_local_executor_runs_and_resumes_every_job(tmp_path):
+    # The SLURM launcher's local twin: the same engine, jobs as local processes.
+    sweep = tmp_path / "sweep"
+    command = [sys.executable, "-m", "ccrl.cli.train", "-m", "hydra/launcher=local_jobs",
+               "seed=1,2", *TINY, "logger=none", "maps.train=[tiny/box]", "resume=auto",
+               f"hydra.sweep.dir={sweep}"]
+    for budget in (8, 16):  # the second pass is a preempted sweep submitted again
+        result = subprocess.run([*command, f"train.max_steps={budget}"], capture_output=True,
+                                text=True, timeout=600, cwd=tmp_path)
+        assert result.returncode == 0, result.stderr[-2000:]
+        for seed in (1, 2):
+            assert len(_metrics(sweep / f"ccppo_seed{seed}")) == budget // 8
+
+
+def test_the_slurm_launcher_takes_its_documented_keys():
+    from hydra import compose, initialize_config_module
+
+    from ccrl.training.config import register_configs
+
+    register_configs()
+    with initialize_config_module("ccrl.conf", version_base=None):
+        cfg = compose("config", overrides=["hydra/launcher=slurm", "hydra.launcher.partition=cpu",
+                                           "hydra.launcher.cpus_per_task=4"],
+                      return_hydra_config=True)
+    launcher = cfg.hydra.launcher
+    assert launcher._target_.endswith("SlurmLauncher")
+    assert (launcher.partition, launcher.cpus_per_task, launcher.gpus_per_node) == ("cpu", 4, 0)
+    assert launcher.timeout_min == 1440
