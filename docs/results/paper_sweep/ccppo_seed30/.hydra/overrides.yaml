@@ -5,3 +5,4 @@
 - curriculum.stop_when_converged=True
 - seed=30
 - algorithm=ccppo
+- resume=docs/results/paper_sweep/$\{algorithm.name\}_seed$\{seed\}

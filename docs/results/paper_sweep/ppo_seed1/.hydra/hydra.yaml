@@ -2,7 +2,7 @@ hydra:
   run:
     dir: outputs/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}_seed${seed}
   sweep:
-    dir: /work/main/docs/results/paper_sweep
+    dir: docs/results/paper_sweep
     subdir: ${algorithm.name}_seed${seed}
   launcher:
     _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
@@ -123,7 +123,7 @@ hydra:
     hydra:
     - hydra/launcher=parallel
     - hydra.launcher.n_jobs=9
-    - hydra.sweep.dir=/work/main/docs/results/paper_sweep
+    - hydra.sweep.dir=docs/results/paper_sweep
     - hydra.mode=MULTIRUN
     task:
     - train.num_threads=1
@@ -133,10 +133,11 @@ hydra:
     - curriculum.stop_when_converged=True
     - seed=1
     - algorithm=ppo
+    - resume=docs/results/paper_sweep/$\{algorithm.name\}_seed$\{seed\}
   job:
     name: train
     chdir: null
-    override_dirname: algorithm=ppo,curriculum.stop_when_converged=True,logger=none,preset=paper,progress=False,seed=1,train.num_threads=1
+    override_dirname: algorithm=ppo,curriculum.stop_when_converged=True,logger=none,preset=paper,progress=False,resume=docs/results/paper_sweep/$\{algorithm.name\}_seed$\{seed\},seed=1,train.num_threads=1
     id: train_2
     num: 2
     config_name: config
@@ -150,7 +151,7 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/runs
+    cwd: /work/main
     config_sources:
     - path: hydra.conf
       schema: pkg

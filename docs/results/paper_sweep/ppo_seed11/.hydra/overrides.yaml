@@ -5,3 +5,4 @@
 - curriculum.stop_when_converged=True
 - seed=11
 - algorithm=ppo
+- resume=docs/results/paper_sweep/$\{algorithm.name\}_seed$\{seed\}
