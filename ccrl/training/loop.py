@@ -30,6 +30,7 @@ import csv
 import dataclasses
 import json
 import logging
+import re
 import time
 from collections import defaultdict
 from contextlib import contextmanager
@@ -326,15 +327,28 @@ class StageEnvs:
         try:
             yield
         except (EOFError, BrokenPipeError, ConnectionError, RuntimeError) as error:
-            workers = getattr(self.collector.env, "_workers", [])
-            dead = [index for index, process in enumerate(workers) if not process.is_alive()]
-            if not dead:
+            dead = self._dead_worker(error)
+            if dead is None:
                 raise
-            index = dead[0]
+            index, exit_code = dead
             raise TrainingError(
                 f"env worker {index} (map {self.map_names[index]}) died with exit code "
-                f"{workers[index].exitcode}; resume= continues from the last checkpoint"
-            ) from error
+                f"{exit_code}; resume= continues from the last checkpoint") from error
+
+    def _dead_worker(self, error: BaseException) -> tuple[int, int | None] | None:
+        """(index, exit code) of a worker process that died, or None if none did. TorchRL
+        may have seen it first: then it has closed the workers and names the one in its
+        message."""
+        named = re.search(r"worker (\d+) \(exit code (-?\d+)\)", str(error))
+        if named:
+            return int(named.group(1)), int(named.group(2))
+        for index, process in enumerate(getattr(self.collector.env, "_workers", [])):
+            try:
+                if not process.is_alive():
+                    return index, process.exitcode
+            except ValueError:  # closed by TorchRL after a fault it did not name
+                return index, None
+        return None
 
     def restart(self, seed: int) -> None:
         """Fresh training episodes, seeded with ``seed``, from the next rollout on (none
