@@ -51,7 +51,7 @@ def resume_command(run_dir: Path) -> str:
     """The command line that continues the run in ``run_dir``: this one's overrides with
     ``resume=`` and ``hydra.run.dir=`` pointing there."""
     kept = [arg for arg in HydraConfig.get().overrides.task
-            if not arg.split("=", 1)[0].lstrip("+~") in ("resume", "hydra.run.dir")]
+            if arg.split("=", 1)[0].lstrip("+~") not in ("resume", "hydra.run.dir")]
     return shlex.join(["ccrl-train", *kept, f"resume={run_dir}", f"hydra.run.dir={run_dir}"])
 
 
