@@ -423,3 +423,13 @@ def test_the_slurm_launcher_takes_its_documented_keys():
     assert launcher._target_.endswith("SlurmLauncher")
     assert (launcher.partition, launcher.cpus_per_task, launcher.gpus_per_node) == ("cpu", 4, 0)
     assert launcher.timeout_min == 1440
+
+
+@pytest.mark.slow
+def test_a_resumed_runs_rate_counts_only_its_own_transitions(tmp_path):
+    _run(tmp_path, "train.max_steps=16")
+    summary = _run(tmp_path, "train.max_steps=24", f"resume={tmp_path}")
+    own = summary["transitions"] - 16  # one copy per level, one level: a transition a step
+    busy = sum(v for k, v in json.loads((tmp_path / "summary.json").read_text())["seconds"]
+               .items() if k != "first_update")
+    assert summary["transitions_per_s"] == pytest.approx(own / busy, rel=0.02, abs=0.2)

@@ -129,6 +129,7 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
     update = make_update(agent, config)
     curriculum = make_curriculum(config, len(maps))
     counters, rows, saved_rng = _restore(config, state, agent, update.optimizer, curriculum)
+    resumed_at = counters["transitions"]
     report = Report(config, run_dir, rows, counters["vector_step"])
 
     def checkpoint() -> int:
@@ -174,7 +175,8 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
     if envs is not None:
         envs.close()
     report.close()
-    return _write_summary(run_dir, counters, curriculum, report.seconds, signals.name)
+    return _write_summary(run_dir, counters, curriculum, report.seconds,
+                          counters["transitions"] - resumed_at, signals.name)
 
 
 #: ``resume=auto``: continue the run directory's own checkpoint when it has one.
@@ -616,8 +618,10 @@ def _progress_text(curriculum: Curriculum, latest: dict[int, float]) -> str:
 
 
 def _write_summary(run_dir: Path, counters: dict, curriculum: Curriculum, seconds: dict,
-                   stopped_by: str | None = None) -> dict:
-    """The run's counters and timings, written to ``summary.json`` and logged."""
+                   sampled: int, stopped_by: str | None = None) -> dict:
+    """The run's counters and timings, written to ``summary.json`` and logged. The rate is
+    of this process: the ``sampled`` transitions over its own seconds (a resumed run's
+    earlier transitions took earlier seconds)."""
     total = sum(value for key, value in seconds.items() if key != "first_update")
     summary = {
         **counters,
@@ -625,7 +629,7 @@ def _write_summary(run_dir: Path, counters: dict, curriculum: Curriculum, second
         "finished": curriculum.finished,
         "level_transitions": curriculum.level_transitions,
         "seconds": {key: round(value, 2) for key, value in seconds.items()},
-        "transitions_per_s": round(counters["transitions"] / total, 1) if total else None,
+        "transitions_per_s": round(sampled / total, 1) if total else None,
         "stopped_by": stopped_by,
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
