@@ -432,4 +432,5 @@ def test_a_resumed_runs_rate_counts_only_its_own_transitions(tmp_path):
     own = summary["transitions"] - 16  # one copy per level, one level: a transition a step
     busy = sum(v for k, v in json.loads((tmp_path / "summary.json").read_text())["seconds"]
                .items() if k != "first_update")
-    assert summary["transitions_per_s"] == pytest.approx(own / busy, rel=0.02, abs=0.2)
+    # summary.json rounds the seconds to 0.01 s: loose, yet far from the 3x of all 24.
+    assert summary["transitions_per_s"] * busy == pytest.approx(own, rel=0.25)
