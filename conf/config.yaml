@@ -23,7 +23,8 @@ hydra:
     dir: outputs/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}_seed${seed}
   sweep:
     dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${algorithm.name}_seed${seed}
+    # A search's trials (hydra/sweeper=tune) get _trial<N>: they share the seed.
+    subdir: ${algorithm.name}_seed${seed}${ccrl.trial:${hydra.sweeper._target_},${hydra.job.num}}
   job_logging:
     formatters:
       simple:

@@ -409,6 +409,37 @@ def test_a_sweep_on_submitits_local_executor_runs_and_resumes_every_job(tmp_path
             assert len(_metrics(sweep / f"ccppo_seed{seed}")) == budget // 8
 
 
+@pytest.mark.slow
+def test_an_optuna_search_runs_its_trials_and_reports_the_best_summary(tmp_path):
+    pytest.importorskip("hydra_plugins.hydra_optuna_sweeper")
+    import yaml
+
+    sweep = tmp_path / "search"
+    result = subprocess.run(
+        [sys.executable, "-m", "ccrl.cli.train", "-m", "hydra/sweeper=tune",
+         "hydra.sweeper.n_trials=3", *TINY, "logger=none", "maps.train=[tiny/box]",
+         "train.max_steps=24", f"hydra.sweep.dir={sweep}"],
+        capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-2000:]
+    trials = sorted(sweep.glob("ccppo_seed1_trial*"))
+    assert [trial.name for trial in trials] == [f"ccppo_seed1_trial{n}" for n in range(3)]
+    objective = {trial: json.loads((trial / "summary.json").read_text())["explore_rate"]
+                 for trial in trials}
+    best = yaml.safe_load((sweep / "optimization_results.yaml").read_text())
+    assert best["best_value"] == max(objective.values())
+    # The best parameters are those the best trial ran with.
+    best_trial = max(trials, key=lambda trial: objective[trial])
+    ran_with = dict(arg.split("=", 1) for arg in
+                    yaml.safe_load((best_trial / ".hydra" / "overrides.yaml").read_text()))
+    assert set(best["best_params"]) == {"optim.lr", "loss.clip_epsilon", "loss.entropy_coeff"}
+    for key, value in best["best_params"].items():
+        assert float(ran_with[key]) == pytest.approx(value)
+    # Each trial drew its own parameters from the search space.
+    learning_rates = {yaml.safe_load((trial / ".hydra" / "overrides.yaml").read_text())[0]
+                      for trial in trials}
+    assert len(learning_rates) == 3
+
+
 def test_the_slurm_launcher_takes_its_documented_keys():
     from hydra import compose, initialize_config_module
 

@@ -26,11 +26,13 @@ register_configs()
 
 
 @hydra.main(config_path="pkg://ccrl.conf", config_name="config", version_base=None)
-def _hydra_main(cfg: DictConfig) -> None:
+def _hydra_main(cfg: DictConfig) -> float | None:
+    """One run; returns its ``objective=`` number, which a Hydra sweeper (Optuna)
+    optimises."""
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
         config = to_config(cfg)
-        train(config, run_dir)
+        return train(config, run_dir)[config.objective.value]
     except (ConfigError, CheckpointError, MapError) as error:
         # A mistake in the command line: one line, no traceback, and no directory left
         # behind that holds nothing but Hydra's record of the mistake.

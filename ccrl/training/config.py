@@ -75,7 +75,23 @@ class Logger(Enum):
 
     csv = "csv"
     tensorboard = "tensorboard"
+    wandb = "wandb"
+    mlflow = "mlflow"
     none = "none"
+
+
+class Objective(Enum):
+    """The ``summary.json`` number ``ccrl-train`` returns to a Hydra sweeper (``objective=``)."""
+
+    #: The mean exploration rate of the run's last evaluation, over the levels it evaluated.
+    explore_rate = "explore_rate"
+    #: All transitions sampled (minimise it with a budget-free, converging run).
+    transitions = "transitions"
+
+
+#: The package each logger needs beyond ccrl's own, and the extra that installs it.
+LOGGER_PACKAGES = {Logger.tensorboard: "tensorboard", Logger.wandb: "wandb",
+                   Logger.mlflow: "mlflow"}
 
 
 def bounded(default: Any, *, ge: float | None = None, gt: float | None = None,
@@ -257,18 +273,34 @@ class Config:
     eval: EvalConfig = field(default_factory=EvalConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     logger: Logger = described(Logger.csv, "TorchRL logger beside metrics.csv: csv, "
-                                           "tensorboard or none")
+                                           "tensorboard, wandb ($WANDB_PROJECT, "
+                                           "WANDB_MODE=offline), mlflow "
+                                           "($MLFLOW_TRACKING_URI, else a store in the run "
+                                           "directory) or none")
     resume: str | None = described(None, "A checkpoint (.../checkpoints/last.pt) or a run "
                                          "directory to continue; auto: this run's own "
                                          "directory if it has a checkpoint, else a new run")
     progress: bool = described(True, "tqdm progress bar on stderr")
+    objective: Objective = described(Objective.explore_rate,
+                                     "What a Hydra sweeper (hydra/sweeper=tune, Optuna) "
+                                     "optimises: explore_rate (the last evaluation's mean) "
+                                     "or transitions")
 
 
 def register_configs() -> None:
-    """Registers the schema as ``base_config`` (``conf/config.yaml`` builds on it) and the
-    ``--help`` resolver."""
+    """Registers the schema as ``base_config`` (``conf/config.yaml`` builds on it), the
+    ``--help`` resolver and the sweep-directory one."""
     ConfigStore.instance().store(name="base_config", node=Config)
     register_help_resolver()
+    OmegaConf.register_new_resolver("ccrl.trial", trial_suffix, replace=True)
+
+
+def trial_suffix(sweeper_target: str, job_number: int) -> str:
+    """``${ccrl.trial:${hydra.sweeper._target_},${hydra.job.num}}`` in a sweep job's
+    directory name: ``_trial<N>`` under a search sweeper (Optuna), whose trials share a
+    seed and an algorithm and so would share ``ALGO_seedS``; nothing otherwise, which
+    keeps a seed sweep's directories, and ``resume=`` paths into them, as they were."""
+    return f"_trial{job_number}" if "optuna" in sweeper_target.lower() else ""
 
 
 def register_help_resolver() -> None:
@@ -347,9 +379,10 @@ def _check_rules(config: Config) -> None:
             resolve(getattr(config.model, key), registry)
         except (ValueError, ImportError, AttributeError) as error:
             raise ConfigError(f"model.{key}: {str(error).splitlines()[0]}") from None
-    if config.logger is Logger.tensorboard and importlib.util.find_spec("tensorboard") is None:
-        raise ConfigError("logger=tensorboard needs the tensorboard package: "
-                          "pip install 'ccrl[tensorboard]' (or logger=csv)")
+    package = LOGGER_PACKAGES.get(config.logger)
+    if package is not None and importlib.util.find_spec(package) is None:
+        raise ConfigError(f"logger={config.logger.value} needs the {package} package: "
+                          f"pip install 'ccrl[{config.logger.value}]' (or logger=csv)")
     try:
         make_stages(make_schedule(config.algorithm.schedule), len(config.maps.train),
                     config.env.num_envs_per_map)

@@ -42,7 +42,6 @@ from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
-from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 from ccrl.agent.losses import PPODrACLoss, PPOUpdate, make_advantage
@@ -72,6 +71,7 @@ from ccrl.training.curriculum import (
     make_schedule,
     make_stages,
 )
+from ccrl.training.loggers import make_logger
 from ccrl.training.rundir import Interrupted, StopSignals, check_new_run, owned
 
 log = logging.getLogger(__name__)
@@ -80,8 +80,6 @@ METRIC_COLUMNS = (
     "vector_step", "transitions", "stage", "level", "map", "level_transitions",
     "explore_rate", "return", "episode_steps",
 )
-#: The TorchRL logger's directory inside a run directory.
-LOGS_DIR = "logs"
 #: Seed streams: training envs and evaluation envs, each re-seeded per evaluation index.
 TRAIN_STREAM, EVAL_STREAM = 0, 1
 #: Config keys a resumed run must share with its checkpoint.
@@ -176,7 +174,8 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
         envs.close()
     report.close()
     return _write_summary(run_dir, counters, curriculum, report.seconds,
-                          counters["transitions"] - resumed_at, signals.name)
+                          counters["transitions"] - resumed_at, signals.name,
+                          report.metrics.rows)
 
 
 #: ``resume=auto``: continue the run directory's own checkpoint when it has one.
@@ -513,9 +512,10 @@ class Report:
 
     def __init__(self, config: Config, run_dir: Path, rows: list[dict], vector_step: int):
         self.metrics = MetricsFile(run_dir / "metrics.csv", rows)
-        # A resumed run logs again from its checkpoint on: drop what came after it.
-        trim_logged_scalars(run_dir / LOGS_DIR, vector_step)
-        self.logger = make_logger(config.logger, run_dir)
+        self.logger = make_logger(
+            config.logger, run_dir,
+            OmegaConf.to_container(OmegaConf.structured(config), enum_to_str=True),
+            resumed_at=vector_step if config.resume else None)
         self.bar = tqdm(total=config.train.max_steps, initial=vector_step, unit="step",
                         disable=not config.progress, dynamic_ncols=True)
         self.seconds: dict[str, float] = defaultdict(float)
@@ -554,22 +554,8 @@ class Report:
     def close(self) -> None:
         self.bar.close()
         self.metrics.close()
-
-
-def trim_logged_scalars(logs: Path, vector_step: int) -> None:
-    """Keeps, in every CSV of TorchRL's CSV logger under ``logs`` (rows ``step,value``),
-    the rows logged at or before ``vector_step``."""
-    for path in logs.glob("**/scalars/**/*.csv"):
-        lines = path.read_text().splitlines(keepends=True)
-        kept = [line for line in lines if float(line.split(",", 1)[0]) <= vector_step]
-        if len(kept) != len(lines):
-            path.write_text("".join(kept))
-
-
-def make_logger(kind: Logger, run_dir: Path):
-    if kind is Logger.none:
-        return None
-    return get_logger(kind.value, logger_name=str(run_dir), experiment_name=LOGS_DIR)
+        if self.logger is not None:
+            self.logger.close()  # W&B and MLflow runs end here, their files complete
 
 
 def _checkpoint(config: Config, agent, optimizer, curriculum: Curriculum, counters: dict,
@@ -618,13 +604,18 @@ def _progress_text(curriculum: Curriculum, latest: dict[int, float]) -> str:
 
 
 def _write_summary(run_dir: Path, counters: dict, curriculum: Curriculum, seconds: dict,
-                   sampled: int, stopped_by: str | None = None) -> dict:
-    """The run's counters and timings, written to ``summary.json`` and logged. The rate is
-    of this process: the ``sampled`` transitions over its own seconds (a resumed run's
-    earlier transitions took earlier seconds)."""
+                   sampled: int, stopped_by: str | None = None,
+                   rows: list[dict] = ()) -> dict:
+    """The run's counters, its last evaluation and timings, written to ``summary.json``
+    and logged. The rate is of this process: the ``sampled`` transitions over its own
+    seconds (a resumed run's earlier transitions took earlier seconds)."""
     total = sum(value for key, value in seconds.items() if key != "first_update")
+    last = [row for row in rows if row["vector_step"] == rows[-1]["vector_step"]] if rows else []
     summary = {
         **counters,
+        # The last evaluation's mean over its levels: what a sweeper optimises (objective=).
+        "explore_rate": (round(float(np.mean([row["explore_rate"] for row in last])), 6)
+                         if last else None),
         "stage": curriculum.stage_index + 1,
         "finished": curriculum.finished,
         "level_transitions": curriculum.level_transitions,

@@ -1,0 +1,88 @@
+"""The lab loggers (logger=wandb, logger=mlflow) receive a run's scalars and its
+configuration, need no network, and a resumed run continues the same tracked run."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from ccrl.training.config import ConfigError, load_config
+from ccrl.training.loggers import flat_config
+from ccrl.training.loop import train
+
+TINY = [
+    "env.num_envs_per_map=1", "train.rollout_steps=8", "eval.every=8", "eval.episodes=1",
+    "env.max_episode_steps=10", "loss.epochs=1", "loss.minibatches=1", "loss.compile=false",
+    "progress=false", "maps.train=[tiny/box]",
+]
+
+
+def _train(run_dir, *overrides):
+    return train(load_config([*TINY, *overrides]), run_dir)
+
+
+def _explore_rates(run_dir):
+    with open(run_dir / "metrics.csv", newline="") as file:
+        return [(int(row["vector_step"]), float(row["explore_rate"]))
+                for row in csv.DictReader(file)]
+
+
+def test_the_configuration_is_flattened_to_dotted_keys():
+    flat = flat_config({"optim": {"lr": 3e-4}, "maps": {"train": ["a", "b"]}, "seed": 1})
+    assert flat == {"optim.lr": 3e-4, "maps.train": "['a', 'b']", "seed": 1}
+
+
+@pytest.mark.slow
+def test_wandb_offline_logs_every_evaluation_and_a_resumed_run_keeps_its_wandb_id(
+        tmp_path, monkeypatch):
+    pytest.importorskip("wandb")
+    for name, value in {"WANDB_MODE": "offline", "WANDB_SILENT": "true",
+                        "WANDB_CONFIG_DIR": tmp_path / "config",
+                        "WANDB_CACHE_DIR": tmp_path / "cache",
+                        "WANDB_DATA_DIR": tmp_path / "data",
+                        # A busy CI machine starts W&B's service slowly: wait, do not fail.
+                        "WANDB_INIT_TIMEOUT": 600, "WANDB__SERVICE_WAIT": 600}.items():
+        monkeypatch.setenv(name, str(value))
+    run_dir = tmp_path / "run"
+    _train(run_dir, "logger=wandb", "train.max_steps=16")
+    _train(run_dir, "logger=wandb", "train.max_steps=24", f"resume={run_dir}")
+
+    run_id = (run_dir / "logs" / "wandb_run_id").read_text().strip()
+    segments = sorted((run_dir / "logs" / "wandb").glob("offline-run-*"))
+    assert len(segments) == 2  # one per process, both the same W&B run
+    assert all(segment.name.endswith(run_id) for segment in segments)
+    # W&B keeps no reader for offline runs; its records hold each value as JSON text.
+    logged = b"".join((segment / f"run-{run_id}.wandb").read_bytes() for segment in segments)
+    for _, rate in _explore_rates(run_dir):
+        assert repr(float(np.float32(rate))).encode() in logged
+    assert b"optim.lr" in logged  # the configuration, once
+
+
+@pytest.mark.slow
+def test_mlflow_logs_every_evaluation_into_one_local_run_across_a_resume(tmp_path, monkeypatch):
+    mlflow = pytest.importorskip("mlflow")
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    run_dir = tmp_path / "run"
+    _train(run_dir, "logger=mlflow", "train.max_steps=16", "optim.lr=0.0005")
+    _train(run_dir, "logger=mlflow", "train.max_steps=24", f"resume={run_dir}")
+
+    client = mlflow.MlflowClient(f"sqlite:///{run_dir / 'logs' / 'mlflow.db'}")
+    runs = client.search_runs([client.get_experiment_by_name("ccrl").experiment_id])
+    assert [run.info.run_name for run in runs] == ["run"]  # resumed into the same run
+    history = client.get_metric_history(runs[0].info.run_id, "eval/L1_explore_rate")
+    logged = sorted((metric.step, metric.value) for metric in history)
+    expected = _explore_rates(run_dir)
+    assert [step for step, _ in logged] == [step for step, _ in expected] == [8, 16, 24]
+    assert [rate for _, rate in logged] == pytest.approx([rate for _, rate in expected])
+    assert float(runs[0].data.params["optim.lr"]) == 0.0005
+
+
+def test_a_lab_logger_without_its_package_is_a_one_line_error(monkeypatch):
+    import importlib.util
+
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *args: None if name == "wandb" else real_find_spec(name, *args))
+    with pytest.raises(ConfigError, match=r"logger=wandb needs the wandb package: "
+                                          r"pip install 'ccrl\[wandb\]'"):
+        load_config(["logger=wandb"])
