@@ -20,6 +20,7 @@ from ccrl.env.maps import (
     UNKNOWN,
     MapError,
     load_map,
+    close_building,
     resample_occupancy,
 )
 
@@ -57,25 +58,47 @@ def two_rooms(wall_row: int, door: slice | None, margin: int = 3) -> np.ndarray:
     return np.pad(pixels, margin, constant_values=UNKNOWN)
 
 
+def free_areas(cells: np.ndarray) -> list:
+    """The 4-connected free areas of ``cells``, by the test oracle's growth."""
+    areas, left = [], cells == FREE
+    while left.any():
+        area = np.zeros_like(left)
+        area[tuple(np.argwhere(left)[0])] = True
+        while True:
+            grown = area.copy()
+            grown[1:] |= area[:-1]
+            grown[:-1] |= area[1:]
+            grown[:, 1:] |= area[:, :-1]
+            grown[:, :-1] |= area[:, 1:]
+            grown &= left
+            if (grown == area).all():
+                break
+            area = grown
+        areas.append(area)
+        left &= ~area
+    return areas
+
+
 # ---- the rule ------------------------------------------------------------------------------
 
 
-def test_a_block_is_occupied_if_any_pixel_is_else_free_if_any_is_else_unknown():
-    pixels = np.array(
-        [[FREE, FREE, FREE, UNKNOWN, UNKNOWN, UNKNOWN],
-         [FREE, OCCUPIED, UNKNOWN, FREE, UNKNOWN, UNKNOWN]],
-        dtype=np.uint8,
-    )
-    np.testing.assert_array_equal(resample_occupancy(pixels, 2), [[OCCUPIED, FREE, UNKNOWN]])
+def test_a_cell_is_free_where_a_robot_one_cell_wide_fits_and_a_wall_where_it_does_not():
+    # A 4x4-pixel room in a one-pixel ring, at 2 pixels a cell: the robot (2x2 pixels) fits
+    # with its centre at pixel coordinates 2..4, which fall in cells 1 and 2.
+    pixels = np.pad(np.full((4, 4), FREE, np.uint8), 1, constant_values=OCCUPIED)
+    np.testing.assert_array_equal(resample_occupancy(pixels, 2),
+                                  [[OCCUPIED] * 3, [OCCUPIED, FREE, FREE], [OCCUPIED, FREE, FREE]])
 
 
-def test_a_non_integer_factor_gives_each_cell_the_pixels_whose_centres_fall_inside_it():
-    # At 2.5 pixels a cell, centres 0.5, 1.5 | 2.5, 3.5, 4.5 | 5.5, 6.5 | 7.5, 8.5, 9.5.
-    for wall in range(10):
-        pixels = np.full((1, 10), FREE, dtype=np.uint8)
-        pixels[0, wall] = OCCUPIED
-        expected_cell = [0, 0, 1, 1, 1, 2, 2, 3, 3, 3][wall]
-        assert np.flatnonzero(resample_occupancy(pixels, 2.5)[0] == OCCUPIED).tolist() == [expected_cell]
+def test_a_cell_that_covers_only_unknown_pixels_stays_unknown():
+    pixels = np.pad(np.pad(np.full((4, 4), FREE, np.uint8), 1, constant_values=OCCUPIED), [(0, 0), (0, 4)],
+                    constant_values=UNKNOWN)
+    assert (resample_occupancy(pixels, 2)[:, -2:] == UNKNOWN).all()
+
+
+def test_at_one_pixel_a_cell_the_map_is_unchanged():
+    pixels = two_rooms(20, door=slice(10, 11))
+    np.testing.assert_array_equal(resample_occupancy(pixels, 1), pixels)
 
 
 @pytest.mark.parametrize(("pixels", "factor", "cells"), [(500, 10, 50), (500, 6, 84), (10, 2.5, 4), (7, 1, 7), (3, 4, 1)])
@@ -92,12 +115,15 @@ def test_a_factor_below_one_is_refused():
 
 
 @pytest.mark.parametrize("offset", range(K))
-def test_a_one_pixel_wall_keeps_two_rooms_apart_at_every_alignment(tmp_path, offset):
-    yaml_path = save_ros_map(tmp_path, two_rooms(20 + offset, door=None))
-    with pytest.raises(MapError, match="cannot be reached"):
-        load_map(yaml_path, cell_size=CELL, num_obstacles=0)
-    cells = resample_occupancy(two_rooms(20 + offset, door=None), K)
-    assert not one_connected_area(cells == FREE)
+def test_a_one_pixel_wall_keeps_two_rooms_apart_at_every_alignment(offset):
+    assert len(free_areas(resample_occupancy(two_rooms(20 + offset, door=None), K))) == 2
+
+
+@pytest.mark.parametrize("vertical", [False, True])
+@pytest.mark.parametrize("offset", range(K))
+def test_a_gap_narrower_than_a_cell_is_a_wall_at_every_alignment(offset, vertical):
+    pixels = two_rooms(20 + offset, door=slice(17 + offset, 17 + offset + K - 1))
+    assert len(free_areas(resample_occupancy(pixels.T if vertical else pixels, K))) == 2
 
 
 def test_a_diagonal_one_pixel_wall_stays_closed():
@@ -106,59 +132,95 @@ def test_a_diagonal_one_pixel_wall_stays_closed():
     assert not one_connected_area(resample_occupancy(pixels, K) == FREE)
 
 
-# ---- (b) doors stay open --------------------------------------------------------------------
+# ---- (b) doors at least one cell wide stay open ---------------------------------------------
 
 
+@pytest.mark.parametrize("width", [K, K + 2, 2 * K - 1])
+@pytest.mark.parametrize("vertical", [False, True])
 @pytest.mark.parametrize("offset", range(K))
-def test_a_door_of_2k_minus_1_pixels_stays_open_at_every_alignment(tmp_path, offset):
-    door = slice(20 + offset, 20 + offset + 2 * K - 1)  # 0.45 m: the narrowest door always open
-    grid_map = load_map(save_ros_map(tmp_path, two_rooms(22, door)), cell_size=CELL, num_obstacles=0)
-    assert one_connected_area(unpadded(grid_map) == FREE)
-
-
-@pytest.mark.parametrize("offset", range(K))
-def test_a_door_exactly_one_cell_wide_stays_open_only_when_it_lines_up_with_the_grid(tmp_path, offset):
-    # The building starts 3 pixels in, so the cell grid's columns begin at pixels 0, 5, 10, ...
-    door = slice(17 + offset, 17 + offset + K)  # pixel columns of the padded image: 20 + offset
-    yaml_path = save_ros_map(tmp_path, two_rooms(22, door))
-    if (20 + offset) % K == 0:
-        assert one_connected_area(unpadded(load_map(yaml_path, cell_size=CELL, num_obstacles=0)) == FREE)
-    else:
-        with pytest.raises(MapError, match="cannot be reached"):
-            load_map(yaml_path, cell_size=CELL, num_obstacles=0)
-
-
-def test_a_door_one_pixel_narrower_than_2k_minus_1_closes_at_some_alignment():
-    def door_open(offset: int) -> bool:
-        pixels = two_rooms(22, slice(17 + offset, 17 + offset + 2 * K - 2))
-        return one_connected_area(resample_occupancy(pixels, K) == FREE)
-
-    assert not all(door_open(offset) for offset in range(K))
+def test_a_door_at_least_one_cell_wide_stays_open_at_every_alignment(tmp_path, offset, vertical, width):
+    pixels = two_rooms(20 + offset, door=slice(17 + offset, 17 + offset + width))
+    grid_map = load_map(save_ros_map(tmp_path, pixels.T if vertical else pixels), cell_size=CELL, num_obstacles=0)
+    cells = unpadded(grid_map)
+    assert one_connected_area(cells == FREE)
+    # Both rooms are there, each about 4 cells deep on its side of the wall.
+    axis = 0 if not vertical else 1
+    free_lines = np.flatnonzero((cells == FREE).any(axis=1 - axis))
+    assert len(free_lines) >= 8
 
 
 @pytest.mark.parametrize("offset", range(5))
-def test_a_door_of_2k_minus_1_pixels_stays_open_at_a_non_integer_factor(offset):
+def test_a_door_one_cell_wide_stays_open_at_a_non_integer_factor_and_a_narrower_one_closes(offset):
     pixels = building(40, 40)
     pixels[20, :] = OCCUPIED
-    pixels[20, 10 + offset : 14 + offset] = FREE  # 4 pixels = 2 * 2.5 - 1
-    assert one_connected_area(resample_occupancy(pixels, 2.5) == FREE)
+    door = pixels.copy()
+    door[20, 10 + offset : 13 + offset] = FREE  # 3 pixels, at least 2.5
+    gap = pixels.copy()
+    gap[20, 10 + offset : 12 + offset] = FREE  # 2 pixels, narrower than a cell
+    assert one_connected_area(resample_occupancy(door, 2.5) == FREE)
+    assert len(free_areas(resample_occupancy(gap, 2.5))) == 2
 
 
-def test_free_unknown_and_wall_pixels_in_one_block_make_a_wall_cell_and_a_valid_map(tmp_path):
+def test_a_corridor_one_cell_wide_stays_open_along_its_length():
+    for offset in range(K):
+        pixels = building(60, 60)
+        pixels[1:-1, 1:-1] = OCCUPIED
+        pixels[5:-5, 20 + offset : 20 + offset + K] = FREE  # a vertical corridor, K pixels wide
+        pixels[5:10, 5:-5] = FREE  # rooms at its two ends
+        pixels[-10:-5, 5:-5] = FREE
+        assert one_connected_area(resample_occupancy(pixels, K) == FREE)
+
+
+# ---- (c) closing the building ---------------------------------------------------------------
+
+
+def test_closing_keeps_the_largest_area_and_walls_free_space_off_from_the_unknown():
+    cells = np.full((6, 9), UNKNOWN, np.uint8)
+    cells[1:5, 1:5] = FREE  # an open room: no walls at all
+    cells[2, 7] = FREE  # a speck outside it
+    closed = close_building(cells)
+    assert (closed.dropped_areas, closed.dropped_cells) == (1, 1)
+    assert closed.walls_added == 16  # the ring around the 4x4 room
+    assert closed.cells[2, 7] == UNKNOWN
+    assert "dropped 1 smaller free area(s) (1 cells)" in closed.summary()
+    assert "closed the building with 16 wall cell(s)" in closed.summary()
+
+
+def test_closing_adds_a_wall_beyond_free_cells_on_the_edge():
+    closed = close_building(np.full((3, 3), FREE, np.uint8))
+    assert closed.cells.shape == (5, 5) and closed.walls_added == 12  # 4-neighbours: no corners
+    assert (closed.cells[1:-1, 1:-1] == FREE).all() and (closed.cells[1:-1, [0, -1]] == OCCUPIED).all()
+
+
+def test_an_open_ros_map_loads_as_a_closed_building_at_a_cell_size(tmp_path):
+    pixels = building(50, 50, margin=3)
+    pixels[3, 10:40] = FREE  # a hole in the outer wall, open to the unknown
+    pixels[0, 0] = FREE  # a free pixel outside the building
+    yaml_path = save_ros_map(tmp_path, pixels)
+    with pytest.raises(MapError, match="touches"):
+        load_map(yaml_path, num_obstacles=0)  # one cell per pixel: no closing
+    cells = unpadded(load_map(yaml_path, cell_size=CELL, num_obstacles=0))
+    assert one_connected_area(cells == FREE)
+
+
+def test_free_unknown_and_wall_pixels_in_one_block_make_a_valid_map(tmp_path):
     grid_map = load_map(save_ros_map(tmp_path, building(40, 40, margin=3)), cell_size=CELL, num_obstacles=0)
     cells = unpadded(grid_map)
-    assert cells.shape == (9, 9)  # 46 pixels make 10 cells; the 10th, pixel 45 alone, is unknown
-    assert (cells[0] == OCCUPIED).all() and (cells[1:-1, 1:-1] == FREE).all()
+    assert (cells[0] == OCCUPIED).all() and (cells[:, 0] == OCCUPIED).all()
+    assert (cells[1:-1, 1:-1] == FREE).all()
 
 
 # ---- (c) sizes ------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("cell_size", "cells"), [(None, 500), (0.05, 500), (0.15, 167), (0.5, 50)])
-def test_a_500_pixel_map_at_5_cm_has_500_times_5_cm_over_the_cell_size_cells(tmp_path, cell_size, cells):
+@pytest.mark.parametrize(("cell_size", "free_across"), [(None, [498]), (0.05, [498]), (0.15, [166]),
+                                                     (0.25, [99, 100]), (0.5, [49, 50])])
+def test_a_room_keeps_its_width_to_within_a_cell(tmp_path, cell_size, free_across):
+    # 498 free pixels of 5 cm inside a one-pixel wall: 24.9 m.
     grid_map = load_map(save_ros_map(tmp_path, building(500, 500), suffix=".pgm"), cell_size=cell_size)
-    assert unpadded(grid_map).shape == (cells, cells)
-    assert grid_map.grid.shape == (cells + 2 * DEFAULT_PADDING, cells + 2 * DEFAULT_PADDING)
+    cells = unpadded(grid_map)
+    assert np.count_nonzero(cells[cells.shape[0] // 2] == FREE) in free_across
+    assert (cells[[0, -1], 1:-1] == OCCUPIED).all()  # the thin wall became a wall cell outside
 
 
 # ---- (d) the command line -------------------------------------------------------------------
@@ -169,7 +231,9 @@ def test_convert_writes_a_text_map_that_loads_as_the_resampled_grid(tmp_path, ca
     out = tmp_path / "floor.txt"
     assert main(["convert", yaml_path, "--cell-size", "0.25", "-o", str(out)]) == 0
     assert capsys.readouterr().out == (
-        f"{yaml_path}: 50x50 pixels of 0.05 m -> 10x10 cells of 0.25 m (8x8 inside), written to {out}\n"
+        f"{yaml_path}: 50x50 pixels of 0.05 m -> 12x12 cells of 0.25 m (10x10 inside), written to {out}\n"
+        f"{yaml_path}: kept the largest free area (100 cells); closed the building with 40 wall "
+        "cell(s) where free space met unknown space\n"
     )
     np.testing.assert_array_equal(load_map(out).grid, load_map(yaml_path, cell_size=0.25).grid)
 
@@ -208,8 +272,14 @@ def test_a_non_positive_cell_size_is_refused(tmp_path, cell_size):
 
 
 def test_errors_of_a_resampled_map_name_its_cell_size(tmp_path):
-    yaml_path = save_ros_map(tmp_path, two_rooms(22, door=None))
-    assert f"{yaml_path} at 0.25 m cells: " in one_line_map_error(yaml_path, "cannot be reached", cell_size=CELL)
+    yaml_path = save_ros_map(tmp_path, building(12, 12))  # 2 x 2 free cells at 0.25 m
+    assert f"{yaml_path} at 0.25 m cells: " in one_line_map_error(yaml_path, "too small", cell_size=CELL)
+
+
+def test_convert_reports_the_area_it_dropped(tmp_path, capsys):
+    yaml_path = save_ros_map(tmp_path, two_rooms(15, door=None))  # rooms of 14 and 34 pixels
+    assert main(["convert", yaml_path, "--cell-size", "0.25", "-o", str(tmp_path / "out.txt")]) == 0
+    assert "dropped 1 smaller free area(s)" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(("cell_size", "message"), [("0.01", "finer than"), ("0.25", "no 'resolution'")])

@@ -28,6 +28,7 @@ from ccrl.env.maps import (
     load_map,
     map_to_text,
     read_occupancy,
+    read_resampled,
 )
 
 #: Gray levels of the paper's map figures: obstacles black, unknown gray, free white.
@@ -118,6 +119,7 @@ def _show(spec: str, yaml_path: str | None, num_obstacles: int, png_path: str | 
 def _convert(spec: str, yaml_path: str | None, num_obstacles: int, cell_size: float | None, out_path: str) -> int:
     try:
         pixels, resolution = read_occupancy(spec, yaml_path=yaml_path)
+        closed = read_resampled(spec, cell_size, yaml_path=yaml_path) if cell_size is not None else None
         grid_map = load_map(spec, yaml_path=yaml_path, num_obstacles=num_obstacles, cell_size=cell_size)
     except MapError as error:
         print(error, file=sys.stderr)
@@ -133,6 +135,8 @@ def _convert(spec: str, yaml_path: str | None, num_obstacles: int, cell_size: fl
     cells = f"cells of {cell_size:g} m" if cell_size is not None else "cells"
     rows, cols = inner_shape(grid_map.grid)
     print(f"{spec}: {before} -> {after} {cells} ({rows}x{cols} inside), written to {out_path}")
+    if closed is not None:
+        print(f"{spec}: {closed.summary()}")
     return 0
 
 
