@@ -105,7 +105,7 @@ def test_the_tensorboard_logger_needs_its_package():
     ("foo=1", "foo"),
     ("train.max_stepz=5", "train.max_stepz"),
     ("train.max_steps=abc", "train.max_steps"),
-    ("logger=wandb", "logger"),
+    ("logger=comet", "logger"),
     ("maps.test=[tiny/box]", "maps.test"),  # ccrl-evaluate's key: training never reads it
     ("algorithm=sac", "algorithm"),
 ])

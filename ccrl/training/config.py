@@ -273,9 +273,9 @@ class Config:
     eval: EvalConfig = field(default_factory=EvalConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     logger: Logger = described(Logger.csv, "TorchRL logger beside metrics.csv: csv, "
-                                           "tensorboard, wandb ($WANDB_PROJECT, "
+                                           "tensorboard, wandb (project WANDB_PROJECT, "
                                            "WANDB_MODE=offline), mlflow "
-                                           "($MLFLOW_TRACKING_URI, else a store in the run "
+                                           "(MLFLOW_TRACKING_URI, else a store in the run "
                                            "directory) or none")
     resume: str | None = described(None, "A checkpoint (.../checkpoints/last.pt) or a run "
                                          "directory to continue; auto: this run's own "
