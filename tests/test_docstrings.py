@@ -8,7 +8,8 @@ import pytest
 MODULES = ["ccrl.env.actions", "ccrl.env.lidar", "ccrl.env.episodes", "ccrl.env.rewards",
            "ccrl.env.simulator", "ccrl.env.transforms", "ccrl.env.builders", "ccrl.env.gym",
            "ccrl.agent.models", "ccrl.agent.losses", "ccrl.training.curriculum",
-           "ccrl.training.config", "ccrl.experiments.frontier", "ccrl.experiments.metrics"]
+           "ccrl.training.config", "ccrl.env.frontier", "ccrl.env.buildings",
+           "ccrl.experiments.metrics"]
 
 
 @pytest.mark.parametrize("name", MODULES)

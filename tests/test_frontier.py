@@ -8,7 +8,7 @@ from tensordict import TensorDict
 from ccrl.env.actions import FORWARD, HEADINGS, TURN_LEFT, TURN_RIGHT
 from ccrl.env.builders import make_env
 from ccrl.env.maps import FREE, OCCUPIED, UNKNOWN
-from ccrl.experiments.frontier import (
+from ccrl.env.frontier import (
     FrontierPolicy,
     corner_frontier_cells,
     frontier_actions,

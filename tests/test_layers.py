@@ -17,7 +17,7 @@ PACKAGE = Path(ccrl.__file__).parent
 LAYERS = ("env", "agent", "training", "experiments", "cli")
 #: Inside ccrl.env, lowest first.
 ENV_ORDER = ("maps", "actions", "lidar", "kernels", "rendering", "episodes", "rewards",
-             "dynamics", "simulator", "transforms", "builders", "gym")
+             "dynamics", "simulator", "transforms", "builders", "frontier", "buildings", "gym")
 
 
 def module_name(path: Path) -> str:

@@ -16,6 +16,10 @@ Common to both models (documented in the README):
   cell that stops it; the agent's own cell is known too.
 * Reading = Euclidean distance in cells from the agent's cell centre to the cell that
   stopped the beam (or to the last cell visited), divided by ``max_range``, clipped to 1.
+* Sensor noise (:class:`LidarConfig` ``range_noise`` and ``dropout``, both off by default)
+  changes what the robot reads, never which cells the beams made known: the map is built
+  from the true beams, as if the mapping were perfect, and only the policy's view of the
+  readings is corrupted (docs/NOISE.md).
 
 ``exact`` (:class:`ExactLidar`): a beam is the segment of length ``max_range`` from the
 agent's cell centre (Amanatides-Woo traversal). It visits every cell whose closed square the
@@ -34,8 +38,9 @@ array, it ends at the last cell inside.
 A new sensor model is a :class:`LidarModel` subclass, named in :class:`LidarConfig` by its
 import path (``"package.module:ClassName"``), so it plugs in without editing this package:
 ``trace`` and ``stop_on_unknown`` say where beams go (both backends walk the same table),
-and :meth:`LidarModel.observe` turns what the beams measured into what the robot reads
-(noise, dropouts), after every scan on both backends.
+and :meth:`LidarModel.observe` turns what the beams measured into what the robot reads,
+after every scan on both backends; the base one adds the config's noise and dropouts, so
+an override that calls ``super().observe`` keeps them.
 
 Example:
     >>> class HalfRange(ExactLidar):  # the robot reads half of every distance
@@ -74,12 +79,25 @@ class LidarConfig:
     ``model`` is a registered name (``"exact"``, ``"sampled"``) or the import path of a
     :class:`LidarModel` subclass, ``"package.module:ClassName"`` or
     ``"package.module.ClassName"`` (see :func:`lidar_model_class`).
+
+    Sensor noise, applied by :meth:`LidarModel.observe` to every reading of every model:
+
+    * ``range_noise``: standard deviation of the zero-mean Gaussian added to each reading,
+      in reading units (a fraction of ``max_range``: 0.02 is one cell at range 50);
+    * ``dropout``: probability that a beam returns no echo and reads the maximum range
+      (1.0), as a real lidar reports a beam lost on a dark or glancing surface.
+
+    Both are drawn independently per beam and per step; the noisy reading is clipped to
+    [0, 1]. With both 0 (the default) the readings are exactly the measured ones and no
+    random number is drawn.
     """
 
     model: str = "exact"
     num_beams: int = 31
     step_deg: float = 9.0
     max_range: float = 50.0
+    range_noise: float = 0.0
+    dropout: float = 0.0
 
     def __post_init__(self):
         if self.model not in MODEL_NAMES:
@@ -88,6 +106,17 @@ class LidarConfig:
             raise ValueError(f"lidar num_beams must be >= 1, got {self.num_beams}")
         if self.max_range <= 0:
             raise ValueError(f"lidar max_range must be > 0, got {self.max_range}")
+        if not (math.isfinite(self.range_noise) and self.range_noise >= 0):
+            raise ValueError(f"lidar range_noise must be a finite value >= 0, got "
+                             f"{self.range_noise}")
+        if not 0 <= self.dropout <= 1:  # NaN fails it too
+            raise ValueError(f"lidar dropout must be a probability in [0, 1], got "
+                             f"{self.dropout}")
+
+    @property
+    def noisy(self) -> bool:
+        """Whether the readings carry noise or dropouts."""
+        return self.range_noise > 0 or self.dropout > 0
 
     def beam_angles_deg(self, orientation: int) -> np.ndarray:
         first = -(self.num_beams - 1) / 2 * self.step_deg
@@ -203,7 +232,7 @@ class LidarModel:
 
     Subclasses say how a beam is traced (``trace``) and whether unknown cells stop a beam
     (``stop_on_unknown``); scanning is the same table walk for every model, on both backends.
-    :meth:`observe` is the hook for what the robot reads of it (identity here).
+    :meth:`observe` is the hook for what the robot reads of it (here: the config's noise).
     """
 
     name: ClassVar[str]
@@ -227,7 +256,8 @@ class LidarModel:
         return scan_torch(self.table, ground_truth, known, position, orientation)
 
     def observe(self, readings: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-        """What the robot reads, from what the beams measured; the identity here.
+        """What the robot reads, from what the beams measured: the config's ``range_noise``
+        and ``dropout`` (:class:`LidarConfig`); ``readings`` itself when both are 0.
 
         The env calls it after every scan, on either backend, with the readings of the
         copies just scanned (float32 [n, B], distance / ``max_range`` in [0, 1]) and its
@@ -236,14 +266,39 @@ class LidarModel:
         values in [0, 1] (the observation spec's bounds). It changes only the readings:
         which cells became known was settled by the scan.
         """
+        return add_sensor_noise(readings, self.config, generator)
+
+
+def add_sensor_noise(readings: torch.Tensor, config: LidarConfig,
+                     generator: torch.Generator | None) -> torch.Tensor:
+    """``readings`` (float32 [n, B] in [0, 1]) as a noisy lidar reports them: plus a
+    Gaussian of std ``config.range_noise``, then each beam lost with probability
+    ``config.dropout`` (reads 1.0), clipped to [0, 1]. Draws from ``generator`` only what
+    is switched on (the Gaussians first, then the dropouts), nothing when neither is."""
+    if not config.noisy:
         return readings
+    noisy = readings
+    if config.range_noise > 0:
+        noise = torch.randn(readings.shape, generator=generator, device=readings.device)
+        noisy = noisy + config.range_noise * noise
+    if config.dropout > 0:
+        lost = torch.rand(readings.shape, generator=generator, device=readings.device)
+        noisy = torch.where(lost < config.dropout, 1.0, noisy)
+    return noisy.clamp(0.0, 1.0)
 
 
+# The simulator calls observe only for a model whose class overrides LidarModel's
+# (ccrl/env/simulator.py, `_observes`; that saved a gather and scatter when the hook was
+# the identity). The built-in models override it so that their config's noise reaches
+# them; without noise it hands the readings back untouched, for about 15 us per reset.
 class ExactLidar(LidarModel):
     """Cell-exact segment traversal; anything not free stops a beam (ccrl's default)."""
 
     name, stop_on_unknown = "exact", True
     trace = staticmethod(trace_beam)
+
+    def observe(self, readings: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        return super().observe(readings, generator)
 
 
 class SampledLidar(LidarModel):
@@ -251,6 +306,9 @@ class SampledLidar(LidarModel):
 
     name, stop_on_unknown = "sampled", False
     trace = staticmethod(sample_beam)
+
+    def observe(self, readings: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        return super().observe(readings, generator)
 
 
 LIDAR_MODELS: dict[str, type[LidarModel]] = {model.name: model for model in (ExactLidar, SampledLidar)}

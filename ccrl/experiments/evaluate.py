@@ -5,6 +5,7 @@
     ccrl-evaluate checkpoint=[RUN_A,RUN_B/checkpoints/last.pt] eval.episodes=20 seed=0
     ccrl-evaluate policy=frontier                              # nearest-frontier baseline
     ccrl-evaluate policy=random maps.test=[test/t3_maze,my_map.png]
+    ccrl-evaluate checkpoint=RUN env.lidar.range_noise=0.05 env.lidar.dropout=0.1  # noisier
 
 Each policy explores each map in one batched env of ``eval.episodes`` copies, one episode
 per copy (random obstacles and start pose, success threshold 1.0, step limit 300); a copy
@@ -53,7 +54,7 @@ from ccrl.agent.models import ActingPolicy, make_agent, sizes_from_specs
 from ccrl.env.builders import EnvSettings, make_env
 from ccrl.env.lidar import LidarConfig
 from ccrl.env.maps import load_maps
-from ccrl.experiments.frontier import FrontierPolicy
+from ccrl.env.frontier import FrontierPolicy
 from ccrl.experiments.metrics import REACH_THRESHOLDS, episode_metrics, summarise
 from ccrl.training.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
 from ccrl.training.config import (
@@ -112,6 +113,10 @@ class SensorOverrides:
                                             "network)")
     step_deg: float | None = described(None, "Degrees between beams; null: the checkpoint's")
     max_range: float | None = described(None, "Range in cells; null: the checkpoint's")
+    range_noise: float | None = described(None, "Std of Gaussian noise on each reading, as a "
+                                                "fraction of max_range; null: the checkpoint's")
+    dropout: float | None = described(None, "Probability a beam reads max range (no echo); "
+                                            "null: the checkpoint's")
 
 
 @dataclass
@@ -240,8 +245,8 @@ def sensor_settings(trained: dict, overrides: EvalEnvConfig, source: str) -> Env
         raise ConfigError(f"env.lidar.num_beams={settings['lidar.num_beams']} does not fit "
                           f"{source}: its network reads {env.lidar.num_beams} beams")
     try:
-        lidar = LidarConfig(_plain(settings["lidar.model"]), settings["lidar.num_beams"],
-                            settings["lidar.step_deg"], settings["lidar.max_range"])
+        lidar = LidarConfig(**{key.removeprefix("lidar."): _plain(value)
+                               for key, value in settings.items() if key.startswith("lidar.")})
     except ValueError as error:
         raise ConfigError(f"env.{error}") from None
     return EnvSettings(lidar=lidar, agent_mark=_plain(settings["agent_mark"]))

@@ -144,9 +144,13 @@ class LidarSettings:
     step_deg: float = described(9.0, "Degrees between neighbouring beams")
     max_range: float = bounded(50.0, gt=0.0, help="Range in cells; readings are "
                                                   "distances divided by it")
+    range_noise: float = bounded(0.0, ge=0.0, help="Std of Gaussian noise on each reading, "
+                                                   "as a fraction of max_range (0: none)")
+    dropout: float = bounded(0.0, ge=0.0, le=1.0, help="Probability a beam returns no "
+                                                       "echo and reads max range (0: none)")
 
     def to_lidar_config(self) -> LidarConfig:
-        return LidarConfig(self.model, self.num_beams, self.step_deg, self.max_range)
+        return LidarConfig(**dataclasses.asdict(self))
 
 
 @dataclass
