@@ -16,7 +16,7 @@ PACKAGE = Path(ccrl.__file__).parent
 #: Lowest first. ``ccrl`` itself (the id registration) and ``ccrl.threads`` are the base.
 LAYERS = ("env", "agent", "training", "experiments", "cli")
 #: Inside ccrl.env, lowest first.
-ENV_ORDER = ("maps", "actions", "lidar", "kernels", "rendering", "episodes", "rewards",
+ENV_ORDER = ("maps", "map_pool", "actions", "lidar", "kernels", "rendering", "episodes", "rewards",
              "dynamics", "simulator", "transforms", "builders", "frontier", "buildings", "gym")
 
 

@@ -1,5 +1,5 @@
-"""The one place environments are built: the simulator with the paper's state, alone or one
-worker per map, from one :class:`EnvSettings`.
+"""The one place environments are built: the simulator with the paper's state, on one map or
+a pool of maps, alone or one worker per map, from one :class:`EnvSettings`.
 
 Training, evaluation, the benchmarks, the demo and the Gymnasium entry point all build
 their envs here, so a new setting (a sensor model, a step limit) is added once.
@@ -8,8 +8,8 @@ Example:
     >>> from ccrl.env.builders import EnvSettings, make_env
     >>> env = make_env("train/l1_loop", num_envs=4, settings=EnvSettings(max_steps=200), seed=0)
     >>> sorted(env.reset().keys())  # doctest: +NORMALIZE_WHITESPACE
-    ['aux_obs', 'collision', 'done', 'explore_rate', 'map_obs', 'position', 'terminated',
-     'truncated']
+    ['aux_obs', 'collision', 'done', 'explore_rate', 'map_index', 'map_obs', 'position',
+     'terminated', 'truncated']
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from torchrl.envs import (
 
 from ccrl.env.episodes import EpisodeGenerator
 from ccrl.env.lidar import LidarConfig, LidarModel
-from ccrl.env.maps import GridMap
+from ccrl.env.map_pool import MapPool, MapSpec
 from ccrl.env.rewards import Reward
 from ccrl.env.simulator import ExplorationEnv
 from ccrl.env.transforms import RandomRotation, SizeAdaptiveState
@@ -133,7 +133,7 @@ class NativeAutoResetSerialEnv(SerialEnv):
 
 
 def make_env(
-    map: GridMap | str,
+    map: MapSpec | Sequence[MapSpec] | MapPool,
     num_envs: int = 1,
     settings: EnvSettings | None = None,
     *,
@@ -145,6 +145,10 @@ def make_env(
 ) -> TransformedEnv:
     """:class:`~ccrl.env.simulator.ExplorationEnv` with ``map_obs`` / ``aux_obs`` from
     :class:`~ccrl.env.transforms.SizeAdaptiveState`, as ``settings`` say.
+
+    ``map`` is one map or a pool of them (a sequence of maps, or a
+    :class:`~ccrl.env.map_pool.MapPool`): one batch whose copies each play a map of the
+    pool per episode, ``map_index`` saying which.
 
     Keyword ``changes`` replace fields of ``settings`` (``make_env(m, 4, max_steps=100)``).
     ``rotation`` adds :class:`~ccrl.env.transforms.RandomRotation` on every observation;
@@ -169,7 +173,7 @@ def make_env(
 
 
 def make_parallel_env(
-    maps: Sequence[GridMap | str],
+    maps: Sequence[MapSpec],
     num_envs_per_map: int,
     settings: EnvSettings | None = None,
     *,
@@ -191,7 +195,8 @@ def make_parallel_env(
     Workers are processes (:class:`~torchrl.envs.ParallelEnv`, one per map) unless
     ``num_workers`` is 0 or 1, which keeps them in this process (:class:`~torchrl.envs.SerialEnv`): on a 2-core
     machine the batched simulator is fast enough that processes mostly add overhead.
-    Outputs stack whatever the map sizes, since the state has a fixed shape.
+    Outputs stack whatever the map sizes, since the state has a fixed shape. To play many
+    maps in one batch instead, give :func:`make_env` a pool of them.
     """
     if not maps:
         raise ValueError("make_parallel_env needs at least one map")

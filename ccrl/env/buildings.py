@@ -142,6 +142,33 @@ class BuildingSpec:
         return ",".join(parts)
 
 
+#: How a map list names a generated level: ``generated:FEATURES@DIFFICULTY``, features
+#: joined by ``+`` (``generated:loops+rooms@0.5``; ``generated:hall@0`` for none).
+LEVEL_PREFIX = "generated:"
+
+
+def is_generated_level(spec) -> bool:
+    """Whether a map spec names a generated level rather than a map."""
+    return isinstance(spec, str) and spec.startswith(LEVEL_PREFIX)
+
+
+def parse_level(spec: str, **fields) -> BuildingSpec:
+    """The :class:`BuildingSpec` a generated level names (:data:`LEVEL_PREFIX`), with
+    ``fields`` (``num_obstacles``, ``max_steps``, ...) for the rest. A malformed level is a
+    one-line ``ValueError`` naming it."""
+    body = spec.removeprefix(LEVEL_PREFIX)
+    features, at, difficulty = body.partition("@")
+    try:
+        if not at:
+            raise ValueError("no @DIFFICULTY")
+        chosen = () if features == "hall" else tuple(features.split("+"))
+        return BuildingSpec(features=chosen, difficulty=float(difficulty), **fields)
+    except ValueError as error:
+        raise ValueError(f"generated level {spec!r}: {error}; write "
+                         f"{LEVEL_PREFIX}FEATURE+FEATURE@DIFFICULTY with features from "
+                         f"{', '.join(FEATURES)} (or hall) and a difficulty in [0, 1]") from None
+
+
 class GenerationError(RuntimeError):
     """No building passed the checks within ``max_draws`` draws; the message is one line."""
 

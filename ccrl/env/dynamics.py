@@ -10,7 +10,10 @@ the env's state tensors (``docs/DESIGN.md`` for the conventions):
 (row, col), ``orientation`` long [N] (0..3, :mod:`ccrl.env.actions`), ``readings`` float32
 [N, B] (distance / range), ``known_cells`` long [N], ``explored_box`` long [N, 4] (top,
 left, bottom, right of the known cells, inclusive), ``step_count`` long [N] and ``trail``
-long [N, max_steps + 1, 2] (the episode's positions).
+long [N, max_steps + 1, 2] (the episode's positions), and ``map_index`` long [N] (the map of
+the env's pool, :class:`~ccrl.env.map_pool.MapPool`, that each copy plays; the env sets it
+before an episode starts). A beam ends at the edge of its own map's array
+(``env.maps.extent``), not of the stack the pool padded it into.
 
 The env allocates them once and never rebinds them, so a backend may keep views of them
 (the numba one keeps numpy views). The readings written here are what the beams measured;
@@ -65,12 +68,23 @@ class Dynamics:
 
 
 class TorchDynamics(Dynamics):
-    """Batched tensor code on the env's device; the lidar's :meth:`~ccrl.env.lidar.LidarModel.scan`."""
+    """Batched tensor code on the env's device; the lidar's :meth:`~ccrl.env.lidar.LidarModel.scan`.
+
+    The lidar's scan ends beams at the edge of the array it is given, so on a pool of maps
+    of different sizes the copies are scanned in one batch per map size, each through a
+    view of its map's own extent (``windows``).
+    """
 
     def __init__(self, env):
         super().__init__(env)
         self.headings = torch.tensor(HEADINGS, dtype=torch.long, device=env.device)
         self.every_copy = torch.arange(env.num_envs, device=env.device)
+        extents = env.maps.extent
+        sizes = torch.unique(extents, dim=0)
+        # (height, width, bool [M]: the maps of that size); None when every map fills the stack.
+        self.windows = None if len(sizes) == 1 else [
+            (int(height), int(width), (extents == sizes[i]).all(-1))
+            for i, (height, width) in enumerate(sizes)]
 
     def advance(self, action: torch.Tensor) -> torch.Tensor:
         env, copy = self.env, self.every_copy
@@ -86,16 +100,28 @@ class TorchDynamics(Dynamics):
 
     def scan(self, copies: torch.Tensor) -> None:
         env = self.env
-        if copies.numel() == env.num_envs:  # every copy (a step): no gather and scatter back
+        if self.windows is not None:
+            maps = env.map_index[copies]
+            for height, width, of_this_size in self.windows:
+                group = copies[of_this_size[maps]]
+                if group.numel():
+                    self._scan_within(group, height, width)
+        elif copies.numel() == env.num_envs:  # every copy (a step): no gather and scatter back
             env.readings.copy_(env.lidar.scan(env.ground_truth, env.known, env.position,
                                               env.orientation))
             env.known_cells.copy_((env.known != UNKNOWN).flatten(1).sum(-1))
             env.explored_box.copy_(explored_box(env.known))
-            return
-        known = env.known[copies]
-        env.readings[copies] = env.lidar.scan(env.ground_truth[copies], known,
+        else:
+            self._scan_within(copies, *env.ground_truth.shape[1:])
+
+    def _scan_within(self, copies: torch.Tensor, height: int, width: int) -> None:
+        """Scan from ``copies`` through the top-left ``height`` x ``width`` of their arrays.
+        The counts and boxes of the window are the copy's own: no cell beyond it is known."""
+        env = self.env
+        known = env.known[copies, :height, :width]
+        env.readings[copies] = env.lidar.scan(env.ground_truth[copies, :height, :width], known,
                                               env.position[copies], env.orientation[copies])
-        env.known[copies] = known
+        env.known[copies, :height, :width] = known
         env.known_cells[copies] = (known != UNKNOWN).flatten(1).sum(-1)
         env.explored_box[copies] = explored_box(known)
 
@@ -117,7 +143,8 @@ class NumbaDynamics(Dynamics):
         self.position, self.orientation = env.position.numpy(), env.orientation.numpy()
         self.readings, self.known_cells = env.readings.numpy(), env.known_cells.numpy()
         self.box, self.step_count = env.explored_box.numpy(), env.step_count.numpy()
-        self.trail = env.trail.numpy()
+        self.trail, self.map_index = env.trail.numpy(), env.map_index.numpy()
+        self.extents = env.maps.extent.numpy()
         self.rays = env.lidar.table.kernel_arguments()
 
     def start_episodes(self, copies: torch.Tensor, episodes: EpisodeGenerator,
@@ -125,13 +152,13 @@ class NumbaDynamics(Dynamics):
         # A subclass may change how episodes are drawn: only the class itself has a kernel.
         if type(episodes) is not RandomObstacles:
             return super().start_episodes(copies, episodes, generator)
-        env = self.env
+        pool = self.env.maps
         draws = episodes.uniforms(copies.numel(), generator)
         kernels.start_episodes(
-            copies.numpy(), env.grid_map.grid, env.obstacle_cells.numpy(),
-            env.free_cells.numpy(), draws.numpy(), episodes.num_obstacles,
-            self.ground_truth, self.known, self.position, self.orientation, self.step_count,
-            self.trail, self.known_cells, self.box,
+            copies.numpy(), self.map_index, pool.base_grid.numpy(), pool.obstacle_cells.numpy(),
+            pool.obstacle_counts.numpy(), pool.free_cells.numpy(), pool.free_counts.numpy(),
+            draws.numpy(), episodes.num_obstacles, self.ground_truth, self.known, self.position,
+            self.orientation, self.step_count, self.trail, self.known_cells, self.box,
         )
         self.scan(copies)
 
@@ -140,14 +167,14 @@ class NumbaDynamics(Dynamics):
         kernels.advance(
             action.numpy(), self.ground_truth, self.known, self.position, self.orientation,
             self.step_count, self.trail, self.rays, self.readings, self.known_cells, self.box,
-            collision.numpy(),
+            self.map_index, self.extents, collision.numpy(),
         )
         return collision
 
     def scan(self, copies: torch.Tensor) -> None:
         kernels.scan_copies(copies.numpy(), self.ground_truth, self.known, self.position,
                             self.orientation, self.rays, self.readings, self.known_cells,
-                            self.box)
+                            self.box, self.map_index, self.extents)
 
 
 #: The backends by the name ``ExplorationEnv(backend=...)`` takes.

@@ -1,14 +1,18 @@
 """Episode generators: the ground truth and the start pose of every new episode.
 
 The env calls ``generator.draw(env, copies, rng)`` whenever copies restart (``reset``, a
-masked reset, the native auto-reset). ``env`` is the :class:`~ccrl.env.simulator.ExplorationEnv`
-(read its map tensors: ``base_grid`` uint8 [H, W], ``free_cells`` and ``obstacle_cells``
-long [K, 2] ``(row, col)``, and ``grid_map``), ``copies`` the long [n] indices of the
-restarting copies and ``rng`` the env's ``torch.Generator`` (reseeded by ``set_seed``; draw
-every random number from it and episodes are reproducible). It returns an
-:class:`EpisodeStart`. Cells are free 0 / unknown 128 / occupied 255 and orientations 0..3
-as in :mod:`ccrl.env.actions` (``docs/DESIGN.md``). A generator in plain torch runs on both
-backends; :class:`RandomObstacles`, the default, also has a compiled path on the numba one.
+masked reset, the native auto-reset). ``env`` is the :class:`~ccrl.env.simulator.ExplorationEnv`,
+``copies`` the long [n] indices of the restarting copies and ``rng`` the env's
+``torch.Generator`` (reseeded by ``set_seed``; draw every random number from it and
+episodes are reproducible). It returns an :class:`EpisodeStart`. Which map each copy plays
+is settled before: ``env.map_index[copies]`` indexes the env's pool, ``env.maps``
+(:class:`~ccrl.env.map_pool.MapPool`: ``base_grid`` uint8 [M, H, W], ``free_cells`` and
+``obstacle_cells`` long [M, K, 2] ``(row, col)`` with their counts). An env of one map also
+has that map's own tensors, ``base_grid`` uint8 [H, W] and ``free_cells`` /
+``obstacle_cells`` long [K, 2], and ``grid_map``. Cells are free 0 / unknown 128 / occupied
+255 and orientations 0..3 as in :mod:`ccrl.env.actions` (``docs/DESIGN.md``). A generator
+in plain torch runs on both backends; :class:`RandomObstacles`, the default, also has a
+compiled path on the numba one.
 
 Example:
     >>> from ccrl.env.simulator import ExplorationEnv
@@ -28,9 +32,9 @@ from ccrl.env.maps import FREE, OCCUPIED, GridMap, check_room
 
 
 class EpisodeStart(NamedTuple):
-    """New episodes for ``n`` copies: ``ground_truth`` uint8 [n, H, W] (the map with this
-    episode's obstacles), ``position`` long [n, 2] (row, col; a free cell) and
-    ``orientation`` long [n] (0..3)."""
+    """New episodes for ``n`` copies: ``ground_truth`` uint8 [n, H, W] (the copy's map with
+    this episode's obstacles, in the pool's shape ``env.maps.shape``), ``position`` long
+    [n, 2] (row, col; a free cell) and ``orientation`` long [n] (0..3)."""
 
     ground_truth: torch.Tensor
     position: torch.Tensor
@@ -41,8 +45,9 @@ class EpisodeGenerator:
     """The interface of an episode generator (see the module docstring)."""
 
     def check(self, grid_map: GridMap) -> None:
-        """Raise a one-line :class:`~ccrl.env.maps.MapError` or ``ValueError`` when the map
-        cannot host these episodes; the env calls it once, when it is built."""
+        """Raise a one-line :class:`~ccrl.env.maps.MapError` or ``ValueError`` naming the
+        map when it cannot host these episodes; the env calls it once per map of its pool,
+        when it is built."""
 
     def draw(self, env, copies: torch.Tensor, generator: torch.Generator) -> EpisodeStart:
         raise NotImplementedError
@@ -79,21 +84,26 @@ class RandomObstacles(EpisodeGenerator):
 
     def draw(self, env, copies: torch.Tensor, generator: torch.Generator) -> EpisodeStart:
         draws = self.uniforms(copies.numel(), generator)
-        truth = env.base_grid.expand(copies.numel(), *env.base_grid.shape).clone()
-        self._place_obstacles(truth, env.obstacle_cells, draws[:, : self.num_obstacles])
-        free = env.free_cells
-        still_free = truth[:, free[:, 0], free[:, 1]] == FREE
-        start = free[pick_allowed(still_free, draws[:, -2])]
+        pool, maps = env.maps, env.map_index[copies]
+        truth = pool.base_grid[maps]
+        candidates, allowed = pool.listed(pool.obstacle_cells, pool.obstacle_counts, maps)
+        self._place_obstacles(truth, candidates, allowed, draws[:, : self.num_obstacles])
+        free, real = pool.listed(pool.free_cells, pool.free_counts, maps)
+        rows = torch.arange(len(truth), device=truth.device)
+        still_free = real & (truth[rows[:, None], free[..., 0], free[..., 1]] == FREE)
+        start = free[rows, pick_allowed(still_free, draws[:, -2])]
         return EpisodeStart(truth, start, (draws[:, -1] * 4).long())
 
-    def _place_obstacles(self, truth: torch.Tensor, cells: torch.Tensor, draws: torch.Tensor):
+    def _place_obstacles(self, truth: torch.Tensor, cells: torch.Tensor, allowed: torch.Tensor,
+                         draws: torch.Tensor):
+        """Obstacles into ``truth`` (uint8 [n, H, W], in place), each on an ``allowed``
+        entry (bool [n, K]) of the copy's candidate ``cells`` (long [n, K, 2])."""
         rows = torch.arange(len(truth), device=truth.device)
-        allowed = torch.ones(len(truth), len(cells), dtype=torch.bool, device=truth.device)
         for j in range(self.num_obstacles):
-            chosen = cells[pick_allowed(allowed, draws[:, j])]  # [count, 2]
+            chosen = cells[rows, pick_allowed(allowed, draws[:, j])]  # [count, 2]
             truth[rows, chosen[:, 0], chosen[:, 1]] = OCCUPIED
             # A later obstacle needs a free 3x3 neighbourhood: drop candidates next to this one.
-            allowed &= (cells[None] - chosen[:, None]).abs().amax(-1) > 1
+            allowed = allowed & ((cells - chosen[:, None]).abs().amax(-1) > 1)
 
 
 def pick_allowed(allowed: torch.Tensor, draw: torch.Tensor) -> torch.Tensor:

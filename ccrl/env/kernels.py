@@ -5,6 +5,10 @@ They implement exactly the dynamics of the torch code in :mod:`ccrl.env.dynamics
 each copy once per step instead of launching dozens of small tensor operations, which is
 what bounds the torch path on a CPU. All arrays are numpy views of the env's tensors and
 are updated in place.
+
+Every copy plays one map of the env's pool (``map_index`` long [N] into the pool's
+``extents`` long [M, 2], each map's own height and width): a beam ends at the edge of its
+own map's array, so a map padded into a larger stack scans exactly as it does alone.
 """
 
 from __future__ import annotations
@@ -21,10 +25,11 @@ _HEADING_COL = np.array([d_col for _, d_col in HEADINGS], dtype=np.int64)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _scan_copy(n, ground_truth, known, position, orientation, rays, readings, known_cells, box):
+def _scan_copy(n, ground_truth, known, position, orientation, rays, readings, known_cells, box,
+               map_index, extents):
     offsets, groups, lengths, distances, free_distance, max_range, stop_on_unknown = rays
     row0, col0, o = position[n, 0], position[n, 1], orientation[n]
-    height, width = ground_truth.shape[1], ground_truth.shape[2]
+    height, width = extents[map_index[n], 0], extents[map_index[n], 1]
     new_cells = 0
     top, left, bottom, right = box[n, 0], box[n, 1], box[n, 2], box[n, 3]
     for b in range(offsets.shape[1]):
@@ -38,7 +43,7 @@ def _scan_copy(n, ground_truth, known, position, orientation, rays, readings, kn
             c = col0 + offsets[o, b, k, 1]
             if r < 0 or r >= height or c < 0 or c >= width:
                 # Only a sampled beam that left the building gets here (k >= 1): it ends
-                # at the last cell inside the array.
+                # at the last cell inside its map's array.
                 reading = distances[o, b, k - 1]
                 break
             truth = ground_truth[n, r, c]
@@ -60,16 +65,16 @@ def _scan_copy(n, ground_truth, known, position, orientation, rays, readings, kn
 
 @numba.njit(cache=True, nogil=True, parallel=False)
 def scan_copies(copies, ground_truth, known, position, orientation, rays, readings, known_cells,
-                box):
+                box, map_index, extents):
     """Scan from each copy listed in ``copies`` (fresh episodes)."""
     for i in range(copies.shape[0]):
         _scan_copy(copies[i], ground_truth, known, position, orientation, rays, readings,
-                   known_cells, box)
+                   known_cells, box, map_index, extents)
 
 
 @numba.njit(cache=True, nogil=True, parallel=False)
 def advance(actions, ground_truth, known, position, orientation, step_count, trail, rays,
-            readings, known_cells, box, collision):
+            readings, known_cells, box, map_index, extents, collision):
     """One step of every copy: turn or move (a move into a non-free cell is a collision
     and leaves the agent in place), record the trail, then scan."""
     max_steps = trail.shape[1] - 1
@@ -94,7 +99,7 @@ def advance(actions, ground_truth, known, position, orientation, step_count, tra
         trail[n, t, 0] = position[n, 0]
         trail[n, t, 1] = position[n, 1]
         _scan_copy(n, ground_truth, known, position, orientation, rays, readings, known_cells,
-                   box)
+                   box, map_index, extents)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -113,29 +118,34 @@ def _pick_allowed(allowed, draw):
 
 
 @numba.njit(cache=True, nogil=True)
-def start_episodes(copies, base_grid, obstacle_cells, free_cells, draws, num_obstacles,
-                   ground_truth, known, position, orientation, step_count, trail, known_cells,
-                   box):
-    """Fresh episodes for ``copies``: each obstacle on a uniformly drawn candidate whose 3x3
+def start_episodes(copies, map_index, base_grids, obstacle_cells, obstacle_counts, free_cells,
+                   free_counts, draws, num_obstacles, ground_truth, known, position, orientation,
+                   step_count, trail, known_cells, box):
+    """Fresh episodes for ``copies``, each on its map ``map_index[n]`` of the pool (the
+    :class:`~ccrl.env.map_pool.MapPool` tensors; only the first ``counts[m]`` entries of a
+    map's cell lists are real): each obstacle on a uniformly drawn candidate whose 3x3
     neighbourhood is still free, then the agent on a uniformly drawn free cell, heading
     drawn too; ``draws`` float64 [count, num_obstacles + 2]. The caller scans afterwards."""
     for i in range(copies.shape[0]):
         n = copies[i]
-        ground_truth[n] = base_grid
+        m = map_index[n]
+        candidates = obstacle_cells[m, : obstacle_counts[m]]
+        free = free_cells[m, : free_counts[m]]
+        ground_truth[n] = base_grids[m]
         known[n] = UNKNOWN
-        allowed = np.ones(obstacle_cells.shape[0], dtype=np.bool_)
+        allowed = np.ones(candidates.shape[0], dtype=np.bool_)
         for j in range(num_obstacles):
             chosen = _pick_allowed(allowed, draws[i, j])
-            r, c = obstacle_cells[chosen, 0], obstacle_cells[chosen, 1]
+            r, c = candidates[chosen, 0], candidates[chosen, 1]
             ground_truth[n, r, c] = OCCUPIED
-            for m in range(obstacle_cells.shape[0]):
-                if abs(obstacle_cells[m, 0] - r) <= 1 and abs(obstacle_cells[m, 1] - c) <= 1:
-                    allowed[m] = False
-        still_free = np.empty(free_cells.shape[0], dtype=np.bool_)
-        for m in range(free_cells.shape[0]):
-            still_free[m] = ground_truth[n, free_cells[m, 0], free_cells[m, 1]] == FREE
+            for k in range(candidates.shape[0]):
+                if abs(candidates[k, 0] - r) <= 1 and abs(candidates[k, 1] - c) <= 1:
+                    allowed[k] = False
+        still_free = np.empty(free.shape[0], dtype=np.bool_)
+        for k in range(free.shape[0]):
+            still_free[k] = ground_truth[n, free[k, 0], free[k, 1]] == FREE
         start = _pick_allowed(still_free, draws[i, num_obstacles])
-        r, c = free_cells[start, 0], free_cells[start, 1]
+        r, c = free[start, 0], free[start, 1]
         position[n, 0], position[n, 1] = r, c
         orientation[n] = np.int64(draws[i, num_obstacles + 1] * 4)
         known_cells[n] = 0

@@ -287,18 +287,11 @@ def add_sensor_noise(readings: torch.Tensor, config: LidarConfig,
     return noisy.clamp(0.0, 1.0)
 
 
-# The simulator calls observe only for a model whose class overrides LidarModel's
-# (ccrl/env/simulator.py, `_observes`; that saved a gather and scatter when the hook was
-# the identity). The built-in models override it so that their config's noise reaches
-# them; without noise it hands the readings back untouched, for about 15 us per reset.
 class ExactLidar(LidarModel):
     """Cell-exact segment traversal; anything not free stops a beam (ccrl's default)."""
 
     name, stop_on_unknown = "exact", True
     trace = staticmethod(trace_beam)
-
-    def observe(self, readings: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-        return super().observe(readings, generator)
 
 
 class SampledLidar(LidarModel):
@@ -306,9 +299,6 @@ class SampledLidar(LidarModel):
 
     name, stop_on_unknown = "sampled", False
     trace = staticmethod(sample_beam)
-
-    def observe(self, readings: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-        return super().observe(readings, generator)
 
 
 LIDAR_MODELS: dict[str, type[LidarModel]] = {model.name: model for model in (ExactLidar, SampledLidar)}

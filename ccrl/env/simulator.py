@@ -1,6 +1,7 @@
 """The batched grid-world exploration simulator, a TorchRL ``EnvBase``.
 
-One :class:`ExplorationEnv` steps ``N`` independent copies of one map at once. The robot is
+One :class:`ExplorationEnv` steps ``N`` independent copies of one map, or of a pool of maps
+(each episode of each copy on one of them, :mod:`ccrl.env.map_pool`), at once. The robot is
 one cell with a 2-D lidar (:mod:`ccrl.env.lidar`); the known map grows as it scans.
 
 Conventions (``docs/DESIGN.md``): cells free 0 / unknown 128 / occupied 255; positions are
@@ -17,9 +18,14 @@ Example:
     >>> td = env.rollout(50, break_when_any_done=False)
     >>> td["next", "explore_rate"].shape
     torch.Size([4, 50])
+    >>> pool = ExplorationEnv(["tiny/box", "tiny/corridor"], num_envs=4, seed=0)
+    >>> pool.reset()["map_index"].tolist(), pool.maps.names
+    ([0, 1, 1, 0], ('tiny/box', 'tiny/corridor'))
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -31,7 +37,8 @@ from ccrl.env.actions import NUM_ACTIONS
 from ccrl.env.dynamics import DYNAMICS
 from ccrl.env.episodes import EpisodeGenerator, RandomObstacles
 from ccrl.env.lidar import LidarConfig, LidarModel, make_lidar
-from ccrl.env.maps import FREE, UNKNOWN, GridMap, load_map, obstacle_candidates
+from ccrl.env.map_pool import MapPool, MapSpec
+from ccrl.env.maps import UNKNOWN
 from ccrl.env.rendering import render_exploration
 from ccrl.env.rewards import PaperReward, Reward
 
@@ -68,12 +75,20 @@ def replace_rows(
     return tensordict
 
 
+#: What an env of one map has besides its pool: that map, and its tensors unstacked.
+ONE_MAP_ATTRIBUTES = ("grid_map", "base_grid", "num_cells", "free_cells", "obstacle_cells")
+
+
 class ExplorationEnv(EnvBase):
-    """N copies of one map; by default each episode places random obstacles and a random
-    start pose.
+    """N copies of one map or of a pool of maps; by default each episode places random
+    obstacles and a random start pose.
 
     Args:
-        map: a :class:`~ccrl.env.maps.GridMap`, a bundled map name or a map file path.
+        map: a :class:`~ccrl.env.maps.GridMap`, a bundled map name or a map file path; or
+            a pool: a sequence of those, or a :class:`~ccrl.env.map_pool.MapPool`. Every
+            episode of every copy plays one map of the pool, drawn uniformly from the
+            env's generator; smaller maps are padded with outside cells, which changes
+            nothing about their episodes (:mod:`ccrl.env.map_pool`).
         num_envs: copies simulated in one batch (``batch_size=[num_envs]``).
         success_threshold: exploration rate that ends an episode with success (+1 reward);
             0.99 for training, 1.0 for evaluation. Builds the default ``reward``.
@@ -105,17 +120,24 @@ class ExplorationEnv(EnvBase):
 
     Output keys: ``known_map`` uint8 [N, H, W], ``position`` long [N, 2], ``orientation``
     long [N], ``lidar`` float32 [N, B] in [0, 1], ``explored_box`` long [N, 4] (top, left,
-    bottom, right of the known cells, inclusive), ``explore_rate`` float32 [N],
-    ``collision`` bool [N, 1], plus ``reward``, ``done``, ``terminated``, ``truncated``.
-    The state tensors behind them (``ground_truth``, ``known``, ``position``, ...; listed in
+    bottom, right of the known cells, inclusive), ``explore_rate`` float32 [N] (of the
+    copy's own map), ``map_index`` long [N] (the copy's map: ``maps.names[i]``; 0 for one
+    map), ``collision`` bool [N, 1], plus ``reward``, ``done``, ``terminated``,
+    ``truncated``. ``H, W`` are the pool's largest height and width. The state tensors
+    behind them (``ground_truth``, ``known``, ``position``, ...; listed in
     :mod:`ccrl.env.dynamics`) are attributes, allocated once and updated in place.
+
+    ``maps`` is the pool (:class:`~ccrl.env.map_pool.MapPool`: names, sources, stacked
+    tensors). An env of one map also has ``grid_map`` and that map's ``base_grid``,
+    ``num_cells``, ``free_cells`` and ``obstacle_cells``, as episode generators written
+    for one map read them.
     """
 
     batch_locked = True
 
     def __init__(
         self,
-        map: GridMap | str,
+        map: MapSpec | Sequence[MapSpec] | MapPool,
         num_envs: int = 1,
         *,
         success_threshold: float = 0.99,
@@ -136,10 +158,15 @@ class ExplorationEnv(EnvBase):
         if backend not in ("auto", *DYNAMICS):
             raise ValueError(f"backend must be 'auto', 'numba' or 'torch', got {backend!r}")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
-        # The episode generator checks the room it needs (none for num_obstacles=0).
-        self.grid_map = map if isinstance(map, GridMap) else load_map(map, num_obstacles=0)
+        self.maps = map if isinstance(map, MapPool) else MapPool(map, self.device)
+        if self.maps.device != self.device:
+            raise ValueError(f"the map pool is on {self.maps.device}, the env on {self.device}")
         self.episodes = RandomObstacles(num_obstacles) if episodes is None else episodes
-        self.episodes.check(self.grid_map)
+        # The episode generator checks the room it needs (none for num_obstacles=0).
+        for grid_map in self.maps.grid_maps:
+            self.episodes.check(grid_map)
+        if len(self.maps) == 1:
+            self._init_one_map_tensors()
         self.reward = PaperReward(success_threshold) if reward is None else reward
         if backend == "auto":
             backend = "numba" if self.device.type == "cpu" else "torch"
@@ -147,9 +174,9 @@ class ExplorationEnv(EnvBase):
         self.num_envs = num_envs
         self.max_steps = max_steps
         self.lidar = make_lidar(lidar, self.device)
-        # The default hook is skipped: it would gather and scatter the readings every step.
-        self._observes = type(self.lidar).observe is not LidarModel.observe
-        self._init_map_tensors()
+        # The identity hook costs a gather and a scatter per step: skipped when it is one.
+        self._observes = (type(self.lidar).observe is not LidarModel.observe
+                          or self.lidar.config.noisy)
         self._init_state()
         self.dynamics = DYNAMICS[backend](self)
         self._make_spec()
@@ -160,22 +187,30 @@ class ExplorationEnv(EnvBase):
             self._torchrl_native_autoreset = True
 
     # -- set-up -----------------------------------------------------------------------
-    def _init_map_tensors(self):
-        """The map as tensors, for the episode generator: ``base_grid`` uint8 [H, W],
-        ``free_cells`` and ``obstacle_cells`` (free cells with a free 3x3 neighbourhood)
-        long [K, 2] (row, col)."""
-        grid, device = self.grid_map.grid, self.device
-        self.base_grid = torch.as_tensor(np.array(grid), device=device)
+    def _init_one_map_tensors(self):
+        """The only map of the pool, unstacked: ``grid_map``, ``base_grid`` uint8 [H, W],
+        ``num_cells`` (int), ``free_cells`` and ``obstacle_cells`` (free cells with a free
+        3x3 neighbourhood) long [K, 2] (row, col)."""
+        pool = self.maps
+        self.grid_map = pool.grid_maps[0]
+        self.base_grid = pool.base_grid[0]
         self.num_cells = self.grid_map.num_cells
-        self.free_cells = torch.as_tensor(np.argwhere(grid == FREE), dtype=torch.long,
-                                          device=device)
-        self.obstacle_cells = torch.as_tensor(np.argwhere(obstacle_candidates(grid)),
-                                              dtype=torch.long, device=device)
+        self.free_cells = pool.free_cells[0]
+        self.obstacle_cells = pool.obstacle_cells[0]
+
+    def __getattr__(self, name: str):
+        # Only reached when normal lookup fails: says why a pool has no single map.
+        if name in ONE_MAP_ATTRIBUTES and "maps" in self.__dict__:
+            raise AttributeError(
+                f"{name} belongs to an env of one map; this env plays a pool of "
+                f"{len(self.maps)} maps: read env.maps (stacked per map) at "
+                f"env.map_index (per copy)")
+        return super().__getattr__(name)
 
     def _init_state(self):
-        n, (height, width) = self.num_envs, self.grid_map.shape
+        n, (height, width) = self.num_envs, self.maps.shape
         device = self.device
-        self.ground_truth = self.base_grid.expand(n, height, width).clone()
+        self.ground_truth = self.maps.base_grid[0].expand(n, height, width).clone()
         self.known = torch.full((n, height, width), UNKNOWN, dtype=torch.uint8, device=device)
         self.position = torch.zeros(n, 2, dtype=torch.long, device=device)
         self.orientation = torch.zeros(n, dtype=torch.long, device=device)
@@ -186,9 +221,12 @@ class ExplorationEnv(EnvBase):
         self.explored_box = torch.zeros(n, 4, dtype=torch.long, device=device)
         # Positions of the current episode, for render() and mapping figures.
         self.trail = torch.zeros(n, self.max_steps + 1, 2, dtype=torch.long, device=device)
+        self.map_index = torch.zeros(n, dtype=torch.long, device=device)
+        # Free plus occupied cells of each copy's map: the exploration rate's denominator.
+        self.map_cells = self.maps.num_cells[self.map_index]
 
     def _make_spec(self):
-        n, (height, width) = self.num_envs, self.grid_map.shape
+        n, (height, width) = self.num_envs, self.maps.shape
         shape, device = self.batch_size, self.device
         self.observation_spec = Composite(
             known_map=Bounded(0, 255, shape=(n, height, width), dtype=torch.uint8, device=device),
@@ -209,6 +247,7 @@ class ExplorationEnv(EnvBase):
             ),
             lidar=Bounded(0.0, 1.0, shape=(n, self.lidar.num_beams), device=device),
             explore_rate=Bounded(0.0, 1.0, shape=shape, device=device),
+            map_index=Categorical(len(self.maps), shape=shape, dtype=torch.long, device=device),
             collision=Categorical(2, shape=(n, 1), dtype=torch.bool, device=device),
             shape=shape,
             device=device,
@@ -269,13 +308,17 @@ class ExplorationEnv(EnvBase):
         )
 
     def _start_episodes(self, copies: torch.Tensor):
-        """New episodes for the listed copies (long [n]), drawn by ``self.episodes``."""
+        """New episodes for the listed copies (long [n]): a map each from the pool, then
+        obstacles and start pose on it, drawn by ``self.episodes``."""
+        maps = self.maps.draw(copies, self.rng)
+        self.map_index[copies] = maps
+        self.map_cells[copies] = self.maps.num_cells[maps]
         self.dynamics.start_episodes(copies, self.episodes, self.rng)
         if self._observes:
             self.readings[copies] = self.lidar.observe(self.readings[copies], self.sensor_rng)
 
     def _explore_rate(self) -> torch.Tensor:
-        return self.known_cells.double() / self.num_cells
+        return self.known_cells.double() / self.map_cells
 
     def _state_entries(self) -> dict:
         """The observed state tensors themselves (no copies), by output key."""
@@ -285,6 +328,7 @@ class ExplorationEnv(EnvBase):
             "orientation": self.orientation,
             "lidar": self.readings,
             "explored_box": self.explored_box,
+            "map_index": self.map_index,
         }
 
     def _observation(self, collision: torch.Tensor, rate: torch.Tensor) -> dict:
@@ -346,7 +390,7 @@ class ExplorationEnv(EnvBase):
         """
         steps = int(self.step_count[index].clamp(max=self.max_steps))
         return render_exploration(
-            base_grid=self.grid_map.grid,
+            base_grid=self.maps.base_grid[self.map_index[index]].cpu().numpy(),
             ground_truth=self.ground_truth[index].cpu().numpy(),
             known=self.known[index].cpu().numpy(),
             trail=self.trail[index, : steps + 1].cpu().numpy(),

@@ -39,6 +39,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ccrl.agent.models import MAP_ENCODERS, SENSOR_ENCODERS, resolve
 from ccrl.env.builders import EnvSettings
+from ccrl.env.buildings import is_generated_level, parse_level
 from ccrl.env.lidar import LidarConfig, lidar_model_class
 from ccrl.training.curriculum import SCHEDULE_NAMES, make_schedule, make_stages
 
@@ -130,7 +131,11 @@ class MapsConfig:
     """Training levels in curriculum order."""
 
     train: list[str] = described(TRAIN_MAPS, "Training levels in curriculum order, "
-                                             "easiest first (bundled names or map files)")
+                                             "easiest first (bundled names, map files, or "
+                                             "generated:FEATURES@DIFFICULTY pools)")
+    pool_size: int = bounded(16, ge=1, help="Buildings in each generated level's pool")
+    generator_seed: int = described(0, "Seed of the generated levels' buildings (the same "
+                                       "for every run seed; test sets take another)")
 
 
 @dataclass
@@ -374,6 +379,12 @@ def check_bounds(node: Any, prefix: str = "") -> None:
 def _check_rules(config: Config) -> None:
     if not config.maps.train:
         raise ConfigError("maps.train must name at least one map")
+    for spec in config.maps.train:
+        if is_generated_level(spec):
+            try:
+                parse_level(spec)
+            except ValueError as error:
+                raise ConfigError(f"maps.train: {error}") from None
     try:
         lidar_model_class(config.env.lidar.model)
     except ValueError as error:

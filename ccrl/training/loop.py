@@ -48,7 +48,6 @@ from ccrl.agent.losses import PPODrACLoss, PPOUpdate, make_advantage
 from ccrl.agent.models import ActingPolicy, make_agent, sizes_from_specs
 from ccrl.env.builders import make_env, make_parallel_env
 from ccrl.env.episodes import in_first_episode
-from ccrl.env.maps import GridMap, load_maps
 from ccrl.threads import ThreadPlan
 from ccrl.training.checkpoint import (
     CHECKPOINT_NAME,
@@ -71,6 +70,7 @@ from ccrl.training.curriculum import (
     make_schedule,
     make_stages,
 )
+from ccrl.training.levels import Level, load_levels
 from ccrl.training.loggers import make_logger
 from ccrl.training.rundir import Interrupted, StopSignals, check_new_run, owned
 
@@ -120,9 +120,12 @@ def train(config: Config, run_dir: str | Path) -> dict:
 def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals) -> dict:
     threads = ThreadPlan.from_setting(config.train.num_threads)
     torch.manual_seed(config.seed)
-    maps = load_maps(config.maps.train, num_obstacles=config.env.num_obstacles)
+    maps = load_levels(config.maps.train, num_obstacles=config.env.num_obstacles,
+                       max_steps=config.env.max_episode_steps,
+                       pool_size=config.maps.pool_size,
+                       generator_seed=config.maps.generator_seed)
 
-    agent = make_agent_for(config)
+    agent = make_agent_for(config, maps[0])
     policy = ActingPolicy(agent)
     update = make_update(agent, config)
     curriculum = make_curriculum(config, len(maps))
@@ -217,10 +220,12 @@ def derive_seed(seed: int, *stream: int) -> int:
 
 
 # -- agent, loss and optimiser, curriculum -----------------------------------------------
-def make_agent_for(config: Config):
+def make_agent_for(config: Config, first_level: Level | None = None):
     """The actor-critic of ``config.model``, on ``config.device``, sized from the specs of
-    the env it will see (one copy of the first level, as ``env.*`` configure it)."""
-    specimen = make_env(config.maps.train[0], 1, config.env.settings())
+    the env it will see (one copy of the first level, ``first_level`` if loaded already,
+    as ``env.*`` configure it)."""
+    specimen = make_env(config.maps.train[0] if first_level is None else first_level, 1,
+                        config.env.settings())
     return make_agent(
         map_encoder=config.model.map_encoder,
         sensor_encoder=config.model.sensor_encoder,
@@ -303,7 +308,7 @@ def _restore(config: Config, state: dict | None, agent, optimizer, curriculum: C
 class StageEnvs:
     """The training collector and the evaluation env of one stage."""
 
-    def __init__(self, config: Config, maps: list[GridMap], stage: Stage, policy, seed: int):
+    def __init__(self, config: Config, maps: list[Level], stage: Stage, policy, seed: int):
         # Building envs must not move the global generator, or a resumed run would drift.
         with torch.random.fork_rng(devices=[]):
             self.collector = make_collector(config, maps, stage, policy, seed)
@@ -363,7 +368,7 @@ class StageEnvs:
         self.eval_env.close(raise_if_closed=False)
 
 
-def _open_stage(config: Config, maps: list[GridMap], curriculum: Curriculum, policy,
+def _open_stage(config: Config, maps: list[Level], curriculum: Curriculum, policy,
                 counters: dict, report: Report) -> StageEnvs:
     """The current stage's envs, seeded by the evaluations so far; logged with the time
     building them took."""
@@ -385,7 +390,7 @@ def _open_stage(config: Config, maps: list[GridMap], curriculum: Curriculum, pol
     return envs
 
 
-def make_collector(config: Config, maps: list[GridMap], stage: Stage, policy, seed: int):
+def make_collector(config: Config, maps: list[Level], stage: Stage, policy, seed: int):
     """A collector of ``train.rollout_steps`` vectorised steps on the stage's envs."""
     env = make_parallel_env([maps[level] for level in stage.levels], stage.copies,
                             config.env.settings(), num_workers=config.env.num_workers,
@@ -402,7 +407,7 @@ def make_collector(config: Config, maps: list[GridMap], stage: Stage, policy, se
     )
 
 
-def make_eval_env(config: Config, maps: list[GridMap], stage: Stage) -> EnvBase:
+def make_eval_env(config: Config, maps: list[Level], stage: Stage) -> EnvBase:
     """``eval.episodes`` copies of every level the stage evaluates, batch [levels, copies]."""
     return make_parallel_env([maps[level] for level in stage.evaluated], config.eval.episodes,
                              config.env.settings(config.eval.success_threshold), num_workers=0)

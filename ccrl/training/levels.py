@@ -1,0 +1,35 @@
+"""A run's training levels: bundled or file maps, and generated levels, each a pool of
+buildings that one batched env plays (``maps.train``).
+
+A generated level, ``generated:FEATURES@DIFFICULTY`` (:func:`ccrl.env.buildings.parse_level`),
+is ``maps.pool_size`` buildings drawn by :func:`ccrl.env.buildings.generate_buildings`
+from ``maps.generator_seed``, each checked solvable by the frontier planner within the
+run's step limit, with room for its obstacles. The pool does not depend on the run's
+seed, so every run of a sweep trains on the same buildings; a held-out set for testing
+takes another generator seed, with which it shares no building.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from ccrl.env.buildings import generate_buildings, is_generated_level, parse_level
+from ccrl.env.map_pool import MapPool
+from ccrl.env.maps import GridMap, load_map
+
+#: One curriculum level: a map, or a pool of buildings (a generated level).
+Level = GridMap | MapPool
+
+
+def load_levels(specs: Sequence[str], *, num_obstacles: int, max_steps: int,
+                pool_size: int, generator_seed: int) -> list[Level]:
+    """The levels ``specs`` name, in order (see the module docstring)."""
+    levels: list[Level] = []
+    for spec in specs:
+        if is_generated_level(spec):
+            building = parse_level(spec, num_obstacles=num_obstacles, max_steps=max_steps)
+            levels.append(MapPool(generate_buildings(building, pool_size, generator_seed),
+                                  name=spec))
+        else:
+            levels.append(load_map(spec, num_obstacles=num_obstacles))
+    return levels

@@ -1,0 +1,75 @@
+"""Generated training levels (maps.train=[generated:FEATURES@DIFFICULTY]): each a pool of
+seeded, solvable buildings that one batched env plays, through a real training run."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from ccrl.env.builders import make_env
+from ccrl.env.map_pool import MapPool
+from ccrl.training.config import ConfigError, load_config
+from ccrl.training.levels import load_levels
+from ccrl.training.loop import train
+
+TINY = [
+    "env.num_envs_per_map=2", "train.rollout_steps=8", "eval.every=8", "eval.episodes=2",
+    "env.max_episode_steps=60", "loss.epochs=1", "loss.minibatches=1", "loss.compile=false",
+    "progress=false", "logger=none",
+]
+
+
+def _levels(specs, seed=0, pool_size=3):
+    return load_levels(specs, num_obstacles=4, max_steps=300, pool_size=pool_size,
+                       generator_seed=seed)
+
+
+def _grids(pool: MapPool) -> list[bytes]:
+    return [grid_map.grid.tobytes() for grid_map in pool.grid_maps]
+
+
+def test_a_generated_level_is_a_named_pool_of_distinct_buildings_fixed_by_its_seed():
+    pool, fixed = _levels(["generated:rooms@0.3", "tiny/box"])
+    assert isinstance(pool, MapPool) and pool.name == "generated:rooms@0.3"
+    assert len(pool) == 3 and len(set(_grids(pool))) == 3
+    assert fixed.name == "tiny/box"
+    assert _grids(_levels(["generated:rooms@0.3"])[0]) == _grids(pool)
+    assert not set(_grids(_levels(["generated:rooms@0.3"], seed=1)[0])) & set(_grids(pool))
+
+
+def test_one_env_plays_every_building_of_a_generated_level():
+    pool, = _levels(["generated:corridors@0.2"], pool_size=4)
+    env = make_env(pool, 16, seed=0, max_steps=20)
+    played = env.rollout(60, break_when_any_done=False)["next", "map_index"]
+    assert set(np.unique(played.numpy())) == {0, 1, 2, 3}
+
+
+@pytest.mark.slow
+def test_ccppo_trains_through_generated_levels(tmp_path):
+    summary = train(load_config([
+        *TINY, "maps.train=[generated:rooms@0.2,generated:loops+corners@0.5]",
+        "maps.pool_size=3", "train.max_steps=32", "curriculum.threshold=0.1"]), tmp_path)
+    with open(tmp_path / "metrics.csv", newline="") as file:
+        rows = list(csv.DictReader(file))
+    assert summary["stage"] == 2  # the curriculum reached the second generated level
+    assert {row["map"] for row in rows} == {"generated:rooms@0.2", "generated:loops+corners@0.5"}
+
+
+@pytest.mark.parametrize(("level", "message"), [
+    ("generated:stairs@0.5", "unknown building feature"),
+    ("generated:rooms", "no @DIFFICULTY"),
+    ("generated:rooms@2", "difficulty must be in"),
+])
+def test_a_malformed_generated_level_is_a_one_line_config_error(level, message):
+    with pytest.raises(ConfigError, match=message) as caught:
+        load_config([f"maps.train=[{level}]"])
+    assert str(caught.value).startswith(f"maps.train: generated level '{level}'")
+    assert "\n" not in str(caught.value)
+
+
+def test_the_generated_preset_names_five_generated_levels_in_the_papers_order():
+    config = load_config(["preset=generated"])
+    assert [level.split("@")[0] for level in config.maps.train] == [
+        "generated:loops", "generated:corridors", "generated:rooms", "generated:corners",
+        "generated:loops+corridors+rooms+corners"]
+    assert config.env.lidar.model == "sampled"
