@@ -6,6 +6,7 @@
 #   ccrl-evaluate policy=frontier                                      # baselines
 #   ccrl-evaluate policy=random maps.test=[test/t3_maze,my_map.png]
 #   ccrl-evaluate preset=paper policy=frontier                         # the paper's test maps
+#   ccrl-evaluate preset=generated policy=frontier                     # held-out generated buildings
 defaults:
   - evaluate_base
   - preset: none
@@ -24,10 +25,10 @@ hydra:
   help:
     # Only the groups ccrl-evaluate takes (the training groups share this directory).
     template: |-
-      ${hydra.help.app_name} [preset=none|paper] [key=value ...]
+      ${hydra.help.app_name} [preset=none|paper|generated] [key=value ...]
 
       == Config groups (group=option) ==
-      preset: none, paper
+      preset: none, paper, generated
 
       == Keys (with the values of this command line; key=value overrides one) ==
       ${ccrl.keys:}

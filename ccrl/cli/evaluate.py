@@ -11,6 +11,7 @@ from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from ccrl.env.buildings import GenerationError
 from ccrl.env.maps import MapError
 from ccrl.experiments.evaluate import check_config, run
 from ccrl.training.checkpoint import CheckpointError
@@ -42,7 +43,7 @@ def check_overrides(overrides: list[str]) -> None:
 def _hydra_main(cfg: DictConfig) -> None:
     try:
         run(OmegaConf.to_object(cfg), HydraConfig.get().runtime.output_dir)
-    except (ConfigError, CheckpointError, MapError) as error:
+    except (ConfigError, CheckpointError, MapError, GenerationError) as error:
         print(f"ccrl-evaluate: error: {error}", file=sys.stderr)
         sys.exit(2)
 

@@ -39,8 +39,13 @@ from ccrl.env.maps import FREE, UNKNOWN, GridMap, load_map, obstacle_candidates
 MapSpec = GridMap | str | os.PathLike
 
 
+#: How :meth:`MapPool.draw` assigns maps to episodes: uniformly at random, or copy ``i``
+#: always plays map ``i % M`` (so ``k * M`` copies give every map ``k`` episodes).
+ASSIGNMENTS = ("random", "cyclic")
+
+
 class MapPool:
-    """Maps stacked for one env; ``draw`` picks one per new episode, uniformly.
+    """Maps stacked for one env; ``draw`` picks one per new episode (uniformly, or by copy).
 
     Tensors, on ``device``, for ``M`` maps padded to ``shape`` ``(H, W)``:
 
@@ -58,10 +63,17 @@ class MapPool:
             loaded without an obstacle check (the env's episode generator checks each).
         device: where the tensors live (the env's device).
         name: the pool's name (default: its maps' names joined by ``+``).
+        assignment: ``"random"`` (each new episode draws its map uniformly) or
+            ``"cyclic"`` (copy ``i`` always plays map ``i % M``, drawing nothing): a
+            balanced evaluation, where ``k * M`` copies give every map ``k`` episodes.
     """
 
     def __init__(self, maps: MapSpec | Sequence[MapSpec], device: torch.device | str = "cpu",
-                 name: str | None = None):
+                 name: str | None = None, assignment: str = "random"):
+        if assignment not in ASSIGNMENTS:
+            raise ValueError(f"assignment must be one of {', '.join(ASSIGNMENTS)}, "
+                             f"got {assignment!r}")
+        self.assignment = assignment
         if isinstance(maps, (GridMap, str, os.PathLike)):  # one map (a string is no pool)
             maps = [maps]
         if len(maps) == 0:
@@ -103,11 +115,13 @@ class MapPool:
         """The map the new episode of each of ``copies`` (long [n], the env's restarting
         copies) plays: long [n] indices, uniform over the pool, from ``generator`` (the
         env's episode stream). A fixed pool ignores which copies restart; a source that
-        refills slots would use them.
+        refills slots would use them, as the cyclic assignment does (``copies % M``).
 
-        A one-map pool draws nothing: a one-map env's episodes take the same random
-        numbers whether or not it goes through a pool.
+        A one-map pool and a cyclic one draw nothing: their episodes take the same random
+        numbers as a one-map env's.
         """
+        if self.assignment == "cyclic":
+            return copies.to(self.device) % len(self)
         if len(self) == 1:
             return torch.zeros(copies.numel(), dtype=torch.long, device=self.device)
         return torch.randint(len(self), (copies.numel(),), generator=generator,

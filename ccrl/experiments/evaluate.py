@@ -6,6 +6,8 @@
     ccrl-evaluate policy=frontier                              # nearest-frontier baseline
     ccrl-evaluate policy=random maps.test=[test/t3_maze,my_map.png]
     ccrl-evaluate checkpoint=RUN env.lidar.range_noise=0.05 env.lidar.dropout=0.1  # noisier
+    ccrl-evaluate preset=generated checkpoint=RUN              # held-out generated buildings
+    ccrl-evaluate policy=frontier maps.test=[generated:rooms@0.7] maps.benchmark_size=20
 
 Each policy explores each map in one batched env of ``eval.episodes`` copies, one episode
 per copy (random obstacles and start pose, success threshold 1.0, step limit 300); a copy
@@ -13,6 +15,25 @@ that finishes stops counting while the others go on. Learned policies sample the
 (``eval.greedy=true``: the most likely one). The episodes are seeded by ``seed`` alone, so
 every policy (every algorithm, every training seed, the baselines) meets the same obstacles
 and start poses on a map: a fixed test set, and paired comparisons.
+
+Generated sets (the generalisation benchmark, docs/GENERATOR.md). An entry
+``generated:FEATURES@DIFFICULTY`` of ``maps.test`` is a held-out set of
+``maps.benchmark_size`` buildings drawn with generator seed ``maps.benchmark_seed``
+(default 1; training pools use 0, and two seeds share no building), each checked solvable
+by the frontier planner within ``eval.max_steps`` with ``eval.num_obstacles`` obstacles.
+The sets are drawn once per command, before any policy runs, so every policy meets the
+same buildings. A set is one batched env of ``eval.episodes`` copies per building: copy
+``i`` plays building ``i % M`` (a cyclic :class:`~ccrl.env.map_pool.MapPool`), so every
+building gets the same number of episodes, seeded by ``seed`` as on a map. Its row adds
+the spread over its buildings (:func:`ccrl.experiments.metrics.building_spread`: the std
+and the minimum of the buildings' mean final exploration rates, and the fraction of
+buildings explored to 0.95 on average) and ``benchmark_seed``; its episode rows name their
+``building``. With two sets or more, one more row, ``map`` = ``all generated sets``, pools
+their episodes and buildings (``sets`` says how many). ``preset=generated`` is the
+benchmark: four sets, one per feature at difficulty 0.5, 50 buildings of seed 1, 4
+episodes each, with the paper's sensing. Memory grows with the copies, since a rollout
+keeps every step (about 8 KB per copy and step on these buildings): the preset's commands
+peaked at 1.4 to 1.9 GB resident.
 
 Per policy and map (:func:`ccrl.experiments.metrics.summarise`): the final exploration rate, steps to
 0.90 / 0.95 (the paper's "exploration steps") / 0.99 with the number of episodes that
@@ -24,9 +45,10 @@ directory). Rows of the same policy and map already in those files are replaced,
 ``out_dir=SWEEP/baselines`` for ``policy=frontier`` and ``policy=random`` puts both
 baselines beside the learned policies in the sweep's report.
 
-Every key, its default and its range are in :class:`EvaluateConfig`. A bad key or value,
-a missing checkpoint, a file that is not a checkpoint or weights that do not fit the model
-end the command with a one-line error naming it (exit status 2).
+Every key, its default and its range are in :class:`EvaluateConfig`. A bad key or value
+(a malformed generated entry included), a missing checkpoint, a file that is not a
+checkpoint, weights that do not fit the model or a generated set no building of which
+passes the check end the command with a one-line error naming it (exit status 2).
 """
 
 from __future__ import annotations
@@ -52,16 +74,24 @@ from torchrl.envs.utils import RandomPolicy
 
 from ccrl.agent.models import ActingPolicy, make_agent, sizes_from_specs
 from ccrl.env.builders import EnvSettings, make_env
+from ccrl.env.buildings import is_generated_level, parse_level
 from ccrl.env.lidar import LidarConfig
+from ccrl.env.map_pool import MapPool
 from ccrl.env.maps import load_maps
 from ccrl.env.frontier import FrontierPolicy
-from ccrl.experiments.metrics import REACH_THRESHOLDS, episode_metrics, summarise
+from ccrl.experiments.metrics import (
+    REACH_THRESHOLDS,
+    building_spread,
+    episode_metrics,
+    summarise,
+)
 from ccrl.training.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
 from ccrl.training.config import (
     TEST_MAPS,
     AgentMark,
     ConfigError,
     EnvConfig,
+    MapsConfig,
     ModelConfig,
     Precision,
     bounded,
@@ -69,6 +99,7 @@ from ccrl.training.config import (
     check_device,
     described,
 )
+from ccrl.training.levels import generated_pool
 
 log = logging.getLogger(__name__)
 
@@ -78,7 +109,9 @@ RESULTS_CSV, RESULTS_JSON, EPISODES_CSV = (
 SPECIMEN_MAP = "tiny/box"
 #: Columns that name a result row; the metrics follow them.
 ID_COLUMNS = ("policy", "algorithm", "seed", "checkpoint", "map")
-COUNT_COLUMNS = ("eval_seed", "episodes", "episode")
+COUNT_COLUMNS = ("eval_seed", "episodes", "episode", "benchmark_seed", "buildings", "sets")
+#: The ``map`` of the row over every generated set of a command (two sets or more).
+ALL_SETS = "all generated sets"
 EPISODE_METRICS = ("explore_rate", *(f"steps_{t}" for t in REACH_THRESHOLDS), "path_length",
                    "collision", "length")
 
@@ -131,8 +164,14 @@ class EvalEnvConfig:
 
 @dataclass
 class EvalMapsConfig:
-    test: list[str] = described(list(TEST_MAPS), "Maps to evaluate on: bundled names or "
-                                                 "map files")
+    test: list[str] = described(list(TEST_MAPS), "Maps to evaluate on: bundled names, map "
+                                                 "files, or generated:FEATURES@DIFFICULTY "
+                                                 "sets of held-out buildings")
+    benchmark_size: int = bounded(50, ge=1, help="Buildings in each generated set of "
+                                                 "maps.test (eval.episodes each)")
+    benchmark_seed: int = bounded(1, ge=0, help="Generator seed of the generated sets "
+                                                "(training pools use 0; seeds share no "
+                                                "building)")
 
 
 @dataclass
@@ -159,13 +198,15 @@ ConfigStore.instance().store(name="evaluate_base", node=EvaluateConfig)
 
 
 # -- episodes ---------------------------------------------------------------------------
-def make_eval_env(map_spec: str, config: EpisodesConfig, seed: int,
+def make_eval_env(map_spec: str | MapPool, config: EpisodesConfig, seed: int,
                   sensing: EnvSettings = EnvSettings()) -> EnvBase:
     """The batched evaluation env: ``sensing`` (the policy's sensor and state) with the
-    episodes of ``config``, plus the raw keys planners read."""
+    episodes of ``config``, plus the raw keys planners read. A pool (a generated set) gets
+    ``config.episodes`` copies per map, which a cyclic pool shares out evenly."""
     settings = sensing.replace(success_threshold=config.success_threshold,
                                max_steps=config.max_steps, num_obstacles=config.num_obstacles)
-    return make_env(map_spec, config.episodes, settings, seed=seed, keep_raw=True)
+    copies = config.episodes * (len(map_spec) if isinstance(map_spec, MapPool) else 1)
+    return make_env(map_spec, copies, settings, seed=seed, keep_raw=True)
 
 
 def run_episodes(env: EnvBase, policy: Callable, max_steps: int) -> TensorDictBase:
@@ -193,9 +234,10 @@ def rollout_metrics(rollout: TensorDictBase) -> dict[str, np.ndarray]:
     )
 
 
-def evaluate_on_map(subject: Subject, map_spec: str, config: EpisodesConfig, seed: int
-                    ) -> tuple[dict[str, np.ndarray], TensorDictBase, EnvBase]:
-    """Per-episode metrics of one policy on one map, with the rollout and its env."""
+def evaluate_on_map(subject: Subject, map_spec: str | MapPool, config: EpisodesConfig,
+                    seed: int) -> tuple[dict[str, np.ndarray], TensorDictBase, EnvBase]:
+    """Per-episode metrics of one policy on one map or one pool, with the rollout and its
+    env; the rollout's ``map_index`` says which map of a pool each copy played."""
     env = make_eval_env(map_spec, config, seed, subject.sensing)
     torch.manual_seed(seed)  # sampled and random actions: the same whatever ran before
     exploration = ExplorationType.DETERMINISTIC if config.greedy else ExplorationType.RANDOM
@@ -394,36 +436,102 @@ def steps_text(row: dict, threshold: str) -> str:
             f"({row[f'reached_{threshold}']}/{row['episodes']})")
 
 
+def buildings_text(row: dict) -> str:
+    """A generated set's spread over its buildings: the std and the smallest of the
+    buildings' mean exploration rates, and the fraction of buildings explored to 0.95 on
+    average; "-" for a map."""
+    if "buildings" not in row:
+        return "-"
+    return (f"std {row['building_explore_rate_std']:.3f}, min "
+            f"{row['building_explore_rate_min']:.3f}, {row['buildings_explored_95']:.0%} of "
+            f"{row['buildings']} >= 0.95")
+
+
 def format_table(results: list[dict]) -> str:
     """The summary rows as a fixed-width text table: mean +- std; steps over the episodes
-    that reached the rate, with (reached / episodes)."""
+    that reached the rate, with (reached / episodes); for generated sets, the spread over
+    their buildings (:func:`buildings_text`), in a column of its own when there are any."""
+    spread = any("buildings" in row for row in results)
     header = ["policy", "map", "explore rate",
-              *(f"steps to 0.{t}" for t in ("95", "90", "99")), "path length", "collisions"]
+              *(f"steps to 0.{t}" for t in ("95", "90", "99")), "path length", "collisions",
+              *(["per building"] if spread else [])]
     lines = [header]
     for row in results:
         steps = [steps_text(row, t) for t in ("95", "90", "99")]
         lines.append([row["policy"], row["map"], mean_std_text(row, "explore_rate", 3), *steps,
-                      mean_std_text(row, "path_length", 1), f"{row['collision_rate']:.2f}"])
+                      mean_std_text(row, "path_length", 1), f"{row['collision_rate']:.2f}",
+                      *([buildings_text(row)] if spread else [])])
     widths = [max(len(str(line[i])) for line in lines) for i in range(len(header))]
     return "\n".join("  ".join(str(cell).ljust(width) for cell, width in zip(line, widths))
                      .rstrip() for line in lines)
 
 
 # -- command ------------------------------------------------------------------------------
-def evaluate(subjects: list[Subject], config: EvaluateConfig) -> tuple[list[dict], list[dict]]:
-    """Summary rows and per-episode rows of every subject on every map."""
+def load_test_maps(config: EvaluateConfig) -> list[str | MapPool]:
+    """``maps.test`` ready to evaluate on: each map checked (its spec is kept), each
+    generated entry drawn as its held-out set, a cyclic pool of ``maps.benchmark_size``
+    buildings of ``maps.benchmark_seed`` solvable within ``eval.max_steps``. Drawn once, so
+    that every policy meets the same buildings."""
+    plain = [spec for spec in config.maps.test if not is_generated_level(spec)]
+    load_maps(plain, num_obstacles=config.eval.num_obstacles)
+    if any(map(is_generated_level, config.maps.test)) \
+            and config.maps.benchmark_seed == MapsConfig().generator_seed:
+        log.warning("maps.benchmark_seed=%d is the training pools' default generator seed: "
+                    "the generated sets hold ccrl-train's own buildings",
+                    config.maps.benchmark_seed)
+    return [generated_pool(spec, size=config.maps.benchmark_size,
+                           seed=config.maps.benchmark_seed,
+                           num_obstacles=config.eval.num_obstacles,
+                           max_steps=config.eval.max_steps, assignment="cyclic")
+            if is_generated_level(spec) else spec for spec in config.maps.test]
+
+
+def evaluate(subjects: list[Subject], config: EvaluateConfig,
+             test_maps: list[str | MapPool] | None = None) -> tuple[list[dict], list[dict]]:
+    """Summary rows and per-episode rows of every subject on every map of ``test_maps``
+    (default: :func:`load_test_maps`). A generated set's row adds the spread over its
+    buildings (:func:`ccrl.experiments.metrics.building_spread`), its episodes name their
+    building, and with two sets or more a row :data:`ALL_SETS` pools them."""
+    test_maps = load_test_maps(config) if test_maps is None else test_maps
+    num_sets = sum(isinstance(test, MapPool) for test in test_maps)
     results, episodes = [], []
     for subject in subjects:
-        for map_spec in config.maps.test:
-            metrics = evaluate_on_map(subject, map_spec, config.eval, config.seed)[0]
+        pooled: list[tuple[dict, np.ndarray, int]] = []  # a set's metrics, buildings, size
+        for test in test_maps:
+            metrics, rollout, _ = evaluate_on_map(subject, test, config.eval, config.seed)
             ids = {"policy": subject.name, "algorithm": subject.algorithm,
-                   "seed": subject.seed, "checkpoint": subject.checkpoint, "map": map_spec,
+                   "seed": subject.seed, "checkpoint": subject.checkpoint,
+                   "map": test.name if isinstance(test, MapPool) else test,
                    "eval_seed": config.seed}
-            results.append({**ids, **summarise(metrics)})
+            row, buildings = summarise(metrics), []
+            if isinstance(test, MapPool):
+                played = rollout["map_index"][:, 0].numpy()
+                pooled.append((metrics, played, len(test)))
+                row.update(benchmark_seed=config.maps.benchmark_seed,
+                           **building_spread(metrics["explore_rate"], played, len(test)))
+                buildings = [test.names[index] for index in played]
+            results.append({**ids, **row})
             episodes += [{**ids, "episode": index,
+                          **({"building": buildings[index]} if buildings else {}),
                           **{name: float(metrics[name][index]) for name in EPISODE_METRICS}}
                          for index in range(len(metrics["explore_rate"]))]
+        if num_sets >= 2:
+            results.append(_all_sets_row(results[-1], pooled, config.maps.benchmark_seed))
     return results, episodes
+
+
+def _all_sets_row(last: dict, pooled: list[tuple[dict, np.ndarray, int]],
+                  benchmark_seed: int) -> dict:
+    """The :data:`ALL_SETS` row of one subject: its episodes of every set as one, the
+    buildings of each set numbered after those of the sets before."""
+    metrics = {name: np.concatenate([part[name] for part, _, _ in pooled])
+               for name in pooled[0][0]}
+    offsets = np.cumsum([0] + [size for _, _, size in pooled])
+    played = np.concatenate([maps + offset for (_, maps, _), offset in zip(pooled, offsets)])
+    ids = {key: last[key] for key in (*ID_COLUMNS, "eval_seed")}
+    return {**ids, "map": ALL_SETS, **summarise(metrics), "benchmark_seed": benchmark_seed,
+            **building_spread(metrics["explore_rate"], played, int(offsets[-1])),
+            "sets": len(pooled)}
 
 
 def check_config(config: EvaluateConfig) -> None:
@@ -431,6 +539,11 @@ def check_config(config: EvaluateConfig) -> None:
     check_bounds(config)
     if not config.maps.test:
         raise ConfigError("maps.test must name at least one map")
+    for spec in filter(is_generated_level, config.maps.test):
+        try:
+            parse_level(spec)
+        except ValueError as error:
+            raise ConfigError(f"maps.test: {error}") from None
     if config.policy is PolicyKind.checkpoint and config.checkpoint in (None, "", []):
         raise ConfigError("checkpoint: give checkpoint=PATH (a checkpoint, a run or a sweep "
                           "directory), or policy=frontier or policy=random")
@@ -444,13 +557,14 @@ def run(config: EvaluateConfig, default_out: str | Path) -> list[dict]:
     check_config(config)
     if config.num_threads:
         torch.set_num_threads(config.num_threads)
-    # Every map checked before the first is evaluated: a bad last map fails at once.
-    load_maps(config.maps.test, num_obstacles=config.eval.num_obstacles)
+    # Every map checked (and every set drawn) before the first is evaluated: a bad last
+    # map fails at once.
+    test_maps = load_test_maps(config)
     if config.policy is PolicyKind.checkpoint:
         subjects = checkpoint_subjects(config.checkpoint, config.device, config.env)
     else:
         subjects = [baseline(config.policy, config.env)]
-    results, episodes = evaluate(subjects, config)
+    results, episodes = evaluate(subjects, config, test_maps)
     out_dir = Path(config.out_dir) if config.out_dir else Path(default_out)
     write_results(out_dir, results, episodes)
     for subject in subjects:

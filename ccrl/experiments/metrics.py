@@ -167,3 +167,30 @@ def summarise(metrics: Mapping[str, Sequence[float]]) -> dict[str, float | int]:
             metrics[f"steps_{name}"], dtype=np.float64))))
     row["collision_rate"] = float(np.mean(metrics["collision"])) if row["episodes"] else float("nan")
     return row
+
+
+def building_spread(explore_rate: Sequence[float], map_index: Sequence[int], num_maps: int,
+                    threshold: float = REACH_THRESHOLDS["95"]) -> dict[str, float | int]:
+    """How the final exploration rate spreads over the maps of a pool (the buildings of a
+    generated test set), from one value per episode and the map it played (int in
+    ``[0, num_maps)``); every map needs at least one episode.
+
+    Each building's mean over its episodes first, then over the buildings: ``buildings``,
+    ``building_explore_rate_std`` (population std of the building means),
+    ``building_explore_rate_min`` (the worst building's mean) and
+    ``buildings_explored_<thr>`` (the fraction of buildings whose mean reaches
+    ``threshold``). With as many episodes per building, the mean of the building means is
+    the episodes' mean (:func:`summarise`'s ``explore_rate_mean``).
+    """
+    rates = np.asarray(explore_rate, dtype=np.float64)
+    maps = np.asarray(map_index, dtype=np.int64)
+    counts = np.bincount(maps, minlength=num_maps)
+    if counts.size != num_maps or (counts == 0).any():
+        raise ValueError(f"every one of the {num_maps} maps needs an episode; episodes per "
+                         f"map: {counts.tolist()}")
+    means = np.bincount(maps, weights=rates, minlength=num_maps) / counts
+    return {"buildings": num_maps,
+            "building_explore_rate_std": float(means.std()),
+            "building_explore_rate_min": float(means.min()),
+            f"buildings_explored_{round(threshold * 100)}":
+                float(np.mean(means >= threshold))}

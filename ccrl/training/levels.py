@@ -6,7 +6,8 @@ is ``maps.pool_size`` buildings drawn by :func:`ccrl.env.buildings.generate_buil
 from ``maps.generator_seed``, each checked solvable by the frontier planner within the
 run's step limit, with room for its obstacles. The pool does not depend on the run's
 seed, so every run of a sweep trains on the same buildings; a held-out set for testing
-takes another generator seed, with which it shares no building.
+takes another generator seed, with which it shares no building (``ccrl-evaluate``'s
+generated sets, ``maps.benchmark_seed``, are drawn here too: :func:`generated_pool`).
 """
 
 from __future__ import annotations
@@ -21,15 +22,24 @@ from ccrl.env.maps import GridMap, load_map
 Level = GridMap | MapPool
 
 
+def generated_pool(spec: str, *, size: int, seed: int, num_obstacles: int, max_steps: int,
+                   assignment: str = "random") -> MapPool:
+    """Buildings ``0 .. size - 1`` of generator seed ``seed`` for the generated level
+    ``spec``, each solvable within ``max_steps`` with ``num_obstacles`` obstacles, as a
+    pool named ``spec`` whose maps are assigned to episodes as ``assignment`` says
+    (:class:`~ccrl.env.map_pool.MapPool`)."""
+    building = parse_level(spec, num_obstacles=num_obstacles, max_steps=max_steps)
+    return MapPool(generate_buildings(building, size, seed), name=spec, assignment=assignment)
+
+
 def load_levels(specs: Sequence[str], *, num_obstacles: int, max_steps: int,
                 pool_size: int, generator_seed: int) -> list[Level]:
     """The levels ``specs`` name, in order (see the module docstring)."""
     levels: list[Level] = []
     for spec in specs:
         if is_generated_level(spec):
-            building = parse_level(spec, num_obstacles=num_obstacles, max_steps=max_steps)
-            levels.append(MapPool(generate_buildings(building, pool_size, generator_seed),
-                                  name=spec))
+            levels.append(generated_pool(spec, size=pool_size, seed=generator_seed,
+                                         num_obstacles=num_obstacles, max_steps=max_steps))
         else:
             levels.append(load_map(spec, num_obstacles=num_obstacles))
     return levels
