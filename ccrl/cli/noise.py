@@ -1,6 +1,6 @@
-"""``python -m ccrl.cli.noise CHECKPOINT ...``: the lidar-noise study of :mod:`ccrl.experiments.noise`.
+"""``ccrl-noise CHECKPOINT ...`` (or ``python -m ccrl.cli.noise``): the lidar-noise study of :mod:`ccrl.experiments.noise`.
 
-    python -m ccrl.cli.noise docs/results/paper_setting/ccppo_seed1 --frontier \\
+    ccrl-noise docs/results/paper_setting/ccppo_seed1 --frontier \\
         --maps paper/t1 paper/t2 paper/t3 paper/t4 paper/t5 --out docs/results/noise
 
 Writes ``noise.csv``, ``noise.png`` and ``command.txt`` (this command line) into ``--out``
@@ -32,7 +32,7 @@ from ccrl.training.config import TEST_MAPS, check_bounds
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m ccrl.cli.noise",
+        prog="ccrl-noise",
         description="Exploration rate of trained policies as lidar range noise and dropout grow.")
     parser.add_argument("checkpoints", nargs="*", help="checkpoint files, run or sweep "
                         "directories (as ccrl-evaluate's checkpoint=)")
