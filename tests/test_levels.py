@@ -73,3 +73,15 @@ def test_the_generated_preset_names_five_generated_levels_in_the_papers_order():
         "generated:loops", "generated:corridors", "generated:rooms", "generated:corners",
         "generated:loops+corridors+rooms+corners"]
     assert config.env.lidar.model == "sampled"
+
+
+@pytest.mark.slow
+def test_a_generated_run_resumes_only_on_the_same_buildings(tmp_path):
+    run = [*TINY, "maps.train=[generated:corners@0.2]", "maps.pool_size=2"]
+    train(load_config([*run, "train.max_steps=8"]), tmp_path)
+    for changed in ("maps.pool_size=3", "maps.generator_seed=5"):
+        with pytest.raises(ConfigError, match=f"resume: {changed.split('=')[0]} is"):
+            train(load_config([*run, changed, "train.max_steps=16", f"resume={tmp_path}"]),
+                  tmp_path)
+    summary = train(load_config([*run, "train.max_steps=16", f"resume={tmp_path}"]), tmp_path)
+    assert summary["vector_step"] == 16

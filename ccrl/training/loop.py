@@ -62,6 +62,7 @@ from ccrl.training.config import (
     ConfigError,
     EnvConfig,
     Logger,
+    MapsConfig,
 )
 from ccrl.training.curriculum import (
     SCHEDULE_NAMES,
@@ -84,7 +85,8 @@ METRIC_COLUMNS = (
 TRAIN_STREAM, EVAL_STREAM = 0, 1
 #: Config keys a resumed run must share with its checkpoint.
 RESUME_KEYS = (
-    "seed", "algorithm.schedule", "maps.train", "env.num_envs_per_map",
+    "seed", "algorithm.schedule", "maps.train", "maps.pool_size", "maps.generator_seed",
+    "env.num_envs_per_map",
     "train.rollout_steps", "eval.every", "eval.episodes", "env.lidar", "env.agent_mark",
 )
 
@@ -580,9 +582,13 @@ def _checkpoint(config: Config, agent, optimizer, curriculum: Curriculum, counte
 def _check_resumable(config: Config, saved: dict) -> None:
     current = OmegaConf.to_container(OmegaConf.structured(config), enum_to_str=True)
     current = OmegaConf.create(current)
-    # A checkpoint from before the sensor keys existed ran with their defaults.
+    # A checkpoint from before the sensor and generated-level keys existed ran with their
+    # defaults.
     sensor = OmegaConf.masked_copy(OmegaConf.structured(EnvConfig), ["lidar", "agent_mark"])
-    saved = OmegaConf.merge({"env": OmegaConf.to_container(sensor, enum_to_str=True)},
+    pools = OmegaConf.masked_copy(OmegaConf.structured(MapsConfig),
+                                  ["pool_size", "generator_seed"])
+    saved = OmegaConf.merge({"env": OmegaConf.to_container(sensor, enum_to_str=True),
+                             "maps": OmegaConf.to_container(pools)},
                             OmegaConf.create(saved))
     # One from before schedules had a _target_ names its schedule.
     schedule = OmegaConf.select(saved, "algorithm.schedule")
