@@ -1,0 +1,6 @@
+- preset=generated
+- curriculum.stop_when_converged=true
+- seed=1
+- train.num_threads=1
+- progress=false
+- logger=none
