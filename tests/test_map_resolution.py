@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from PIL import Image
-from test_maps import one_connected_area, unpadded
+from test_maps import grown_area, one_connected_area, unpadded
 
 from ccrl.cli.map import main
 from ccrl.env.maps import (
@@ -62,20 +62,8 @@ def free_areas(cells: np.ndarray) -> list:
     """The 4-connected free areas of ``cells``, by the test oracle's growth."""
     areas, left = [], cells == FREE
     while left.any():
-        area = np.zeros_like(left)
-        area[tuple(np.argwhere(left)[0])] = True
-        while True:
-            grown = area.copy()
-            grown[1:] |= area[:-1]
-            grown[:-1] |= area[1:]
-            grown[:, 1:] |= area[:, :-1]
-            grown[:, :-1] |= area[:, 1:]
-            grown &= left
-            if (grown == area).all():
-                break
-            area = grown
-        areas.append(area)
-        left &= ~area
+        areas.append(grown_area(left))
+        left &= ~areas[-1]
     return areas
 
 

@@ -50,8 +50,9 @@ def unpadded(grid_map: GridMap) -> np.ndarray:
     return grid_map.grid[p:-p, p:-p] if p else grid_map.grid
 
 
-def one_connected_area(free: np.ndarray) -> bool:
-    """Test oracle, independent of the loader's search: grow a region by 4-neighbour dilation."""
+def grown_area(free: np.ndarray) -> np.ndarray:
+    """Test oracle, independent of the loader's search: the cells of ``free`` reached from
+    its first one by repeated 4-neighbour dilation."""
     reached = np.zeros_like(free)
     reached[tuple(np.argwhere(free)[0])] = True
     while True:
@@ -62,8 +63,12 @@ def one_connected_area(free: np.ndarray) -> bool:
         grown[:, :-1] |= reached[:, 1:]
         grown &= free
         if (grown == reached).all():
-            return bool((reached == free).all())
+            return reached
         reached = grown
+
+
+def one_connected_area(free: np.ndarray) -> bool:
+    return bool((grown_area(free) == free).all())
 
 
 OPEN_ROOM_TEXT = "#" * 10 + "\n" + ("#" + "." * 8 + "#\n") * 8 + "#" * 10 + "\n"

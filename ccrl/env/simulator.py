@@ -222,8 +222,6 @@ class ExplorationEnv(EnvBase):
         # Positions of the current episode, for render() and mapping figures.
         self.trail = torch.zeros(n, self.max_steps + 1, 2, dtype=torch.long, device=device)
         self.map_index = torch.zeros(n, dtype=torch.long, device=device)
-        # Free plus occupied cells of each copy's map: the exploration rate's denominator.
-        self.map_cells = self.maps.num_cells[self.map_index]
 
     def _make_spec(self):
         n, (height, width) = self.num_envs, self.maps.shape
@@ -312,13 +310,13 @@ class ExplorationEnv(EnvBase):
         obstacles and start pose on it, drawn by ``self.episodes``."""
         maps = self.maps.draw(copies, self.rng)
         self.map_index[copies] = maps
-        self.map_cells[copies] = self.maps.num_cells[maps]
         self.dynamics.start_episodes(copies, self.episodes, self.rng)
         if self._observes:
             self.readings[copies] = self.lidar.observe(self.readings[copies], self.sensor_rng)
 
     def _explore_rate(self) -> torch.Tensor:
-        return self.known_cells.double() / self.map_cells
+        # Over the free plus occupied cells of each copy's own map.
+        return self.known_cells.double() / self.maps.num_cells[self.map_index]
 
     def _state_entries(self) -> dict:
         """The observed state tensors themselves (no copies), by output key."""

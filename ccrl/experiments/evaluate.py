@@ -74,11 +74,11 @@ from torchrl.envs.utils import RandomPolicy
 
 from ccrl.agent.models import ActingPolicy, make_agent, sizes_from_specs
 from ccrl.env.builders import EnvSettings, make_env
-from ccrl.env.buildings import is_generated_level, parse_level
+from ccrl.env.buildings import is_generated_level
+from ccrl.env.frontier import FrontierPolicy
 from ccrl.env.lidar import LidarConfig
 from ccrl.env.map_pool import MapPool
 from ccrl.env.maps import load_maps
-from ccrl.env.frontier import FrontierPolicy
 from ccrl.experiments.metrics import (
     REACH_THRESHOLDS,
     building_spread,
@@ -96,6 +96,7 @@ from ccrl.training.config import (
     Precision,
     bounded,
     check_bounds,
+    check_generated_levels,
     check_device,
     described,
 )
@@ -539,11 +540,7 @@ def check_config(config: EvaluateConfig) -> None:
     check_bounds(config)
     if not config.maps.test:
         raise ConfigError("maps.test must name at least one map")
-    for spec in filter(is_generated_level, config.maps.test):
-        try:
-            parse_level(spec)
-        except ValueError as error:
-            raise ConfigError(f"maps.test: {error}") from None
+    check_generated_levels(config.maps.test, "maps.test")
     if config.policy is PolicyKind.checkpoint and config.checkpoint in (None, "", []):
         raise ConfigError("checkpoint: give checkpoint=PATH (a checkpoint, a run or a sweep "
                           "directory), or policy=frontier or policy=random")

@@ -379,12 +379,7 @@ def check_bounds(node: Any, prefix: str = "") -> None:
 def _check_rules(config: Config) -> None:
     if not config.maps.train:
         raise ConfigError("maps.train must name at least one map")
-    for spec in config.maps.train:
-        if is_generated_level(spec):
-            try:
-                parse_level(spec)
-            except ValueError as error:
-                raise ConfigError(f"maps.train: {error}") from None
+    check_generated_levels(config.maps.train, "maps.train")
     try:
         lidar_model_class(config.env.lidar.model)
     except ValueError as error:
@@ -438,6 +433,22 @@ def to_config(cfg: DictConfig) -> Config:
     check_bounds(config)
     _check_rules(config)
     return config
+
+
+def plain_config(config: Config) -> dict:
+    """``config`` as plain containers, enums as their names: what checkpoints store and
+    loggers receive."""
+    return OmegaConf.to_container(OmegaConf.structured(config), enum_to_str=True)
+
+
+def check_generated_levels(specs, key: str) -> None:
+    """A one-line :class:`ConfigError` naming ``key`` for the first malformed
+    ``generated:FEATURES@DIFFICULTY`` entry of ``specs``."""
+    for spec in filter(is_generated_level, specs):
+        try:
+            parse_level(spec)
+        except ValueError as error:
+            raise ConfigError(f"{key}: {error}") from None
 
 
 def load_config(overrides: list[str] | tuple[str, ...] = ()) -> Config:

@@ -63,6 +63,7 @@ from ccrl.training.config import (
     EnvConfig,
     Logger,
     MapsConfig,
+    plain_config,
 )
 from ccrl.training.curriculum import (
     SCHEDULE_NAMES,
@@ -521,7 +522,7 @@ class Report:
         self.metrics = MetricsFile(run_dir / "metrics.csv", rows)
         self.logger = make_logger(
             config.logger, run_dir,
-            OmegaConf.to_container(OmegaConf.structured(config), enum_to_str=True),
+            plain_config(config),
             resumed_at=vector_step if config.resume else None)
         self.bar = tqdm(total=config.train.max_steps, initial=vector_step, unit="step",
                         disable=not config.progress, dynamic_ncols=True)
@@ -575,13 +576,12 @@ def _checkpoint(config: Config, agent, optimizer, curriculum: Curriculum, counte
         "counters": dict(counters),
         "metrics": rows,
         "rng": rng_states(),
-        "config": OmegaConf.to_container(OmegaConf.structured(config), enum_to_str=True),
+        "config": plain_config(config),
     }
 
 
 def _check_resumable(config: Config, saved: dict) -> None:
-    current = OmegaConf.to_container(OmegaConf.structured(config), enum_to_str=True)
-    current = OmegaConf.create(current)
+    current = OmegaConf.create(plain_config(config))
     # A checkpoint from before the sensor and generated-level keys existed ran with their
     # defaults.
     sensor = OmegaConf.masked_copy(OmegaConf.structured(EnvConfig), ["lidar", "agent_mark"])
