@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from ccrl.cli.generator_bench import rollout_check
 from ccrl.cli.map import main
 from ccrl.env import buildings
 from ccrl.env.buildings import (
@@ -170,6 +171,17 @@ def test_a_building_that_fails_the_check_is_drawn_again_from_the_next_seed(monke
     monkeypatch.setattr(buildings, "frontier_explore_rates", fail_the_first)
     assert generate_building(spec, seed=0).grid.tobytes() == valid[1]
     assert checked == valid
+
+
+@pytest.mark.parametrize("difficulty", [0.0, 1.0])
+def test_the_check_plays_the_episodes_a_torchrl_rollout_of_the_planner_plays(difficulty):
+    # The check steps the bare simulator; its rates must be the rollout's, episode for
+    # episode, or the buildings a seed gives would change.
+    spec = BuildingSpec(difficulty=difficulty)
+    for index, seed in itertools.product(range(2), (1, 2)):
+        building = generate_building(spec, seed=5, index=index)
+        assert np.array_equal(buildings.frontier_explore_rates(building, spec, seed),
+                              rollout_check(building, spec, seed))
 
 
 def test_when_no_drawing_passes_generation_fails_with_one_line():

@@ -5,9 +5,11 @@ import csv
 
 import numpy as np
 import pytest
+import torch
 
 from ccrl.env.builders import make_env
 from ccrl.env.map_pool import MapPool
+from ccrl.training.checkpoint import load_checkpoint
 from ccrl.training.config import ConfigError, load_config
 from ccrl.training.levels import load_levels
 from ccrl.training.loop import train
@@ -79,9 +81,36 @@ def test_the_generated_preset_names_five_generated_levels_in_the_papers_order():
 def test_a_generated_run_resumes_only_on_the_same_buildings(tmp_path):
     run = [*TINY, "maps.train=[generated:corners@0.2]", "maps.pool_size=2"]
     train(load_config([*run, "train.max_steps=8"]), tmp_path)
-    for changed in ("maps.pool_size=3", "maps.generator_seed=5"):
+    for changed in ("maps.pool_size=3", "maps.generator_seed=5", "maps.buildings=fresh"):
         with pytest.raises(ConfigError, match=f"resume: {changed.split('=')[0]} is"):
             train(load_config([*run, changed, "train.max_steps=16", f"resume={tmp_path}"]),
                   tmp_path)
     summary = train(load_config([*run, "train.max_steps=16", f"resume={tmp_path}"]), tmp_path)
     assert summary["vector_step"] == 16
+
+
+def _metrics(run_dir) -> list[dict]:
+    with open(run_dir / "metrics.csv", newline="") as file:
+        return list(csv.DictReader(file))
+
+
+@pytest.mark.slow
+def test_a_fresh_building_run_trains_and_resumes_on_the_buildings_it_would_have_met(tmp_path):
+    # Every episode, in training and in evaluation, plays a new building; the streams
+    # follow the env seeds, so stopping and resuming changes nothing.
+    run = [*TINY, "maps.train=[generated:rooms@0.2,generated:corners@0.3]",
+           "maps.buildings=fresh", "curriculum.threshold=0.1"]
+    whole = train(load_config([*run, "train.max_steps=32"]), tmp_path / "whole")
+    # Stopped within stage 2 (it starts at step 8), where the uninterrupted run's envs go on.
+    train(load_config([*run, "train.max_steps=16"]), tmp_path / "parts")
+    resumed = train(load_config([*run, "train.max_steps=32", f"resume={tmp_path / 'parts'}"]),
+                    tmp_path / "parts")
+    assert whole["stage"] == resumed["stage"] == 2
+    assert _metrics(tmp_path / "parts") == _metrics(tmp_path / "whole")
+    # The same weights: every update learned from the same buildings.
+    weights = [load_checkpoint(tmp_path / run / "checkpoints" / "last.pt")["agent"]
+               for run in ("whole", "parts")]
+    assert weights[0].keys() == weights[1].keys()
+    assert all(torch.equal(weights[0][key], weights[1][key]) for key in weights[0])
+    assert {row["map"] for row in _metrics(tmp_path / "whole")} == {
+        "generated:rooms@0.2", "generated:corners@0.3"}

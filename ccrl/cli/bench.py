@@ -128,10 +128,13 @@ def main(argv=None) -> int:
     else:
         add_learner_args(learner)
 
+    from ccrl.cli.generator_bench import add_generator_args, run_generator_bench
     from ccrl.cli.train_bench import add_train_args, run_train_bench
 
     add_train_args(commands.add_parser(
         "train", help="end-to-end ccrl-train throughput per thread setting, idle or loaded"))
+    add_generator_args(commands.add_parser(
+        "generator", help="checked buildings per second, and the frontier check's routes"))
 
     args = parser.parse_args(argv)
     if getattr(args, "threads", None):
@@ -145,6 +148,11 @@ def main(argv=None) -> int:
         result = bench_sim(args)
     elif args.command == "train":
         result = run_train_bench(args)
+    elif args.command == "generator":
+        for name in ("count", "rounds"):
+            if getattr(args, name) < 1:
+                parser.error(f"--{name} must be >= 1")
+        result = run_generator_bench(args)
     else:
         if run_learner_bench is None:
             parser.error("the learner benchmark is not available in this installation")

@@ -60,10 +60,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from tensordict import TensorDict
 
-from ccrl.env.builders import make_env
-from ccrl.env.frontier import FrontierPolicy
+from ccrl.env.builders import EnvSettings
+from ccrl.env.frontier import frontier_actions
 from ccrl.env.maps import FREE, OCCUPIED, UNKNOWN, GridMap, MapError, map_from_array
+from ccrl.env.simulator import ExplorationEnv
 
 FEATURES = ("loops", "corridors", "rooms", "corners")
 
@@ -209,15 +211,30 @@ def generate_buildings(spec: BuildingSpec, count: int, seed: int) -> list[GridMa
 
 def frontier_explore_rates(building: GridMap, spec: BuildingSpec, seed: int) -> np.ndarray:
     """Exploration rate the frontier planner reaches in each of ``spec.check_episodes``
-    episodes (random obstacles and start, ``spec.max_steps`` steps): float [episodes]."""
-    env = make_env(building, spec.check_episodes, seed=seed, keep_raw=True,
-                   max_steps=spec.max_steps, num_obstacles=spec.num_obstacles,
-                   success_threshold=spec.min_explore_rate)
-    with torch.no_grad():
-        # Entries freeze at each copy's first done, so the last step holds its final rate.
-        rollout = env.rollout(spec.max_steps, FrontierPolicy(), break_when_any_done=False,
-                              break_when_all_done=True)
-    return rollout["next", "explore_rate"][:, -1].reshape(-1).numpy()
+    episodes (random obstacles and start, ``spec.max_steps`` steps): float [episodes].
+
+    The episodes are those of ``make_env(building, spec.check_episodes, seed=seed)`` played
+    by :class:`~ccrl.env.frontier.FrontierPolicy` until every copy is done, but stepped on
+    the bare simulator: the planner reads the simulator's own tensors, so neither the state
+    transforms nor TorchRL's rollout bookkeeping run (they were two thirds of a check's
+    time). A finished copy steps on without a restart; nothing it does reaches the others,
+    since steps draw no random numbers, so every first episode is as in the rollout.
+    """
+    settings = EnvSettings(max_steps=spec.max_steps, num_obstacles=spec.num_obstacles,
+                           success_threshold=spec.min_explore_rate)
+    simulator = ExplorationEnv(building, spec.check_episodes, seed=seed,
+                               **settings.simulator_kwargs())
+    simulator.reset()
+    final = torch.zeros(spec.check_episodes)
+    finished = torch.zeros(spec.check_episodes, dtype=torch.bool)
+    while not finished.all():
+        actions = frontier_actions(simulator.known.numpy(), simulator.position.numpy(),
+                                   simulator.orientation.numpy())
+        step = simulator._step(TensorDict(action=torch.from_numpy(actions)))
+        ends = step["done"].reshape(-1) & ~finished
+        final[ends] = step["explore_rate"][ends]
+        finished |= ends
+    return final.numpy()
 
 
 def render(free: np.ndarray) -> np.ndarray:

@@ -43,6 +43,10 @@ class Dynamics:
         self.begin(copies, episodes.draw(self.env, copies, generator))
         self.scan(copies)
 
+    def maps_changed(self) -> None:
+        """The pool's tensors were rewritten in place (a refilled slot): update anything
+        derived from them."""
+
     def begin(self, copies: torch.Tensor, start: EpisodeStart) -> None:
         """Write the start of new episodes into the rows ``copies``: nothing known yet, the
         box on the start cell, step 0."""
@@ -79,10 +83,14 @@ class TorchDynamics(Dynamics):
         super().__init__(env)
         self.headings = torch.tensor(HEADINGS, dtype=torch.long, device=env.device)
         self.every_copy = torch.arange(env.num_envs, device=env.device)
-        extents = env.maps.extent
+        self.maps_changed()
+
+    def maps_changed(self) -> None:
+        extents = self.env.maps.extent
         sizes = torch.unique(extents, dim=0)
+        fill_the_stack = len(sizes) == 1 and tuple(sizes[0].tolist()) == self.env.maps.shape
         # (height, width, bool [M]: the maps of that size); None when every map fills the stack.
-        self.windows = None if len(sizes) == 1 else [
+        self.windows = None if fill_the_stack else [
             (int(height), int(width), (extents == sizes[i]).all(-1))
             for i, (height, width) in enumerate(sizes)]
 

@@ -13,9 +13,11 @@ gap in a wall): on the map alone it ends at the edge of the map's array. The bac
 every beam at the edge of its own map's array (``extent``), so the episodes on a padded map
 are exactly the episodes on the map alone.
 
-The pool is also the map source the env reads: a source that makes a fresh map per
-episode would keep the same tensors, of a fixed ``shape`` (say one slot per copy), refill
-the restarting copies' slots in place in :meth:`MapPool.draw` and return their indices.
+The pool is also the map source the env reads. A :class:`MapSource` makes a pool for each
+env that plays it; one that makes a fresh map per episode
+(:class:`~ccrl.env.building_stream.FreshBuildings`) keeps the same tensors, of a fixed
+``shape`` with one slot per copy, refills the restarting copies' slots in place in
+:meth:`MapPool.draw` (``refills``) and follows the env's seed (:meth:`MapPool.reseed`).
 
 Example:
     >>> pool = MapPool(["tiny/box", "tiny/corridor"])
@@ -28,6 +30,7 @@ Example:
 from __future__ import annotations
 
 import os
+from abc import ABC, abstractmethod
 from collections.abc import Sequence
 
 import numpy as np
@@ -42,6 +45,16 @@ MapSpec = GridMap | str | os.PathLike
 #: How :meth:`MapPool.draw` assigns maps to episodes: uniformly at random, or copy ``i``
 #: always plays map ``i % M`` (so ``k * M`` copies give every map ``k`` episodes).
 ASSIGNMENTS = ("random", "cyclic")
+
+
+class MapSource(ABC):
+    """What an env plays besides fixed maps: it makes each env that plays it its own pool."""
+
+    name: str
+
+    @abstractmethod
+    def pool(self, num_envs: int, device: torch.device | str = "cpu") -> MapPool:
+        """The pool an env of ``num_envs`` copies on ``device`` plays."""
 
 
 class MapPool:
@@ -95,6 +108,10 @@ class MapPool:
         self.obstacle_cells, self.obstacle_counts = self._cell_lists(
             [np.argwhere(obstacle_candidates(grid)) for grid in grids])
 
+    #: Whether :meth:`draw` rewrites the tensors (a map source's stream): the env then
+    #: tells its dynamics, whose per-size batches follow the maps' extents.
+    refills = False
+
     def __len__(self) -> int:
         return len(self.grid_maps)
 
@@ -126,6 +143,10 @@ class MapPool:
             return torch.zeros(copies.numel(), dtype=torch.long, device=self.device)
         return torch.randint(len(self), (copies.numel(),), generator=generator,
                              device=self.device)
+
+    def reseed(self, seed: int) -> None:
+        """Follow the env's seed ``seed`` (``env.set_seed``). A fixed pool has no stream of
+        its own: its draws come from the generator :meth:`draw` is given."""
 
     def listed(self, cells: torch.Tensor, counts: torch.Tensor, maps: torch.Tensor
                ) -> tuple[torch.Tensor, torch.Tensor]:

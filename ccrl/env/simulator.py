@@ -37,7 +37,7 @@ from ccrl.env.actions import NUM_ACTIONS
 from ccrl.env.dynamics import DYNAMICS
 from ccrl.env.episodes import EpisodeGenerator, RandomObstacles
 from ccrl.env.lidar import LidarConfig, LidarModel, make_lidar
-from ccrl.env.map_pool import MapPool, MapSpec
+from ccrl.env.map_pool import MapPool, MapSource, MapSpec
 from ccrl.env.maps import UNKNOWN
 from ccrl.env.rendering import render_exploration
 from ccrl.env.rewards import PaperReward, Reward
@@ -158,7 +158,10 @@ class ExplorationEnv(EnvBase):
         if backend not in ("auto", *DYNAMICS):
             raise ValueError(f"backend must be 'auto', 'numba' or 'torch', got {backend!r}")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
-        self.maps = map if isinstance(map, MapPool) else MapPool(map, self.device)
+        if isinstance(map, MapSource):
+            self.maps = map.pool(num_envs, self.device)
+        else:
+            self.maps = map if isinstance(map, MapPool) else MapPool(map, self.device)
         if self.maps.device != self.device:
             raise ValueError(f"the map pool is on {self.maps.device}, the env on {self.device}")
         self.episodes = RandomObstacles(num_obstacles) if episodes is None else episodes
@@ -266,6 +269,7 @@ class ExplorationEnv(EnvBase):
         self.rng = torch.Generator(device=self.device).manual_seed(seed)
         sensor_seed = int(np.random.SeedSequence((seed, 1)).generate_state(1, np.uint64)[0])
         self.sensor_rng = torch.Generator(device=self.device).manual_seed(sensor_seed)
+        self.maps.reseed(seed)
 
     # -- reset and step ---------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
@@ -309,6 +313,8 @@ class ExplorationEnv(EnvBase):
         """New episodes for the listed copies (long [n]): a map each from the pool, then
         obstacles and start pose on it, drawn by ``self.episodes``."""
         maps = self.maps.draw(copies, self.rng)
+        if self.maps.refills:
+            self.dynamics.maps_changed()
         self.map_index[copies] = maps
         self.dynamics.start_episodes(copies, self.episodes, self.rng)
         if self._observes:

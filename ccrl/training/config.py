@@ -81,6 +81,16 @@ class Logger(Enum):
     none = "none"
 
 
+class Buildings(Enum):
+    """How a generated level's buildings meet the episodes (member names are the config values)."""
+
+    #: ``maps.pool_size`` buildings of ``maps.generator_seed``, drawn once, the same for every seed.
+    pool = "pool"
+    #: A new building in every episode, from a stream that follows the env seeds
+    #: (:class:`~ccrl.env.building_stream.FreshBuildings`).
+    fresh = "fresh"
+
+
 class Objective(Enum):
     """The ``summary.json`` number ``ccrl-train`` returns to a Hydra sweeper (``objective=``)."""
 
@@ -134,6 +144,8 @@ class MapsConfig:
                                              "easiest first (bundled names, map files, or "
                                              "generated:FEATURES@DIFFICULTY pools)")
     pool_size: int = bounded(16, ge=1, help="Buildings in each generated level's pool")
+    buildings: Buildings = described(Buildings.pool, "Generated levels: a fixed pool "
+                                     "(pool) or a new building every episode (fresh)")
     generator_seed: int = described(0, "Seed of the generated levels' buildings (the same "
                                        "for every run seed; test sets take another)")
 

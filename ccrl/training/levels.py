@@ -8,18 +8,26 @@ run's step limit, with room for its obstacles. The pool does not depend on the r
 seed, so every run of a sweep trains on the same buildings; a held-out set for testing
 takes another generator seed, with which it shares no building (``ccrl-evaluate``'s
 generated sets, ``maps.benchmark_seed``, are drawn here too: :func:`generated_pool`).
+
+With ``maps.buildings=fresh`` a generated level has no pool: every episode, in training and
+in its evaluations, plays a new building of the level's spec
+(:class:`~ccrl.env.building_stream.FreshBuildings`), from a stream that follows the env's
+seed, so different run seeds meet different buildings and a resumed run meets the ones it
+would have met.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
+from ccrl.env.building_stream import FreshBuildings
 from ccrl.env.buildings import generate_buildings, is_generated_level, parse_level
 from ccrl.env.map_pool import MapPool
 from ccrl.env.maps import GridMap, load_map
 
-#: One curriculum level: a map, or a pool of buildings (a generated level).
-Level = GridMap | MapPool
+#: One curriculum level: a map, or a generated level (a pool of buildings, or a new one
+#: every episode).
+Level = GridMap | MapPool | FreshBuildings
 
 
 def generated_pool(spec: str, *, size: int, seed: int, num_obstacles: int, max_steps: int,
@@ -33,11 +41,15 @@ def generated_pool(spec: str, *, size: int, seed: int, num_obstacles: int, max_s
 
 
 def load_levels(specs: Sequence[str], *, num_obstacles: int, max_steps: int,
-                pool_size: int, generator_seed: int) -> list[Level]:
-    """The levels ``specs`` name, in order (see the module docstring)."""
+                pool_size: int, generator_seed: int, fresh: bool = False) -> list[Level]:
+    """The levels ``specs`` name, in order (see the module docstring); ``fresh`` gives each
+    generated level a new building every episode rather than a pool."""
     levels: list[Level] = []
     for spec in specs:
-        if is_generated_level(spec):
+        if is_generated_level(spec) and fresh:
+            building = parse_level(spec, num_obstacles=num_obstacles, max_steps=max_steps)
+            levels.append(FreshBuildings(building, name=spec))
+        elif is_generated_level(spec):
             levels.append(generated_pool(spec, size=pool_size, seed=generator_seed,
                                          num_obstacles=num_obstacles, max_steps=max_steps))
         else:

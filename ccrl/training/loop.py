@@ -58,6 +58,7 @@ from ccrl.training.checkpoint import (
     set_rng_states,
 )
 from ccrl.training.config import (
+    Buildings,
     Config,
     ConfigError,
     EnvConfig,
@@ -87,6 +88,7 @@ TRAIN_STREAM, EVAL_STREAM = 0, 1
 #: Config keys a resumed run must share with its checkpoint.
 RESUME_KEYS = (
     "seed", "algorithm.schedule", "maps.train", "maps.pool_size", "maps.generator_seed",
+    "maps.buildings",
     "env.num_envs_per_map",
     "train.rollout_steps", "eval.every", "eval.episodes", "env.lidar", "env.agent_mark",
 )
@@ -126,7 +128,8 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
     maps = load_levels(config.maps.train, num_obstacles=config.env.num_obstacles,
                        max_steps=config.env.max_episode_steps,
                        pool_size=config.maps.pool_size,
-                       generator_seed=config.maps.generator_seed)
+                       generator_seed=config.maps.generator_seed,
+                       fresh=config.maps.buildings is Buildings.fresh)
 
     agent = make_agent_for(config, maps[0])
     policy = ActingPolicy(agent)
@@ -586,9 +589,9 @@ def _check_resumable(config: Config, saved: dict) -> None:
     # defaults.
     sensor = OmegaConf.masked_copy(OmegaConf.structured(EnvConfig), ["lidar", "agent_mark"])
     pools = OmegaConf.masked_copy(OmegaConf.structured(MapsConfig),
-                                  ["pool_size", "generator_seed"])
+                                  ["pool_size", "generator_seed", "buildings"])
     saved = OmegaConf.merge({"env": OmegaConf.to_container(sensor, enum_to_str=True),
-                             "maps": OmegaConf.to_container(pools)},
+                             "maps": OmegaConf.to_container(pools, enum_to_str=True)},
                             OmegaConf.create(saved))
     # One from before schedules had a _target_ names its schedule.
     schedule = OmegaConf.select(saved, "algorithm.schedule")
