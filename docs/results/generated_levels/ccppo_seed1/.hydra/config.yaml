@@ -66,6 +66,6 @@ curriculum:
   threshold: 0.95
   stop_when_converged: true
 logger: none
-resume: null
+resume: docs/results/generated_levels/ccppo_seed1
 progress: false
 objective: explore_rate

@@ -112,10 +112,11 @@ hydra:
     - train.num_threads=1
     - progress=false
     - logger=none
+    - resume=docs/results/generated_levels/ccppo_seed1
   job:
     name: train
     chdir: null
-    override_dirname: curriculum.stop_when_converged=true,logger=none,preset=generated,progress=false,seed=1,train.num_threads=1
+    override_dirname: curriculum.stop_when_converged=true,logger=none,preset=generated,progress=false,resume=docs/results/generated_levels/ccppo_seed1,seed=1,train.num_threads=1
     id: ???
     num: ???
     config_name: config

@@ -4,3 +4,4 @@
 - train.num_threads=1
 - progress=false
 - logger=none
+- resume=docs/results/generated_levels/ccppo_seed1
