@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import torch
 
+from ccrl.env.builders import make_env
 from ccrl.env.building_stream import BuildingStream, FreshBuildings
 from ccrl.env.buildings import BuildingSpec, generate_building
-from ccrl.env.builders import make_env
 from ccrl.env.frontier import FrontierPolicy
 from ccrl.env.simulator import ExplorationEnv
 

@@ -12,6 +12,7 @@ import torch
 from ccrl.cli.generator_bench import rollout_check
 from ccrl.cli.map import main
 from ccrl.env import buildings
+from ccrl.env.builders import make_env
 from ccrl.env.buildings import (
     FEATURES,
     BuildingSpec,
@@ -21,10 +22,16 @@ from ccrl.env.buildings import (
     generate_buildings,
     render,
 )
-from ccrl.env.builders import make_env
 from ccrl.env.frontier import FrontierPolicy
-from ccrl.env.maps import (FREE, OCCUPIED, check_room, inner_shape, load_map, map_from_array,
-                           map_to_text)
+from ccrl.env.maps import (
+    FREE,
+    OCCUPIED,
+    check_room,
+    inner_shape,
+    load_map,
+    map_from_array,
+    map_to_text,
+)
 
 COMBINATIONS = [combo for n in range(len(FEATURES) + 1)
                 for combo in itertools.combinations(FEATURES, n)]

@@ -62,10 +62,10 @@ def run_generator_bench(args) -> dict:
         for _ in range(args.rounds):
             bare.append(_seconds(frontier_explore_rates, buildings, spec))
             rollout.append(_seconds(rollout_check, buildings, spec))
-        result[f"d={difficulty:g}"] = dict(
-            maps_per_s=round(args.count / generated, 2),
-            checks_per_s=round(args.count / statistics.median(bare), 2),
-            rollout_checks_per_s=round(args.count / statistics.median(rollout), 2),
-            check_speedup=round(statistics.median(r / b for r, b in zip(rollout, bare)), 2),
-        )
+        result[f"d={difficulty:g}"] = {
+            "maps_per_s": round(args.count / generated, 2),
+            "checks_per_s": round(args.count / statistics.median(bare), 2),
+            "rollout_checks_per_s": round(args.count / statistics.median(rollout), 2),
+            "check_speedup": round(statistics.median(r / b for r, b in zip(rollout, bare)), 2),
+        }
     return result

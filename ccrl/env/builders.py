@@ -31,7 +31,7 @@ from torchrl.envs import (
 
 from ccrl.env.episodes import EpisodeGenerator
 from ccrl.env.lidar import LidarConfig, LidarModel
-from ccrl.env.map_pool import MapPool, MapSpec
+from ccrl.env.map_pool import MapPool, MapSource, MapSpec
 from ccrl.env.rewards import Reward
 from ccrl.env.simulator import ExplorationEnv
 from ccrl.env.transforms import RandomRotation, SizeAdaptiveState
@@ -133,7 +133,7 @@ class NativeAutoResetSerialEnv(SerialEnv):
 
 
 def make_env(
-    map: MapSpec | Sequence[MapSpec] | MapPool,
+    map: MapSpec | Sequence[MapSpec] | MapPool | MapSource,
     num_envs: int = 1,
     settings: EnvSettings | None = None,
     *,

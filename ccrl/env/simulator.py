@@ -88,7 +88,10 @@ class ExplorationEnv(EnvBase):
             a pool: a sequence of those, or a :class:`~ccrl.env.map_pool.MapPool`. Every
             episode of every copy plays one map of the pool, drawn uniformly from the
             env's generator; smaller maps are padded with outside cells, which changes
-            nothing about their episodes (:mod:`ccrl.env.map_pool`).
+            nothing about their episodes (:mod:`ccrl.env.map_pool`). Or a
+            :class:`~ccrl.env.map_pool.MapSource`, which makes the env its own pool
+            (:class:`~ccrl.env.building_stream.FreshBuildings`: a new building every
+            episode).
         num_envs: copies simulated in one batch (``batch_size=[num_envs]``).
         success_threshold: exploration rate that ends an episode with success (+1 reward);
             0.99 for training, 1.0 for evaluation. Builds the default ``reward``.
@@ -137,7 +140,7 @@ class ExplorationEnv(EnvBase):
 
     def __init__(
         self,
-        map: MapSpec | Sequence[MapSpec] | MapPool,
+        map: MapSpec | Sequence[MapSpec] | MapPool | MapSource,
         num_envs: int = 1,
         *,
         success_threshold: float = 0.99,
