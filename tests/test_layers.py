@@ -17,7 +17,7 @@ PACKAGE = Path(ccrl.__file__).parent
 LAYERS = ("env", "agent", "training", "experiments", "cli")
 #: Inside ccrl.env, lowest first.
 ENV_ORDER = ("maps", "map_pool", "actions", "lidar", "kernels", "rendering", "episodes", "rewards",
-             "dynamics", "simulator", "transforms", "builders", "frontier", "buildings",
+             "dynamics", "odometry", "simulator", "transforms", "builders", "frontier", "buildings",
              "building_stream", "gym")
 
 

@@ -1,4 +1,4 @@
-"""``ccrl-noise CHECKPOINT ...`` (or ``python -m ccrl.cli.noise``): the lidar-noise study of :mod:`ccrl.experiments.noise`.
+"""``ccrl-noise CHECKPOINT ...`` (or ``python -m ccrl.cli.noise``): the noise study of :mod:`ccrl.experiments.noise`.
 
     ccrl-noise docs/results/paper_setting/ccppo_seed1 --frontier \\
         --maps paper/t1 paper/t2 paper/t3 paper/t4 paper/t5 --out docs/results/noise
@@ -25,7 +25,14 @@ from ccrl.experiments.evaluate import (
     baseline,
     checkpoint_subjects,
 )
-from ccrl.experiments.noise import DROPOUTS, RANGE_NOISES, noise_study, one_at_a_time, write_study
+from ccrl.experiments.noise import (
+    DROPOUTS,
+    RANGE_NOISES,
+    SLIPS,
+    noise_study,
+    one_at_a_time,
+    write_study,
+)
 from ccrl.training.checkpoint import CheckpointError
 from ccrl.training.config import TEST_MAPS, check_bounds
 
@@ -33,12 +40,13 @@ from ccrl.training.config import TEST_MAPS, check_bounds
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ccrl-noise",
-        description="Exploration rate of trained policies as lidar range noise and dropout grow.")
+        description="Exploration rate of trained policies as lidar range noise, dropout "
+                    "and odometry slip grow.")
     parser.add_argument("checkpoints", nargs="*", help="checkpoint files, run or sweep "
                         "directories (as ccrl-evaluate's checkpoint=)")
     parser.add_argument("--frontier", action="store_true", help="add the nearest-frontier "
-                        "explorer, sensing with the first checkpoint's lidar (a control: it "
-                        "reads the map, which noise leaves alone)")
+                        "explorer, sensing with the first checkpoint's lidar (a control for "
+                        "the lidar noise: it reads the map, which that leaves alone)")
     parser.add_argument("--maps", nargs="+", default=list(TEST_MAPS), metavar="MAP",
                         help="maps (default: the bundled test maps)")
     parser.add_argument("--range-noise", nargs="+", type=float, default=list(RANGE_NOISES),
@@ -47,6 +55,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--dropout", nargs="+", type=float, default=list(DROPOUTS),
                         metavar="P", help="dropout probabilities (default "
                         f"{' '.join(map(str, DROPOUTS))})")
+    parser.add_argument("--slip", nargs="+", type=float, default=list(SLIPS), metavar="P",
+                        help="odometry slip probabilities per forward move (default "
+                        f"{' '.join(map(str, SLIPS))})")
     parser.add_argument("--episodes", type=int, default=20, help="episodes per map and "
                         "setting (default 20)")
     parser.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
@@ -66,7 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     try:
-        settings = one_at_a_time(args.range_noise, args.dropout)
+        settings = one_at_a_time(args.range_noise, args.dropout, args.slip)
         load_maps(args.maps)  # a bad map fails before the first episode
         subjects = checkpoint_subjects(args.checkpoints, "cpu") if args.checkpoints else []
         if args.frontier:
@@ -89,7 +100,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _print(row: dict) -> None:
     print(f"{row['policy']:<16} {row['map']:<12} range_noise={row['range_noise']:<5} "
-          f"dropout={row['dropout']:<4} rate {row['explore_rate_mean']:.3f} +- "
+          f"dropout={row['dropout']:<4} slip={row['odometry_slip']:<4} rate {row['explore_rate_mean']:.3f} +- "
           f"{row['explore_rate_std']:.3f}  collisions {row['collision_rate']:.2f}", flush=True)
 
 

@@ -73,6 +73,8 @@ class EnvSettings:
     episodes: EpisodeGenerator | None = None
     #: The reward (:mod:`ccrl.env.rewards`); None: the paper's, at ``success_threshold``.
     reward: Reward | None = None
+    #: Probability that a forward move is miscounted by a cell (:mod:`ccrl.env.odometry`).
+    odometry_slip: float = 0.0
 
     def replace(self, **changes) -> EnvSettings:
         """These settings with some fields changed; an unknown name is a one-line error."""
@@ -86,7 +88,7 @@ class EnvSettings:
         return {"max_steps": self.max_steps, "num_obstacles": self.num_obstacles,
                 "success_threshold": self.success_threshold, "lidar": self.lidar,
                 "backend": self.backend, "device": self.device, "episodes": self.episodes,
-                "reward": self.reward}
+                "reward": self.reward, "odometry_slip": self.odometry_slip}
 
 
 class NativeAutoResetEnv(TransformedEnv):

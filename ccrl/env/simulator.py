@@ -33,12 +33,13 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from ccrl.env.actions import NUM_ACTIONS
+from ccrl.env.actions import FORWARD, NUM_ACTIONS
 from ccrl.env.dynamics import DYNAMICS
 from ccrl.env.episodes import EpisodeGenerator, RandomObstacles
 from ccrl.env.lidar import LidarConfig, LidarModel, make_lidar
 from ccrl.env.map_pool import MapPool, MapSource, MapSpec
 from ccrl.env.maps import UNKNOWN
+from ccrl.env.odometry import Odometry, check_slip
 from ccrl.env.rendering import render_exploration
 from ccrl.env.rewards import PaperReward, Reward
 
@@ -120,13 +121,18 @@ class ExplorationEnv(EnvBase):
             ``RandomObstacles(num_obstacles)``.
         reward: the step reward and success rule, a :class:`~ccrl.env.rewards.Reward` or a
             function of the same signature; default ``PaperReward(success_threshold)``.
+        odometry_slip: probability that a forward move is miscounted by a cell, so that
+            the believed pose, and the map built from it, drift from the truth
+            (:mod:`ccrl.env.odometry`); 0 (default): the pose is known exactly.
 
     Output keys: ``known_map`` uint8 [N, H, W], ``position`` long [N, 2], ``orientation``
     long [N], ``lidar`` float32 [N, B] in [0, 1], ``explored_box`` long [N, 4] (top, left,
     bottom, right of the known cells, inclusive), ``explore_rate`` float32 [N] (of the
     copy's own map), ``map_index`` long [N] (the copy's map: ``maps.names[i]``; 0 for one
     map), ``collision`` bool [N, 1], plus ``reward``, ``done``, ``terminated``,
-    ``truncated``. ``H, W`` are the pool's largest height and width. The state tensors
+    ``truncated``. ``H, W`` are the pool's largest height and width. With odometry slip,
+    ``known_map``, ``position`` and ``explored_box`` are what the robot believes
+    (``env.odometry``), the rest is true. The state tensors
     behind them (``ground_truth``, ``known``, ``position``, ...; listed in
     :mod:`ccrl.env.dynamics`) are attributes, allocated once and updated in place.
 
@@ -153,6 +159,7 @@ class ExplorationEnv(EnvBase):
         native_autoreset: bool = False,
         episodes: EpisodeGenerator | None = None,
         reward: Reward | None = None,
+        odometry_slip: float = 0.0,
     ):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
@@ -184,6 +191,9 @@ class ExplorationEnv(EnvBase):
         self._observes = (type(self.lidar).observe is not LidarModel.observe
                           or self.lidar.config.noisy)
         self._init_state()
+        # None without slip: nothing is drawn or kept, and every rollout is as it was.
+        self.odometry = (Odometry(odometry_slip, num_envs, self.maps.shape, self.device)
+                         if check_slip(odometry_slip) > 0 else None)
         self.dynamics = DYNAMICS[backend](self)
         self._make_spec()
         self.set_seed(0 if seed is None else seed)
@@ -272,6 +282,8 @@ class ExplorationEnv(EnvBase):
         self.rng = torch.Generator(device=self.device).manual_seed(seed)
         sensor_seed = int(np.random.SeedSequence((seed, 1)).generate_state(1, np.uint64)[0])
         self.sensor_rng = torch.Generator(device=self.device).manual_seed(sensor_seed)
+        odometry_seed = int(np.random.SeedSequence((seed, 3)).generate_state(1, np.uint64)[0])
+        self.odometry_rng = torch.Generator(device=self.device).manual_seed(odometry_seed)
         self.maps.reseed(seed)
 
     # -- reset and step ---------------------------------------------------------------
@@ -292,10 +304,14 @@ class ExplorationEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = _checked_actions(tensordict.get("action").reshape(self.num_envs))
         previous_rate = self._explore_rate()
+        known_before = self.known.clone() if self.odometry is not None else None
 
         collision = self.dynamics.advance(action)
         if self._observes:
             self.readings.copy_(self.lidar.observe(self.readings, self.sensor_rng))
+        if self.odometry is not None:
+            self.odometry.advance((action == FORWARD) & ~collision, self.orientation,
+                                  known_before, self.known, self.odometry_rng)
 
         rate = self._explore_rate()
         reward, success = self.reward(previous_rate, rate, collision, self)
@@ -322,14 +338,17 @@ class ExplorationEnv(EnvBase):
         self.dynamics.start_episodes(copies, self.episodes, self.rng)
         if self._observes:
             self.readings[copies] = self.lidar.observe(self.readings[copies], self.sensor_rng)
+        if self.odometry is not None:
+            self.odometry.start(copies, self.known, self.explored_box)
 
     def _explore_rate(self) -> torch.Tensor:
         # Over the free plus occupied cells of each copy's own map.
         return self.known_cells.double() / self.maps.num_cells[self.map_index]
 
     def _state_entries(self) -> dict:
-        """The observed state tensors themselves (no copies), by output key."""
-        return {
+        """The observed state tensors themselves (no copies), by output key: with odometry
+        slip, the believed map, position and box."""
+        entries = {
             "known_map": self.known,
             "position": self.position,
             "orientation": self.orientation,
@@ -337,6 +356,11 @@ class ExplorationEnv(EnvBase):
             "explored_box": self.explored_box,
             "map_index": self.map_index,
         }
+        if self.odometry is not None:
+            entries.update(known_map=self.odometry.known,
+                           position=self.odometry.believed(self.position),
+                           explored_box=self.odometry.explored_box)
+        return entries
 
     def _observation(self, collision: torch.Tensor, rate: torch.Tensor) -> dict:
         state = {key: value.clone() for key, value in self._state_entries().items()}

@@ -79,6 +79,7 @@ from ccrl.env.frontier import FrontierPolicy
 from ccrl.env.lidar import LidarConfig
 from ccrl.env.map_pool import MapPool
 from ccrl.env.maps import load_maps
+from ccrl.env.odometry import check_slip
 from ccrl.experiments.metrics import (
     REACH_THRESHOLDS,
     building_spread,
@@ -161,6 +162,8 @@ class EvalEnvConfig:
     lidar: SensorOverrides = field(default_factory=SensorOverrides)
     agent_mark: AgentMark | None = described(None, "GEM agent mark (centre, paper); null: "
                                                    "the checkpoint's")
+    odometry_slip: float | None = described(None, "Probability a forward move is miscounted "
+                                                  "by a cell; null: the checkpoint's")
 
 
 @dataclass
@@ -266,17 +269,19 @@ class Subject:
 
 
 def sensor_settings(trained: dict, overrides: EvalEnvConfig, source: str) -> EnvSettings:
-    """The lidar and agent mark to evaluate with: a training config's ``env`` keys
+    """The lidar, agent mark and odometry slip to evaluate with: a training config's ``env`` keys
     (``trained``, a config dict; ccrl's defaults where it has none), each replaced by a set
     key of ``overrides`` (logged when it differs from the training value)."""
     env = OmegaConf.merge(OmegaConf.structured(EnvConfig), {
         key: value for key, value in (trained.get("env") or {}).items()
-        if key in ("lidar", "agent_mark")})
+        if key in ("lidar", "agent_mark", "odometry_slip")})
     settings = {f"lidar.{key}": value for key, value in env.lidar.items()}
     settings["agent_mark"] = env.agent_mark
+    settings["odometry_slip"] = env.odometry_slip
     chosen = {f"lidar.{spec.name}": getattr(overrides.lidar, spec.name)
               for spec in dataclasses.fields(SensorOverrides)}
     chosen["agent_mark"] = overrides.agent_mark
+    chosen["odometry_slip"] = overrides.odometry_slip
     for key, value in chosen.items():
         if value is None:
             continue
@@ -292,7 +297,12 @@ def sensor_settings(trained: dict, overrides: EvalEnvConfig, source: str) -> Env
                                for key, value in settings.items() if key.startswith("lidar.")})
     except ValueError as error:
         raise ConfigError(f"env.{error}") from None
-    return EnvSettings(lidar=lidar, agent_mark=_plain(settings["agent_mark"]))
+    try:
+        slip = check_slip(settings["odometry_slip"])
+    except ValueError as error:
+        raise ConfigError(f"env.{error}") from None
+    return EnvSettings(lidar=lidar, agent_mark=_plain(settings["agent_mark"]),
+                       odometry_slip=slip)
 
 
 def _plain(value):

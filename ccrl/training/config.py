@@ -185,6 +185,9 @@ class EnvConfig:
     agent_mark: AgentMark = described(
         AgentMark.centre, "GEM agent mark: centre (under the agent's cell centre) or "
                           "paper (the authors' formula, their states pixel for pixel)")
+    odometry_slip: float = bounded(0.0, ge=0.0, le=1.0, help="Probability that a forward "
+                                   "move is miscounted by a cell: the believed pose and map "
+                                   "drift (0: exact pose)")
 
     def settings(self, success_threshold: float | None = None) -> EnvSettings:
         """These keys as the env builder's :class:`~ccrl.env.builders.EnvSettings`; the
@@ -193,7 +196,8 @@ class EnvConfig:
             max_steps=self.max_episode_steps, num_obstacles=self.num_obstacles,
             success_threshold=(self.success_threshold if success_threshold is None
                                else success_threshold),
-            lidar=self.lidar.to_lidar_config(), agent_mark=self.agent_mark.value)
+            lidar=self.lidar.to_lidar_config(), agent_mark=self.agent_mark.value,
+            odometry_slip=self.odometry_slip)
 
 
 @dataclass

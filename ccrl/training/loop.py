@@ -91,6 +91,7 @@ RESUME_KEYS = (
     "maps.buildings",
     "env.num_envs_per_map",
     "train.rollout_steps", "eval.every", "eval.episodes", "env.lidar", "env.agent_mark",
+    "env.odometry_slip",
 )
 
 
@@ -587,7 +588,8 @@ def _check_resumable(config: Config, saved: dict) -> None:
     current = OmegaConf.create(plain_config(config))
     # A checkpoint from before the sensor and generated-level keys existed ran with their
     # defaults.
-    sensor = OmegaConf.masked_copy(OmegaConf.structured(EnvConfig), ["lidar", "agent_mark"])
+    sensor = OmegaConf.masked_copy(OmegaConf.structured(EnvConfig),
+                                   ["lidar", "agent_mark", "odometry_slip"])
     pools = OmegaConf.masked_copy(OmegaConf.structured(MapsConfig),
                                   ["pool_size", "generator_seed", "buildings"])
     saved = OmegaConf.merge({"env": OmegaConf.to_container(sensor, enum_to_str=True),
