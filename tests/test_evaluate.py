@@ -140,6 +140,22 @@ def test_results_merge_by_policy_and_map(tmp_path):
     assert summary == {"frontier": 0.9, "random": 0.1}
 
 
+def test_two_runs_whose_policies_share_a_name_keep_their_rows_side_by_side(tmp_path):
+    def rows(checkpoint, value):
+        return [{"policy": "ccppo seed=1", "algorithm": "ccppo", "seed": 1,
+                 "checkpoint": checkpoint, "map": "m", "eval_seed": 0, "episodes": 1,
+                 "explore_rate_mean": value}]
+
+    write_results(tmp_path, rows("a/last.pt", 0.5), rows("a/last.pt", 0.5))
+    write_results(tmp_path, rows("b/last.pt", 0.7), rows("b/last.pt", 0.7))
+    write_results(tmp_path, rows("a/last.pt", 0.6), rows("a/last.pt", 0.6))  # a again
+    for name in ("evaluation.csv", "evaluation_episodes.csv"):
+        with (tmp_path / name).open() as file:
+            kept = {row["checkpoint"]: float(row["explore_rate_mean"])
+                    for row in csv.DictReader(file)}
+        assert kept == {"b/last.pt": 0.7, "a/last.pt": 0.6}
+
+
 # -- errors ---------------------------------------------------------------------------------
 def one_line(error) -> str:
     message = str(error.value)

@@ -41,8 +41,9 @@ reached each, path length (cells moved) and collision rate; written as ``evaluat
 ``evaluation.json`` and ``evaluation_episodes.csv`` (one row per episode) and printed.
 Results of a training run's checkpoint also go into that run's directory, where
 ``ccrl-report`` finds them; all results go into ``out_dir`` (default: the Hydra run
-directory). Rows of the same policy and map already in those files are replaced, so
-``out_dir=SWEEP/baselines`` for ``policy=frontier`` and ``policy=random`` puts both
+directory). Rows of the same policy, checkpoint and map already in those files are
+replaced (two runs whose policies share a name, say two ``ccppo seed=1``, keep their rows
+side by side, told apart by ``checkpoint``), so ``out_dir=SWEEP/baselines`` for ``policy=frontier`` and ``policy=random`` puts both
 baselines beside the learned policies in the sweep's report.
 
 Every key, its default and its range are in :class:`EvaluateConfig`. A bad key or value
@@ -422,12 +423,16 @@ def _json_value(key: str, value: str) -> Any:
 
 def write_results(out_dir: Path, results: list[dict], episodes: list[dict]) -> None:
     """Merge summary and per-episode rows into ``out_dir``'s three files: rows of the
-    same (policy, map) are replaced, others kept."""
+    same (policy, checkpoint, map) are replaced, others kept."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    new = {(str(row["policy"]), str(row["map"])) for row in results}
+
+    def key(row: dict) -> tuple[str, str, str]:
+        # A file written before rows named their checkpoint counts it as "".
+        return str(row["policy"]), str(row.get("checkpoint") or ""), str(row["map"])
+
+    new = {key(row) for row in results}
     for name, rows in ((RESULTS_CSV, results), (EPISODES_CSV, episodes)):
-        kept = [row for row in _read_rows(out_dir / name)
-                if (row["policy"], row["map"]) not in new]
+        kept = [row for row in _read_rows(out_dir / name) if key(row) not in new]
         write_csv(out_dir / name, kept + rows)
     merged = [{key: _json_value(key, value) for key, value in row.items()}
               for row in _read_rows(out_dir / RESULTS_CSV)]
