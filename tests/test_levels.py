@@ -2,6 +2,8 @@
 seeded, solvable buildings that one batched env plays, through a real training run."""
 
 import csv
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -114,3 +116,21 @@ def test_a_fresh_building_run_trains_and_resumes_on_the_buildings_it_would_have_
     assert all(torch.equal(weights[0][key], weights[1][key]) for key in weights[0])
     assert {row["map"] for row in _metrics(tmp_path / "whole")} == {
         "generated:rooms@0.2", "generated:corners@0.3"}
+
+
+@pytest.mark.parametrize(("buildings", "code", "message"), [
+    ("pool", 2, "ccrl-train: error: maps.train: generated:rooms"),
+    ("fresh", 1, "ccrl-train: error: generated:rooms"),
+])
+def test_a_level_no_building_of_which_passes_is_a_one_line_error(tmp_path, buildings, code,
+                                                                  message):
+    # Three steps explore no building: every drawing fails the frontier check.
+    result = subprocess.run(
+        [sys.executable, "-m", "ccrl.cli.train", *TINY, "maps.train=[generated:rooms@0.2]",
+         f"maps.buildings={buildings}", "env.max_episode_steps=3", "train.max_steps=8",
+         f"hydra.run.dir={tmp_path / 'run'}"],
+        capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert result.returncode == code
+    error = result.stderr.strip().splitlines()
+    assert error[-1].startswith(message) and "no building passed the checks" in error[-1]
+    assert "Traceback" not in result.stderr

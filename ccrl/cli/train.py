@@ -16,6 +16,7 @@ from hydra import compose, initialize_config_module
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from ccrl.env.buildings import GenerationError
 from ccrl.env.maps import MapError
 from ccrl.training.checkpoint import CheckpointError
 from ccrl.training.config import ConfigError, register_configs, to_config
@@ -42,6 +43,10 @@ def _hydra_main(cfg: DictConfig) -> float | None:
         sys.exit(2)
     except TrainingError as error:
         print(f"ccrl-train: error: {error}", file=sys.stderr)
+        sys.exit(1)
+    except GenerationError as error:  # a fresh building no drawing could give, mid-run
+        print(f"ccrl-train: error: {error}; resume= continues from the last checkpoint",
+              file=sys.stderr)
         sys.exit(1)
     except Interrupted as stop:
         print(f"ccrl-train: {stop}; continue with:\n  {resume_command(stop.run_dir)}",

@@ -21,9 +21,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from ccrl.env.building_stream import FreshBuildings
-from ccrl.env.buildings import generate_buildings, is_generated_level, parse_level
+from ccrl.env.buildings import GenerationError, generate_buildings, is_generated_level, parse_level
 from ccrl.env.map_pool import MapPool
 from ccrl.env.maps import GridMap, load_map
+from ccrl.training.config import ConfigError
 
 #: One curriculum level: a map, or a generated level (a pool of buildings, or a new one
 #: every episode).
@@ -50,8 +51,11 @@ def load_levels(specs: Sequence[str], *, num_obstacles: int, max_steps: int,
             building = parse_level(spec, num_obstacles=num_obstacles, max_steps=max_steps)
             levels.append(FreshBuildings(building, name=spec))
         elif is_generated_level(spec):
-            levels.append(generated_pool(spec, size=pool_size, seed=generator_seed,
-                                         num_obstacles=num_obstacles, max_steps=max_steps))
+            try:
+                levels.append(generated_pool(spec, size=pool_size, seed=generator_seed,
+                                             num_obstacles=num_obstacles, max_steps=max_steps))
+            except GenerationError as error:  # before anything ran: the command is at fault
+                raise ConfigError(f"maps.train: {error}") from None
         else:
             levels.append(load_map(spec, num_obstacles=num_obstacles))
     return levels
