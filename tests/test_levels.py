@@ -129,7 +129,7 @@ def test_a_level_no_building_of_which_passes_is_a_one_line_error(tmp_path, build
         [sys.executable, "-m", "ccrl.cli.train", *TINY, "maps.train=[generated:rooms@0.2]",
          f"maps.buildings={buildings}", "env.max_episode_steps=3", "train.max_steps=8",
          f"hydra.run.dir={tmp_path / 'run'}"],
-        capture_output=True, text=True, cwd=tmp_path, timeout=300)
+        capture_output=True, text=True, cwd=tmp_path, timeout=300, check=False)
     assert result.returncode == code
     error = result.stderr.strip().splitlines()
     assert error[-1].startswith(message) and "no building passed the checks" in error[-1]

@@ -21,7 +21,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from ccrl.env.building_stream import FreshBuildings
-from ccrl.env.buildings import GenerationError, generate_buildings, is_generated_level, parse_level
+from ccrl.env.buildings import (
+    GenerationError,
+    generate_buildings,
+    is_generated_level,
+    parse_level,
+)
 from ccrl.env.map_pool import MapPool
 from ccrl.env.maps import GridMap, load_map
 from ccrl.training.config import ConfigError
