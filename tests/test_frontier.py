@@ -7,14 +7,15 @@ from tensordict import TensorDict
 
 from ccrl.env.actions import FORWARD, HEADINGS, TURN_LEFT, TURN_RIGHT
 from ccrl.env.builders import make_env
-from ccrl.env.maps import FREE, OCCUPIED, UNKNOWN
 from ccrl.env.frontier import (
     FrontierPolicy,
+    _mark_frontiers,
     corner_frontier_cells,
     frontier_actions,
     frontier_cells,
     nearest_frontier_path,
 )
+from ccrl.env.maps import FREE, OCCUPIED, UNKNOWN
 
 CELLS = {".": FREE, "#": OCCUPIED, "?": UNKNOWN}
 
@@ -192,3 +193,17 @@ def test_the_planner_explores_a_tiny_map_completely_and_only_moves_into_known_fr
     cell_ahead = rollout["known_map"][copies, steps, ahead[..., 0], ahead[..., 1]]
     forward = rollout["action"] == FORWARD
     assert (cell_ahead[forward] == FREE).all()
+
+
+def test_the_planner_s_one_pass_masks_are_the_frontier_definitions():
+    # frontier_actions marks both kinds of frontier in one compiled pass; it must mark
+    # exactly the cells the two numpy definitions name.
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        shape = (3, int(rng.integers(1, 12)), int(rng.integers(1, 12)))
+        known = rng.choice(np.array([FREE, UNKNOWN, OCCUPIED], dtype=np.uint8), size=shape,
+                           p=[0.5, 0.3, 0.2])
+        frontier, corners = np.empty(shape, dtype=bool), np.empty(shape, dtype=bool)
+        _mark_frontiers(known, frontier, corners)
+        assert np.array_equal(frontier, frontier_cells(known))
+        assert np.array_equal(corners, corner_frontier_cells(known))

@@ -92,6 +92,31 @@ def corner_frontier_cells(known: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
+def _mark_frontiers(known, frontier, corners):
+    """:func:`frontier_cells` and :func:`corner_frontier_cells` of ``known`` [N, H, W] into
+    ``frontier`` and ``corners``, in one pass (a third of a planning step in numpy)."""
+    copies, height, width = known.shape
+    for n in range(copies):
+        for r in range(height):
+            for c in range(width):
+                frontier[n, r, c] = corners[n, r, c] = False
+                if known[n, r, c] != FREE:
+                    continue
+                side = diagonal = False
+                for dr in range(-1, 2):
+                    for dc in range(-1, 2):
+                        nr, nc = r + dr, c + dc
+                        if (dr or dc) and 0 <= nr < height and 0 <= nc < width \
+                                and known[n, nr, nc] == UNKNOWN:
+                            if dr == 0 or dc == 0:
+                                side = True
+                            else:
+                                diagonal = True
+                frontier[n, r, c] = side
+                corners[n, r, c] = diagonal and not side
+
+
+@numba.njit(cache=True, nogil=True)
 def _search(passable, targets, row, col, heading, skip_start, parent, queue):
     """BFS from (row, col) over ``passable`` cells to the nearest ``targets`` cell (the
     start itself excluded when ``skip_start``).
@@ -170,7 +195,9 @@ def frontier_actions(known: np.ndarray, position: np.ndarray, orientation: np.nd
     """
     known = np.ascontiguousarray(known, dtype=np.uint8)
     actions = np.empty(len(known), dtype=np.int64)
-    _plan(known, frontier_cells(known), corner_frontier_cells(known),
+    frontier, corners = np.empty(known.shape, dtype=np.bool_), np.empty(known.shape, dtype=np.bool_)
+    _mark_frontiers(known, frontier, corners)
+    _plan(known, frontier, corners,
           np.ascontiguousarray(position, dtype=np.int64),
           np.ascontiguousarray(orientation, dtype=np.int64), actions)
     return actions
