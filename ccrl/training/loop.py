@@ -339,7 +339,9 @@ class StageEnvs:
         and its map, instead of the pipe's bare EOFError."""
         try:
             yield
-        except (EOFError, BrokenPipeError, ConnectionError, RuntimeError) as error:
+        # ValueError: TorchRL's own check met the dead worker before it was reaped, and
+        # failed to close it ("Cannot close a process while it is still running").
+        except (EOFError, BrokenPipeError, ConnectionError, RuntimeError, ValueError) as error:
             dead = self._dead_worker(error)
             if dead is None:
                 raise
