@@ -18,6 +18,12 @@ from ccrl.env.gym import ENV_ID  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
+def log_into_the_test_directory(tmp_path, monkeypatch):
+    # SB3's default logger makes an SB3-<date> directory under /tmp for every model.
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path / "sb3"))
+
+
+@pytest.fixture(autouse=True)
 def one_thread():
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
