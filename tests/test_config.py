@@ -7,6 +7,7 @@ from hydra import compose, initialize_config_module
 from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
+from ccrl.cli.train import check_command_line
 from ccrl.training.config import (
     TRAIN_MAPS,
     AgentMark,
@@ -138,6 +139,29 @@ def test_out_of_range_values_fail_naming_the_key(override, message):
         load_config([override])
 
 
+@pytest.mark.parametrize("override, message", [
+    ("foo=1", "foo: Key 'foo' not in 'Config'"),
+    ("train.max_stepz=5", "train.max_stepz: Key 'max_stepz' not in 'TrainConfig'"),
+    ("train.max_steps=abc", "train.max_steps: Value 'abc' of type 'str' could not be converted"),
+    ("logger=comet", "logger: Invalid value 'comet', expected one of [csv, "),
+    ("maps.buildings=bogus", "maps.buildings: Invalid value 'bogus', expected one of [pool, fresh]"),
+    ("algorithm=sac", "algorithm: no option 'sac'; choose from ccppo, cppo, ppo"),
+    ("preset=nope", "preset: no option 'nope'; choose from "),
+])
+def test_the_command_line_reports_a_bad_override_in_one_line_naming_the_key(
+        tmp_path, override, message):
+    with pytest.raises(ConfigError) as error:
+        check_command_line([override, f"hydra.run.dir={tmp_path / 'run'}"])
+    assert str(error.value).startswith(message) and "\n" not in str(error.value)
+    assert not (tmp_path / "run").exists()
+
+
+def test_the_command_line_check_leaves_good_hydra_overrides_to_hydra(tmp_path):
+    check_command_line(["hydra/launcher=parallel", "train.max_steps=5",
+                        f"hydra.run.dir={tmp_path / 'run'}"])
+    check_command_line(["hydra.run.dirr=x"])  # Hydra's own key: Hydra reports it in full
+
+
 def _cli(*overrides, cwd):
     return subprocess.run(
         [sys.executable, "-m", "ccrl.cli.train", *overrides, "progress=false"],
@@ -153,6 +177,16 @@ def test_command_line_reports_a_bad_value_in_one_line_before_any_work(tmp_path):
         "ccrl-train: error: train.max_steps must be >= 1, got 0"
     ]
     assert not (tmp_path / "run" / "metrics.csv").exists()
+
+
+@pytest.mark.slow
+def test_command_line_reports_a_typo_in_a_key_in_one_line(tmp_path):
+    result = _cli("train.max_stepz=5", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        "ccrl-train: error: train.max_stepz: Key 'max_stepz' not in 'TrainConfig'"
+    ]
+    assert not (tmp_path / "run").exists()
 
 
 @pytest.mark.slow

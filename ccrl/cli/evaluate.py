@@ -15,7 +15,7 @@ from ccrl.env.buildings import GenerationError
 from ccrl.env.maps import MapError
 from ccrl.experiments.evaluate import check_config, run
 from ccrl.training.checkpoint import CheckpointError
-from ccrl.training.config import ConfigError, register_help_resolver
+from ccrl.training.config import ConfigError, override_error, register_help_resolver
 
 register_help_resolver()  # --help lists every key (conf/ccrl_help.yaml)
 
@@ -31,11 +31,7 @@ def check_overrides(overrides: list[str]) -> None:
         try:
             cfg = compose("evaluate", overrides=ours)
         except (HydraException, OmegaConfBaseException) as error:
-            cause = error.__cause__ if isinstance(error.__cause__, OmegaConfBaseException) else error
-            key = getattr(cause, "full_key", None)
-            # OmegaConf appends "full_key: ..." lines; the first line says what is wrong.
-            message = str(cause).strip().splitlines()[0] if str(cause).strip() else repr(cause)
-            raise ConfigError(f"{key}: {message}" if key else message) from None
+            raise override_error(error) from None
     check_config(OmegaConf.to_object(cfg))
 
 

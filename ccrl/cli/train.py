@@ -14,12 +14,19 @@ from pathlib import Path
 import hydra
 from hydra import compose, initialize_config_module
 from hydra.core.hydra_config import HydraConfig
+from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from ccrl.env.buildings import GenerationError
 from ccrl.env.maps import MapError
 from ccrl.training.checkpoint import CheckpointError
-from ccrl.training.config import ConfigError, register_configs, to_config
+from ccrl.training.config import (
+    ConfigError,
+    override_error,
+    register_configs,
+    to_config,
+)
 from ccrl.training.loop import AUTO_RESUME, TrainingError, auto_resume, train
 from ccrl.training.rundir import LOCK_NAME, Interrupted, RunDirError, check_new_run
 
@@ -70,26 +77,42 @@ def _remove_if_only_hydra(run_dir: Path) -> None:
         shutil.rmtree(run_dir, ignore_errors=True)
 
 
-def check_run_dir(overrides: list[str]) -> None:
-    """Refuses, before Hydra writes its ``.hydra/`` record there, a single run into a
-    directory that holds another run (a sweep's jobs are checked in the job)."""
+def check_command_line(overrides: list[str]) -> None:
+    """Composes the config once before Hydra does, to refuse a bad command line in one
+    line: an unknown key, a wrong type or choice (:func:`override_error`), and a single run
+    into a directory that holds another run, before Hydra writes its ``.hydra/`` record
+    there (a sweep's jobs are checked in the job)."""
     if any(arg.startswith("-") for arg in overrides):
-        return  # --help, --cfg, -m ...
-    try:
-        with initialize_config_module("ccrl.conf", version_base=None):
+        return  # --help, --cfg, -m ...: Hydra's business (a sweep has lists of values)
+    with initialize_config_module("ccrl.conf", version_base=None):
+        try:
             cfg = compose("config", overrides=overrides, return_hydra_config=True)
-        run_dir = Path(str(OmegaConf.select(cfg, "hydra.run.dir")))
-        resume = OmegaConf.select(cfg, "resume")
-    except Exception:  # noqa: BLE001 - a bad command line: Hydra reports it in full below
-        return
+        except (HydraException, OmegaConfBaseException) as error:
+            if _is_hydra_override_at_fault(overrides):
+                return  # a key of Hydra's own: Hydra reports it in full below
+            raise override_error(error) from None
+    run_dir = Path(str(OmegaConf.select(cfg, "hydra.run.dir")))
+    resume = OmegaConf.select(cfg, "resume")
     check_new_run(run_dir, auto_resume(run_dir) if resume == AUTO_RESUME else resume)
+
+
+def _is_hydra_override_at_fault(overrides: list[str]) -> bool:
+    """Whether the overrides compose without their ``hydra.*`` and ``hydra/`` entries."""
+    ours = [arg for arg in overrides if not arg.lstrip("+~").startswith("hydra")]
+    if len(ours) == len(overrides):
+        return False
+    try:
+        compose("config", overrides=ours)
+    except (HydraException, OmegaConfBaseException):
+        return False
+    return True
 
 
 def main() -> None:
     """``ccrl-train [overrides]`` / ``python -m ccrl.cli.train [overrides]``."""
     try:
-        check_run_dir(sys.argv[1:])
-    except (RunDirError, CheckpointError) as error:
+        check_command_line(sys.argv[1:])
+    except (ConfigError, CheckpointError) as error:
         print(f"ccrl-train: error: {error}", file=sys.stderr)
         sys.exit(2)
     _hydra_main()

@@ -4,7 +4,8 @@ The defaults are the paper's (``docs/DESIGN.md``) and live here only, each key w
 one-line description (:func:`described`, :func:`bounded`) that ``ccrl-train --help`` lists
 (:func:`describe_keys`); ``conf/`` holds the defaults list, the algorithm files, the
 presets and Hydra's own settings. Hydra rejects unknown keys and values of the wrong type
-(naming the key) while it composes the config; :func:`to_config` then checks ranges and
+while it composes the config, and the commands turn its report into one line naming the key
+(:func:`override_error`); :func:`to_config` then checks ranges and
 the rules that tie keys together, raising :class:`ConfigError` with a one-line message
 naming the key.
 
@@ -35,6 +36,7 @@ from typing import Any
 
 import torch
 from hydra.core.config_store import ConfigStore
+from hydra.errors import MissingConfigException
 from omegaconf import DictConfig, OmegaConf
 
 from ccrl.agent.models import MAP_ENCODERS, SENSOR_ENCODERS, resolve
@@ -55,6 +57,22 @@ TEST_MAPS = [
 
 class ConfigError(ValueError):
     """A configuration value out of range; the message is one line naming the key."""
+
+
+def override_error(error: Exception) -> ConfigError:
+    """Hydra's report of a bad command-line override (an unknown key, a value of the wrong
+    type, a name that is not one of a key's choices, a config group option that does not
+    exist) as a one-line :class:`ConfigError` naming the key and, for a group, its options.
+    OmegaConf's message ends in ``full_key: ...`` lines and Hydra's adds the search path,
+    but the first line says what is wrong."""
+    cause = error.__cause__ if isinstance(error.__cause__, Exception) else error
+    key = getattr(cause, "full_key", None)
+    lines = str(cause).strip().splitlines()
+    message = lines[0] if lines else repr(cause)
+    if isinstance(error, MissingConfigException) and error.options and error.missing_cfg_file:
+        group, _, option = error.missing_cfg_file.rpartition("/")
+        key, message = group.replace("/", "."), f"no option {option!r}; choose from {', '.join(error.options)}"
+    return ConfigError(f"{key}: {message}" if key else message)
 
 
 class Precision(Enum):
