@@ -156,10 +156,39 @@ def test_the_command_line_reports_a_bad_override_in_one_line_naming_the_key(
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.parametrize("sweep, message", [
+    (["seed=1,2", "train.max_stepz=5"], "train.max_stepz: Key 'max_stepz' not in"),
+    (["algorithm=ccppo,sac"], "algorithm: no option 'sac'; choose from ccppo, cppo, ppo"),
+    (["seed=1,2", "logger=csv,comet"], "logger: Invalid value 'comet'"),
+    (["seed=range(0,3)", "train.max_steps=5,0"], "train.max_steps must be >= 1, got 0"),
+    (["algorithm=ppo,cppo", "seed=1,-2"], "seed must be >= 0, got -2"),
+])
+def test_a_sweep_that_one_job_could_not_start_is_refused_in_one_line(sweep, message):
+    with pytest.raises(ConfigError) as error:
+        check_command_line(["-m", "hydra/launcher=parallel", *sweep])
+    assert str(error.value).startswith(message) and "\n" not in str(error.value)
+
+
+def test_a_sweep_is_probed_with_every_value_of_every_swept_key():
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from ccrl.cli.train import sweep_probes
+    parsed = OverridesParser.create().parse_overrides(["seed=1,2,3", "+x=1", "algorithm=ppo,cppo"])
+    jobs = sweep_probes(parsed)
+    assert jobs[0] == ["seed=1", "+x=1", "algorithm=ppo"]
+    assert {job[0] for job in jobs} == {"seed=1", "seed=2", "seed=3"}
+    assert {job[2] for job in jobs} == {"algorithm=ppo", "algorithm=cppo"}
+    assert all(job[1] == "+x=1" for job in jobs) and len(jobs) == 4
+
+
 def test_the_command_line_check_leaves_good_hydra_overrides_to_hydra(tmp_path):
     check_command_line(["hydra/launcher=parallel", "train.max_steps=5",
                         f"hydra.run.dir={tmp_path / 'run'}"])
     check_command_line(["hydra.run.dirr=x"])  # Hydra's own key: Hydra reports it in full
+    check_command_line(["-m", "hydra/launcher=parallel", "seed=1,2", "algorithm=glob(*)",
+                        "optim.lr=interval(0.0001,0.001)"])  # Hydra expands these
+    check_command_line(["-m", "seed=1,11", "algorithm=ccppo,cppo,ppo", "preset=paper",
+                        "resume=sweep/${algorithm.name}_seed${seed}"])
 
 
 def _cli(*overrides, cwd):
