@@ -189,6 +189,7 @@ def test_the_command_line_check_leaves_good_hydra_overrides_to_hydra(tmp_path):
                         "optim.lr=interval(0.0001,0.001)"])  # Hydra expands these
     check_command_line(["-m", "seed=1,11", "algorithm=ccppo,cppo,ppo", "preset=paper",
                         "resume=sweep/${algorithm.name}_seed${seed}"])
+    check_command_line(["-m", "seed=1,2", "resume=${hydra:runtime.output_dir}"])
 
 
 def _cli(*overrides, cwd):

@@ -123,7 +123,10 @@ def check_sweep(overrides: list[str]) -> None:
                 cfg = compose("config", overrides=job)
             except (HydraException, OmegaConfBaseException) as error:
                 raise override_error(error) from None
-            to_config(cfg)
+            try:
+                to_config(cfg)
+            except OmegaConfBaseException:
+                return  # an interpolation only a job can resolve (${hydra:...}): the job checks
 
 
 def sweep_probes(overrides: list[Override]) -> list[list[str]]:
