@@ -39,8 +39,8 @@ import numpy as np
 import torch
 
 from ccrl.env.buildings import BuildingSpec, generate_building, render
-from ccrl.env.map_pool import MapPool, MapSource
-from ccrl.env.maps import FREE, UNKNOWN, GridMap, map_from_array, obstacle_candidates
+from ccrl.env.map_pool import MapPool, MapSource, listed_cells
+from ccrl.env.maps import UNKNOWN, GridMap, map_from_array
 
 
 class FreshBuildings(MapSource):
@@ -105,10 +105,9 @@ class BuildingStream(MapPool):
         self.base_grid[slot, :height, :width] = torch.tensor(grid)
         self.extent[slot] = torch.tensor([height, width])
         self.num_cells[slot] = building.num_cells
-        for cells, counts, listed in ((self.free_cells, self.free_counts, grid == FREE),
-                                      (self.obstacle_cells, self.obstacle_counts,
-                                       obstacle_candidates(grid))):
-            where = torch.as_tensor(np.argwhere(listed))
-            cells[slot, : len(where)] = where
+        for cells, counts, where in zip((self.free_cells, self.obstacle_cells),
+                                        (self.free_counts, self.obstacle_counts),
+                                        listed_cells(grid)):
+            cells[slot, : len(where)] = torch.as_tensor(where)
             counts[slot] = len(where)
         self.grid_maps[slot] = building

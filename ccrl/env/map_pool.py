@@ -57,6 +57,12 @@ class MapSource(ABC):
         """The pool an env of ``num_envs`` copies on ``device`` plays."""
 
 
+def listed_cells(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(row, col)`` of a map's free cells and of its obstacle places (free cells with a
+    free 3x3 neighbourhood), each in row-major order: int64 [F, 2] and [K, 2]."""
+    return np.argwhere(grid == FREE), np.argwhere(obstacle_candidates(grid))
+
+
 class MapPool:
     """Maps stacked for one env; ``draw`` picks one per new episode (uniformly, or by copy).
 
@@ -103,10 +109,9 @@ class MapPool:
         self.base_grid = torch.as_tensor(stack, device=self.device)
         self.extent = self._long([grid.shape for grid in grids])
         self.num_cells = self._long([grid_map.num_cells for grid_map in self.grid_maps])
-        self.free_cells, self.free_counts = self._cell_lists(
-            [np.argwhere(grid == FREE) for grid in grids])
-        self.obstacle_cells, self.obstacle_counts = self._cell_lists(
-            [np.argwhere(obstacle_candidates(grid)) for grid in grids])
+        free, places = zip(*(listed_cells(grid) for grid in grids))
+        self.free_cells, self.free_counts = self._cell_lists(free)
+        self.obstacle_cells, self.obstacle_counts = self._cell_lists(places)
 
     #: Whether :meth:`draw` rewrites the tensors (a map source's stream): the env then
     #: tells its dynamics, whose per-size batches follow the maps' extents.
@@ -159,7 +164,7 @@ class MapPool:
     def _long(self, values) -> torch.Tensor:
         return torch.as_tensor(np.asarray(values), dtype=torch.long, device=self.device)
 
-    def _cell_lists(self, lists: list[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
+    def _cell_lists(self, lists: Sequence[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-map ``(row, col)`` lists stacked as long [M, K, 2], padded with (0, 0) at
         the end (never read: callers mask by the counts), and their lengths long [M]."""
         longest = max(len(cells) for cells in lists)
