@@ -6,7 +6,7 @@ hydra:
     subdir: ${algorithm.name}_seed${seed}
   launcher:
     _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
-    n_jobs: 9
+    n_jobs: 2
     backend: null
     prefer: processes
     require: null
@@ -122,7 +122,7 @@ hydra:
   overrides:
     hydra:
     - hydra/launcher=parallel
-    - hydra.launcher.n_jobs=9
+    - hydra.launcher.n_jobs=2
     - hydra.sweep.dir=docs/results/paper_sweep
     - hydra.mode=MULTIRUN
     task:
@@ -131,13 +131,13 @@ hydra:
     - logger=none
     - preset=paper
     - curriculum.stop_when_converged=true
-    - seed=1,11,30
-    - algorithm=ccppo,cppo,ppo
+    - seed=11,30
+    - algorithm=ccppo
     - resume=docs/results/paper_sweep/${algorithm.name}_seed${seed}
   job:
     name: train
     chdir: null
-    override_dirname: algorithm=ccppo,cppo,ppo,curriculum.stop_when_converged=true,logger=none,preset=paper,progress=false,resume=docs/results/paper_sweep/${algorithm.name}_seed${seed},seed=1,11,30,train.num_threads=1
+    override_dirname: algorithm=ccppo,curriculum.stop_when_converged=true,logger=none,preset=paper,progress=false,resume=docs/results/paper_sweep/${algorithm.name}_seed${seed},seed=11,30,train.num_threads=1
     id: ???
     num: ???
     config_name: config

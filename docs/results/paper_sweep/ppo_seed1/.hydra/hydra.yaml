@@ -6,7 +6,7 @@ hydra:
     subdir: ${algorithm.name}_seed${seed}
   launcher:
     _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
-    n_jobs: 9
+    n_jobs: 6
     backend: null
     prefer: processes
     require: null
@@ -122,7 +122,7 @@ hydra:
   overrides:
     hydra:
     - hydra/launcher=parallel
-    - hydra.launcher.n_jobs=9
+    - hydra.launcher.n_jobs=6
     - hydra.sweep.dir=docs/results/paper_sweep
     - hydra.mode=MULTIRUN
     task:
@@ -138,8 +138,8 @@ hydra:
     name: train
     chdir: null
     override_dirname: algorithm=ppo,curriculum.stop_when_converged=True,logger=none,preset=paper,progress=False,resume=docs/results/paper_sweep/$\{algorithm.name\}_seed$\{seed\},seed=1,train.num_threads=1
-    id: train_2
-    num: 2
+    id: train_1
+    num: 1
     config_name: config
     env_set: {}
     env_copy: []
