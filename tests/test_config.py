@@ -200,23 +200,16 @@ def _cli(*overrides, cwd):
 
 
 @pytest.mark.slow
-def test_command_line_reports_a_bad_value_in_one_line_before_any_work(tmp_path):
-    result = _cli("train.max_steps=0", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+@pytest.mark.parametrize("override, line, absent", [
+    ("train.max_steps=0", "train.max_steps must be >= 1, got 0", "run/metrics.csv"),
+    ("train.max_stepz=5", "train.max_stepz: Key 'max_stepz' not in 'TrainConfig'", "run"),
+])
+def test_command_line_reports_a_bad_value_or_key_in_one_line_before_any_work(
+        tmp_path, override, line, absent):
+    result = _cli(override, f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
     assert result.returncode == 2
-    assert result.stderr.strip().splitlines() == [
-        "ccrl-train: error: train.max_steps must be >= 1, got 0"
-    ]
-    assert not (tmp_path / "run" / "metrics.csv").exists()
-
-
-@pytest.mark.slow
-def test_command_line_reports_a_typo_in_a_key_in_one_line(tmp_path):
-    result = _cli("train.max_stepz=5", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
-    assert result.returncode == 2
-    assert result.stderr.strip().splitlines() == [
-        "ccrl-train: error: train.max_stepz: Key 'max_stepz' not in 'TrainConfig'"
-    ]
-    assert not (tmp_path / "run").exists()
+    assert result.stderr.strip().splitlines() == [f"ccrl-train: error: {line}"]
+    assert not (tmp_path / absent).exists()
 
 
 @pytest.mark.slow
