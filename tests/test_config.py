@@ -172,7 +172,7 @@ def test_a_sweep_that_one_job_could_not_start_is_refused_in_one_line(sweep, mess
 def test_a_sweep_is_probed_with_every_value_of_every_swept_key():
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    from ccrl.cli.train import sweep_probes
+    from ccrl.cli.overrides import sweep_probes
     parsed = OverridesParser.create().parse_overrides(["seed=1,2,3", "+x=1", "algorithm=ppo,cppo"])
     jobs = sweep_probes(parsed)
     assert jobs[0] == ["seed=1", "+x=1", "algorithm=ppo"]

@@ -241,6 +241,22 @@ def test_bad_keys_and_values_are_one_line_errors_naming_the_key(override, key):
     assert one_line(error).startswith(key) or f" {key}" in one_line(error)
 
 
+@pytest.mark.parametrize("sweep, key", [
+    (["policy=frontier,greedy"], "policy"),
+    (["policy=frontier", "eval.episodes=5,0"], "eval.episodes"),
+    (["policy=random,checkpoint"], "checkpoint"),
+])
+def test_an_evaluation_sweep_that_one_job_could_not_start_is_refused_in_one_line(sweep, key):
+    with pytest.raises(ConfigError) as error:
+        check_overrides(["-m", "hydra/launcher=parallel", *sweep])
+    assert one_line(error).startswith(key)
+
+
+def test_a_good_evaluation_sweep_passes_the_check():
+    check_overrides(["-m", "policy=frontier,random", "eval.episodes=5,20",
+                     "hydra.sweep.dir=somewhere"])
+
+
 def test_the_checkpoint_policy_needs_a_checkpoint():
     with pytest.raises(ConfigError) as error:
         check_overrides([])

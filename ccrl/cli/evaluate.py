@@ -11,6 +11,7 @@ from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from ccrl.cli.overrides import check_sweep, without_hydra_overrides
 from ccrl.env.buildings import GenerationError
 from ccrl.env.maps import MapError
 from ccrl.experiments.evaluate import check_config, run
@@ -23,13 +24,18 @@ register_help_resolver()  # --help lists every key (conf/ccrl_help.yaml)
 def check_overrides(overrides: list[str]) -> None:
     """Compose the config from command-line overrides once before Hydra does, so that an
     unknown key or a bad value gets a one-line :class:`ConfigError` instead of Hydra's
-    multi-line report. Hydra's own keys and flags are left to Hydra."""
-    if any(arg.startswith("-") for arg in overrides):
-        return  # --help, --cfg, -m ...: Hydra's business (a sweep has lists of values)
-    ours = [arg for arg in overrides if not arg.lstrip("+~").startswith("hydra")]
+    multi-line report; with ``-m``, every job of the sweep (:func:`check_sweep`). Hydra's
+    own keys and flags are left to Hydra."""
+    flags = {arg for arg in overrides if arg.startswith("-")}
+    if flags and not flags <= {"-m", "--multirun"}:
+        return  # --help, --cfg, --config-dir ...: Hydra's business
     with initialize_config_module("ccrl.conf", version_base=None):
+        if flags:
+            check_sweep("evaluate", [arg for arg in overrides if arg not in flags],
+                        lambda cfg: check_config(OmegaConf.to_object(cfg)))
+            return
         try:
-            cfg = compose("evaluate", overrides=ours)
+            cfg = compose("evaluate", overrides=without_hydra_overrides(overrides))
         except (HydraException, OmegaConfBaseException) as error:
             raise override_error(error) from None
     check_config(OmegaConf.to_object(cfg))

@@ -14,12 +14,11 @@ from pathlib import Path
 import hydra
 from hydra import compose, initialize_config_module
 from hydra.core.hydra_config import HydraConfig
-from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.core.override_parser.types import Override, ValueType
 from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from ccrl.cli.overrides import check_sweep, without_hydra_overrides
 from ccrl.env.buildings import GenerationError
 from ccrl.env.maps import MapError
 from ccrl.training.checkpoint import CheckpointError
@@ -87,7 +86,8 @@ def check_command_line(overrides: list[str]) -> None:
     directory when it starts)."""
     flags = {arg for arg in overrides if arg.startswith("-")}
     if flags and flags <= {"-m", "--multirun"}:
-        check_sweep([arg for arg in overrides if arg not in flags])
+        with initialize_config_module("ccrl.conf", version_base=None):
+            check_sweep("config", [arg for arg in overrides if arg not in flags], to_config)
         return
     if flags:
         return  # --help, --cfg, --config-dir ...: Hydra's business
@@ -103,53 +103,9 @@ def check_command_line(overrides: list[str]) -> None:
     check_new_run(run_dir, auto_resume(run_dir) if resume == AUTO_RESUME else resume)
 
 
-def check_sweep(overrides: list[str]) -> None:
-    """Refuses a multirun whose jobs could not all start, in one line and before any job
-    runs: every value of every swept key is composed and checked (:func:`to_config`) once,
-    beside the first value of the other swept keys. Hydra's own keys, a glob over a
-    group's options and a sweeper's search space (``interval(...)``) are left to Hydra."""
-    try:
-        parsed = OverridesParser.create().parse_overrides(overrides)
-    except HydraException:
-        return  # a syntax error: Hydra reports it in full below
-    ours = [override for override in parsed if not override.is_hydra_override()]
-    if any(override.is_sweep_override() and (not override.is_discrete_sweep()
-                                             or override.value_type is ValueType.GLOB_CHOICE_SWEEP)
-           for override in ours):
-        return
-    with initialize_config_module("ccrl.conf", version_base=None):
-        for job in sweep_probes(ours):
-            try:
-                cfg = compose("config", overrides=job)
-            except (HydraException, OmegaConfBaseException) as error:
-                raise override_error(error) from None
-            try:
-                to_config(cfg)
-            except OmegaConfBaseException:
-                return  # an interpolation only a job can resolve (${hydra:...}): the job checks
-
-
-def sweep_probes(overrides: list[Override]) -> list[list[str]]:
-    """Single-job command lines that between them give every swept key each of its values:
-    the first job takes every sweep's first value, each further job one other value of one
-    sweep."""
-    values = {index: list(override.sweep_string_iterator())
-              for index, override in enumerate(overrides) if override.is_sweep_override()}
-
-    def job(chosen: dict[int, str]) -> list[str]:
-        return [f"{override.get_key_element()}={chosen[index]}" if index in chosen
-                else override.input_line for index, override in enumerate(overrides)]
-
-    first = {index: options[0] for index, options in values.items() if options}
-    jobs = [job(first)]
-    for index, options in values.items():
-        jobs += [job({**first, index: option}) for option in options[1:]]
-    return jobs
-
-
 def _is_hydra_override_at_fault(overrides: list[str]) -> bool:
     """Whether the overrides compose without their ``hydra.*`` and ``hydra/`` entries."""
-    ours = [arg for arg in overrides if not arg.lstrip("+~").startswith("hydra")]
+    ours = without_hydra_overrides(overrides)
     if len(ours) == len(overrides):
         return False
     try:
