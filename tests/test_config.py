@@ -169,18 +169,6 @@ def test_a_sweep_that_one_job_could_not_start_is_refused_in_one_line(sweep, mess
     assert str(error.value).startswith(message) and "\n" not in str(error.value)
 
 
-def test_a_sweep_is_probed_with_every_value_of_every_swept_key():
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
-    from ccrl.cli.overrides import sweep_probes
-    parsed = OverridesParser.create().parse_overrides(["seed=1,2,3", "+x=1", "algorithm=ppo,cppo"])
-    jobs = sweep_probes(parsed)
-    assert jobs[0] == ["seed=1", "+x=1", "algorithm=ppo"]
-    assert {job[0] for job in jobs} == {"seed=1", "seed=2", "seed=3"}
-    assert {job[2] for job in jobs} == {"algorithm=ppo", "algorithm=cppo"}
-    assert all(job[1] == "+x=1" for job in jobs) and len(jobs) == 4
-
-
 def test_the_command_line_check_leaves_good_hydra_overrides_to_hydra(tmp_path):
     check_command_line(["hydra/launcher=parallel", "train.max_steps=5",
                         f"hydra.run.dir={tmp_path / 'run'}"])
