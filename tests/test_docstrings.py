@@ -9,7 +9,7 @@ MODULES = ["ccrl.env.actions", "ccrl.env.lidar", "ccrl.env.episodes", "ccrl.env.
            "ccrl.env.simulator", "ccrl.env.transforms", "ccrl.env.builders", "ccrl.env.gym",
            "ccrl.agent.models", "ccrl.agent.losses", "ccrl.training.curriculum",
            "ccrl.training.config", "ccrl.env.frontier", "ccrl.env.buildings",
-           "ccrl.experiments.metrics"]
+           "ccrl.experiments.metrics", "ccrl.experiments.claims"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -181,10 +181,13 @@ def test_report_writes_every_file(sweep, capsys):
     out = sweep / "report"
     for name in ("sample_efficiency.md", "sample_efficiency.csv", "training_curves.png",
                  "generalization.md", "generalization.csv", "generalization.png",
-                 "mapping_box.png"):
+                 "claims.md", "claims.csv", "mapping_box.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     table = (out / "sample_efficiency.md").read_text()
     assert "| CCPPO |" in table and "| PPO |" in table
+    claims = (out / "claims.md").read_text()
+    assert "| Table I | transitions to EMA 0.95 | L2 (l2) | CCPPO " in claims
+    assert "| Fig. 5 | final exploration rate | test/ (2 maps) | CCPPO " in claims
     assert str(out / "mapping_box.png") in capsys.readouterr().out
 
 

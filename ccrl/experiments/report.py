@@ -25,6 +25,10 @@ seed come from its ``.hydra/config.yaml``) and, optionally, ``ccrl-evaluate`` re
 ``generalization.png``
     Fig. 5, when evaluation results exist: final exploration rate and steps to 0.95 per
     test map and algorithm (episodes of all seeds pooled), mean with std error bars.
+``claims.md`` / ``.csv``
+    The paper's claims with the seed as the unit (:mod:`ccrl.experiments.claims`): CCPPO
+    against PPO on Table I, against CPPO on forgetting, against both on the test maps;
+    differences of means with 95 % bootstrap intervals and a verdict per row.
 ``mapping_<map>.png``
     Fig. 6: one episode of a chosen checkpoint (default: the first CCPPO run's) or baseline
     on each map: the known map, the trajectory and the random obstacles.
@@ -55,6 +59,7 @@ from ccrl.env.rendering import (
     TRAIL_COLOUR,
     UNSEEN_COLOURS,
 )
+from ccrl.experiments.claims import BOOTSTRAP_RESAMPLES, MIN_SEEDS, claims_table
 from ccrl.experiments.evaluate import (
     EPISODE_METRICS,
     EPISODES_CSV,
@@ -475,6 +480,42 @@ def plot_generalization(episodes: list[dict], out: Path) -> None:
     figure.savefig(out, dpi=110)
 
 
+# -- the claims ----------------------------------------------------------------------------
+def _claim_number(row: dict, value: float) -> str:
+    if math.isnan(value):
+        return "-"
+    return f"{value / 1e3:.1f}" if row["claim"] == "Table I" else f"{value:.3f}"
+
+
+def write_claims(table: list[dict], out_dir: Path) -> None:
+    write_csv(out_dir / "claims.csv", table)
+    lines = [
+        "# The paper's claims, seed by seed", "",
+        "Each row compares the per-seed values of two algorithms: their means (seeds), the "
+        "difference of the means and its 95 % bootstrap interval (each algorithm's seeds "
+        f"resampled on their own, {BOOTSTRAP_RESAMPLES} times). \"holds\": the interval lies "
+        "wholly on the side the paper claims; \"reversed\": wholly on the other; \"could not "
+        f"tell\": it holds 0, or a side has fewer than {MIN_SEEDS} seeds; \"no claim\": the "
+        "paper claims nothing there (Table I's first level). Table I counts "
+        "x10^3 transitions over the seeds that reached the threshold (lower is better); "
+        "Fig. 4(a) takes every evaluation of a level after its own stage ended; Fig. 5 "
+        "takes each seed's mean over its episodes on a map (of the final exploration rate, "
+        "and of whether it reached 0.95), and per set of maps the mean of those.", "",
+        "| claim | measure | where | algorithm (seeds) | other (seeds) | difference [95 % interval] | verdict |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in table:
+        interval = ("" if math.isnan(row["low"]) else
+                    f" [{_claim_number(row, row['low'])}, {_claim_number(row, row['high'])}]")
+        lines.append(
+            f"| {row['claim']} | {row['measure']} | {row['where']} | "
+            f"{display_name(row['algorithm'])} {_claim_number(row, row['mean'])} ({row['seeds']}) | "
+            f"{display_name(row['other'])} {_claim_number(row, row['other_mean'])} "
+            f"({row['other_seeds']}) | {_claim_number(row, row['difference'])}{interval} | "
+            f"{row['verdict']} |")
+    (out_dir / "claims.md").write_text("\n".join(lines) + "\n")
+
+
 # -- Fig. 6 --------------------------------------------------------------------------------
 def plot_mapping(subject, map_spec: str, out: Path, *, seed: int, max_steps: int,
                  greedy: bool) -> float:
@@ -542,6 +583,10 @@ def report(args: argparse.Namespace) -> list[Path]:
         plot_generalization(episodes, out_dir / "generalization.png")
         written += [out_dir / name for name in
                     ("generalization.md", "generalization.csv", "generalization.png")]
+    claims = claims_table(runs, episodes, args.threshold, args.tau)
+    if claims:
+        write_claims(claims, out_dir)
+        written += [out_dir / "claims.md", out_dir / "claims.csv"]
     if not args.no_mapping:
         if args.mapping_policy:
             subject = baseline(PolicyKind(args.mapping_policy))

@@ -1,0 +1,218 @@
+"""The paper's three claims, tested with the training seed as the unit.
+
+- Table I: CCPPO samples fewer transitions than PPO before a level's EMA reaches 0.95;
+- Fig. 4(a): CCPPO forgets less than CPPO, that is it explores the levels it has already
+  passed better once the curriculum has moved on;
+- Fig. 5: CCPPO generalises best to the unseen test maps.
+
+The paper states them from means over five seeds. Here each becomes a difference of means
+over seeds, ``mean(CCPPO) - mean(other)``, with a 95 % bootstrap interval (the seeds of
+each algorithm resampled with replacement, independently), and a verdict: ``holds`` when
+the interval lies wholly on the claimed side of 0, ``reversed`` when it lies wholly on the
+other side, ``could not tell`` when it holds 0 or either side has fewer than
+:data:`MIN_SEEDS` seeds. A percentile bootstrap over five seeds is a rough interval: it
+says how much the seeds disagree, not more.
+
+Example:
+    >>> difference, low, high = bootstrap_difference([1.0, 1.1, 0.9], [0.5, 0.6, 0.4])
+    >>> round(difference, 2), bool(low > 0)
+    (0.5, True)
+    >>> verdict(0.5, 0.3, 0.7, better="higher")
+    'holds'
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ccrl.experiments.metrics import (
+    EMA_TAU,
+    SAMPLE_EFFICIENCY_THRESHOLD,
+    transitions_to_reach,
+)
+
+#: Fewer seeds than this on either side of a comparison: no verdict.
+MIN_SEEDS = 2
+BOOTSTRAP_RESAMPLES = 10_000
+INTERVAL = 0.95
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """One row: CCPPO against ``other`` on one measure at one place (a level or maps)."""
+
+    claim: str
+    measure: str
+    where: str
+    ours: str
+    other: str
+    better: str  # "lower" or "higher": the claimed direction for ``ours``; "none": no claim
+    ours_values: tuple[float, ...]
+    other_values: tuple[float, ...]
+
+    def row(self) -> dict:
+        ours, other = np.array(self.ours_values), np.array(self.other_values)
+        enough = min(ours.size, other.size) >= MIN_SEEDS
+        difference, low, high = (bootstrap_difference(ours, other) if enough
+                                 else (_mean(ours) - _mean(other), math.nan, math.nan))
+        return {"claim": self.claim, "measure": self.measure, "where": self.where,
+                "algorithm": self.ours, "other": self.other, "better": self.better,
+                "seeds": ours.size, "other_seeds": other.size,
+                "mean": _mean(ours), "other_mean": _mean(other), "difference": difference,
+                "low": low, "high": high,
+                "verdict": ("no claim" if self.better == "none"
+                            else verdict(difference, low, high, self.better) if enough
+                            else "could not tell")}
+
+
+def _mean(values: np.ndarray) -> float:
+    return float(values.mean()) if values.size else math.nan
+
+
+def bootstrap_difference(ours: Sequence[float], other: Sequence[float], *,
+                         resamples: int = BOOTSTRAP_RESAMPLES, interval: float = INTERVAL,
+                         seed: int = 0) -> tuple[float, float, float]:
+    """``mean(ours) - mean(other)`` and its percentile bootstrap interval, each group
+    resampled with replacement on its own (the groups are different seeds' runs, not
+    pairs). Deterministic for a given ``seed``."""
+    ours, other = np.asarray(ours, dtype=np.float64), np.asarray(other, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    resampled = (rng.choice(ours, size=(resamples, ours.size)).mean(axis=1)
+                 - rng.choice(other, size=(resamples, other.size)).mean(axis=1))
+    low, high = np.quantile(resampled, [(1 - interval) / 2, (1 + interval) / 2])
+    return float(ours.mean() - other.mean()), float(low), float(high)
+
+
+def verdict(difference: float, low: float, high: float, better: str) -> str:
+    """``holds`` / ``reversed`` / ``could not tell`` for an interval and a claimed
+    direction (``better="lower"``: ours should be smaller)."""
+    sign = -1.0 if better == "lower" else 1.0
+    if sign * low > 0 and sign * high > 0:
+        return "holds"
+    if sign * low < 0 and sign * high < 0:
+        return "reversed"
+    return "could not tell"
+
+
+# -- the three claims ----------------------------------------------------------------------
+def sample_efficiency_comparisons(runs, ours: str = "ccppo", other: str = "ppo",
+                                  threshold: float = SAMPLE_EFFICIENCY_THRESHOLD,
+                                  tau: float = EMA_TAU) -> list[Comparison]:
+    """Table I per level: transitions sampled on the level when its EMA first reaches
+    ``threshold``, over the seeds that reached it (how many did is in the row). The paper
+    claims CCPPO ahead on the last four levels only: on the first, CCPPO's first stage is
+    PPO on that level alone, and the paper has PPO ahead there."""
+    levels = sorted({level for run in runs for level in run.levels})
+    comparisons = []
+    for level in levels:
+        values = {}
+        for algorithm in (ours, other):
+            reached = [transitions_to_reach(run.levels[level].level_transitions,
+                                            run.levels[level].explore_rate, threshold, tau)
+                       for run in runs if run.algorithm == algorithm and level in run.levels]
+            values[algorithm] = tuple(v for v in reached if not math.isnan(v))
+        name = next(f"L{level} ({Path(run.levels[level].map).name})"
+                    for run in runs if level in run.levels)
+        comparisons.append(Comparison(
+            "Table I", f"transitions to EMA {threshold}", name, ours, other,
+            "lower" if level != levels[0] else "none", values[ours], values[other]))
+    return comparisons
+
+
+def passed_level_rates(run) -> np.ndarray:
+    """Every evaluation of a level after the stage that brought the level in had ended
+    (the levels a curriculum has moved on from); empty for a run of one stage."""
+    def stage(vector_step: float) -> int:
+        return 1 + sum(vector_step > switch for switch in run.switches)
+
+    rates = []
+    for curve in run.levels.values():
+        joined = stage(curve.vector_step[0])
+        later = np.array([stage(step) > joined for step in curve.vector_step], dtype=bool)
+        rates.append(curve.explore_rate[later])
+    return np.concatenate(rates) if rates else np.empty(0)
+
+
+def forgetting_comparisons(runs, ours: str = "ccppo", other: str = "cppo") -> list[Comparison]:
+    """Fig. 4(a): per run, the mean and the lowest evaluation exploration rate on the
+    levels it had already passed (raw evaluations, no EMA)."""
+    values = {}
+    for algorithm in (ours, other):
+        rates = [passed_level_rates(run) for run in runs if run.algorithm == algorithm]
+        values[algorithm] = [r for r in rates if r.size]
+    return [
+        Comparison("Fig. 4(a)", f"{name} rate on levels already passed", "training levels",
+                   ours, other, "higher", tuple(float(reduce(r)) for r in values[ours]),
+                   tuple(float(reduce(r)) for r in values[other]))
+        for name, reduce in (("mean", np.mean), ("lowest", np.min))
+    ]
+
+
+#: Fig. 5's two measures, per episode: the final exploration rate, and whether the rate
+#: reached 0.95 (the paper's exploration steps are counted only where it did).
+EPISODE_MEASURES = {
+    "final exploration rate": lambda row: float(row["explore_rate"]),
+    "episodes reaching 0.95": lambda row: float(not math.isnan(float(row["steps_95"]))),
+}
+
+
+def generalization_comparisons(episodes: list[dict], ours: str = "ccppo",
+                               others: Sequence[str] = ("cppo", "ppo")) -> list[Comparison]:
+    """Fig. 5: per trained policy (algorithm and seed), the mean of each measure over its
+    episodes on each test map, and over each set of maps (``paper/``, ``test/``: the map's
+    folder) the mean of its per-map means."""
+    maps = list(dict.fromkeys(row["map"] for row in episodes))
+    places = [(f"{folder}/ ({len(chosen)} maps)", chosen) for folder, chosen in (
+        (folder, [m for m in maps if str(Path(m).parent) == folder])
+        for folder in dict.fromkeys(str(Path(m).parent) for m in maps))]
+    places += [(name, [name]) for name in maps]
+    comparisons = []
+    for measure, value in EPISODE_MEASURES.items():
+        means = _policy_map_means(episodes, value)
+        comparisons += [Comparison("Fig. 5", measure, where, ours, other, "higher",
+                                   _seed_values(means, ours, chosen),
+                                   _seed_values(means, other, chosen))
+                        for other in others for where, chosen in places]
+    return comparisons
+
+
+def _policy_map_means(episodes: list[dict], value) -> dict[tuple[str, str], dict[str, float]]:
+    """``{(algorithm, seed): {map: mean of value(episode)}}`` over the trained policies
+    (a baseline has no seed to compare over)."""
+    values: dict[tuple[str, str], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for row in episodes:
+        if row.get("seed", "") != "":
+            values[(row["algorithm"], str(row["seed"]))][row["map"]].append(value(row))
+    return {policy: {name: float(np.mean(v)) for name, v in by_map.items()}
+            for policy, by_map in sorted(values.items())}
+
+
+def _seed_values(means: dict[tuple[str, str], dict[str, float]], algorithm: str,
+                 chosen: list[str]) -> tuple[float, ...]:
+    """One value per seed of ``algorithm`` that was evaluated on every map of ``chosen``."""
+    return tuple(float(np.mean([by_map[name] for name in chosen]))
+                 for (policy, _), by_map in means.items()
+                 if policy == algorithm and all(name in by_map for name in chosen))
+
+
+def claims_table(runs, episodes: list[dict], threshold: float = SAMPLE_EFFICIENCY_THRESHOLD,
+                 tau: float = EMA_TAU) -> list[dict]:
+    """Every comparison the runs and episodes allow (an algorithm absent from both sides
+    gives no rows)."""
+    algorithms = {run.algorithm for run in runs} | {row["algorithm"] for row in episodes}
+    comparisons = []
+    if {"ccppo", "ppo"} <= algorithms:
+        comparisons += sample_efficiency_comparisons(runs, threshold=threshold, tau=tau)
+    if {"ccppo", "cppo"} <= algorithms:
+        comparisons += forgetting_comparisons(runs)
+    if "ccppo" in algorithms:
+        comparisons += generalization_comparisons(
+            episodes, others=[name for name in ("cppo", "ppo") if name in algorithms])
+    return [comparison.row() for comparison in comparisons
+            if comparison.ours_values or comparison.other_values]
