@@ -126,3 +126,8 @@ def test_the_table_leaves_out_comparisons_whose_algorithms_are_absent():
     assert claims_table(runs, []) == []
     rows = claims_table(runs + [_two_stage_run("cppo", 0, [0.5, 0.5, 0.5])], [])
     assert {row["claim"] for row in rows} == {"Fig. 4(a)"}
+    episodes = [_episode("ccppo", 1, "paper/t1", 0.9, False),
+                _episode("frontier", "", "paper/t1", 1.0, True)]
+    assert claims_table(runs, episodes) == []  # a baseline has no seeds to compare over
+    rows = claims_table(runs, episodes + [_episode("ppo", 1, "paper/t1", 0.8, False)])
+    assert {(row["claim"], row["other"]) for row in rows} == {("Fig. 5", "ppo")}

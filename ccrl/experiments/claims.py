@@ -203,16 +203,17 @@ def _seed_values(means: dict[tuple[str, str], dict[str, float]], algorithm: str,
 
 def claims_table(runs, episodes: list[dict], threshold: float = SAMPLE_EFFICIENCY_THRESHOLD,
                  tau: float = EMA_TAU) -> list[dict]:
-    """Every comparison the runs and episodes allow (an algorithm absent from both sides
-    gives no rows)."""
-    algorithms = {run.algorithm for run in runs} | {row["algorithm"] for row in episodes}
+    """Every comparison the runs and episodes allow: Table I and forgetting where both
+    algorithms have training runs, Fig. 5 where both have evaluated seeds."""
+    trained = {run.algorithm for run in runs}
+    evaluated = {row["algorithm"] for row in episodes if row.get("seed", "") != ""}
     comparisons = []
-    if {"ccppo", "ppo"} <= algorithms:
+    if {"ccppo", "ppo"} <= trained:
         comparisons += sample_efficiency_comparisons(runs, threshold=threshold, tau=tau)
-    if {"ccppo", "cppo"} <= algorithms:
+    if {"ccppo", "cppo"} <= trained:
         comparisons += forgetting_comparisons(runs)
-    if "ccppo" in algorithms:
+    if "ccppo" in evaluated:
         comparisons += generalization_comparisons(
-            episodes, others=[name for name in ("cppo", "ppo") if name in algorithms])
+            episodes, others=[name for name in ("cppo", "ppo") if name in evaluated])
     return [comparison.row() for comparison in comparisons
             if comparison.ours_values or comparison.other_values]
