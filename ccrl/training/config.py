@@ -296,8 +296,12 @@ class CurriculumConfig:
                                          "rule averages")
     threshold: float = bounded(0.95, ge=0.0, le=1.0, help="Windowed mean exploration rate "
                                "of a stage's new levels that moves to the next stage")
+    # Off by default, as in the paper: it trained every run for the full budget, and a run
+    # stopped by the switch rule usually ends before the EMA of its last level reaches
+    # Table I's 0.95 (the EMA trails the windowed mean on a rising curve).
     stop_when_converged: bool = described(False, "End the run once the last stage meets "
-                                                 "the switch rule, before train.max_steps")
+                                                 "the switch rule, before train.max_steps "
+                                                 "(the paper ran the full budget)")
 
 
 @dataclass
