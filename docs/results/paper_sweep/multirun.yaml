@@ -6,7 +6,7 @@ hydra:
     subdir: ${algorithm.name}_seed${seed}
   launcher:
     _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
-    n_jobs: 2
+    n_jobs: 6
     backend: null
     prefer: processes
     require: null
@@ -122,7 +122,7 @@ hydra:
   overrides:
     hydra:
     - hydra/launcher=parallel
-    - hydra.launcher.n_jobs=2
+    - hydra.launcher.n_jobs=6
     - hydra.sweep.dir=docs/results/paper_sweep
     - hydra.mode=MULTIRUN
     task:
@@ -131,13 +131,12 @@ hydra:
     - logger=none
     - preset=paper
     - curriculum.stop_when_converged=true
-    - seed=11,30
-    - algorithm=ccppo
-    - resume=docs/results/paper_sweep/${algorithm.name}_seed${seed}
+    - seed=80,90
+    - algorithm=ccppo,cppo,ppo
   job:
     name: train
     chdir: null
-    override_dirname: algorithm=ccppo,curriculum.stop_when_converged=true,logger=none,preset=paper,progress=false,resume=docs/results/paper_sweep/${algorithm.name}_seed${seed},seed=11,30,train.num_threads=1
+    override_dirname: algorithm=ccppo,cppo,ppo,curriculum.stop_when_converged=true,logger=none,preset=paper,progress=false,seed=80,90,train.num_threads=1
     id: ???
     num: ???
     config_name: config
@@ -246,5 +245,5 @@ curriculum:
   threshold: 0.95
   stop_when_converged: true
 logger: none
-resume: docs/results/paper_sweep/${algorithm.name}_seed${seed}
+resume: null
 progress: false

@@ -1,0 +1,7 @@
+- train.num_threads=1
+- progress=False
+- logger=none
+- preset=paper
+- curriculum.stop_when_converged=True
+- seed=80
+- algorithm=ppo
