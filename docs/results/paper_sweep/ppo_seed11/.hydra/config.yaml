@@ -67,5 +67,5 @@ curriculum:
   threshold: 0.95
   stop_when_converged: true
 logger: none
-resume: docs/results/paper_sweep/${algorithm.name}_seed${seed}
+resume: docs/results/paper_sweep/ppo_seed11
 progress: false

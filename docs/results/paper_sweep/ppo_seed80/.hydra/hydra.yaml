@@ -1,22 +1,11 @@
 hydra:
   run:
-    dir: outputs/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}_seed${seed}
+    dir: docs/results/paper_sweep/ppo_seed80
   sweep:
-    dir: docs/results/paper_sweep
+    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${algorithm.name}_seed${seed}
   launcher:
-    _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
-    n_jobs: 6
-    backend: null
-    prefer: processes
-    require: null
-    verbose: 0
-    timeout: null
-    pre_dispatch: 2*n_jobs
-    batch_size: auto
-    temp_folder: null
-    max_nbytes: null
-    mmap_mode: r
+    _target_: hydra._internal.core_plugins.basic_launcher.BasicLauncher
   sweeper:
     _target_: hydra._internal.core_plugins.basic_sweeper.BasicSweeper
     max_batch_size: null
@@ -115,30 +104,29 @@ hydra:
       - file
     disable_existing_loggers: false
   env: {}
-  mode: MULTIRUN
+  mode: RUN
   searchpath: []
   callbacks: {}
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra/launcher=parallel
-    - hydra.launcher.n_jobs=6
-    - hydra.sweep.dir=docs/results/paper_sweep
-    - hydra.mode=MULTIRUN
+    - hydra.run.dir=docs/results/paper_sweep/ppo_seed80
+    - hydra.mode=RUN
     task:
     - train.num_threads=1
-    - progress=False
+    - progress=false
     - logger=none
     - preset=paper
-    - curriculum.stop_when_converged=True
+    - curriculum.stop_when_converged=true
     - seed=80
     - algorithm=ppo
+    - resume=docs/results/paper_sweep/ppo_seed80
   job:
     name: train
     chdir: null
-    override_dirname: algorithm=ppo,curriculum.stop_when_converged=True,logger=none,preset=paper,progress=False,seed=80,train.num_threads=1
-    id: train_2
-    num: 2
+    override_dirname: algorithm=ppo,curriculum.stop_when_converged=true,logger=none,preset=paper,progress=false,resume=docs/results/paper_sweep/ppo_seed80,seed=80,train.num_threads=1
+    id: ???
+    num: ???
     config_name: config
     env_set: {}
     env_copy: []
@@ -173,6 +161,6 @@ hydra:
       hydra/hydra_help: default
       hydra/help: default
       hydra/sweeper: basic
-      hydra/launcher: parallel
+      hydra/launcher: basic
       hydra/output: default
   verbose: false

@@ -67,5 +67,5 @@ curriculum:
   threshold: 0.95
   stop_when_converged: true
 logger: none
-resume: null
+resume: docs/results/paper_sweep/ppo_seed90
 progress: false

@@ -1,7 +1,8 @@
 - train.num_threads=1
-- progress=False
+- progress=false
 - logger=none
 - preset=paper
-- curriculum.stop_when_converged=True
+- curriculum.stop_when_converged=true
 - seed=90
 - algorithm=ppo
+- resume=docs/results/paper_sweep/ppo_seed90
