@@ -128,14 +128,11 @@ def sample_efficiency_comparisons(runs, ours: str = "ccppo", other: str = "ppo",
 def passed_level_rates(run) -> np.ndarray:
     """Every evaluation of a level after the stage that brought the level in had ended
     (the levels a curriculum has moved on from); empty for a run of one stage."""
-    def stage(vector_step: float) -> int:
-        return 1 + sum(vector_step > switch for switch in run.switches)
-
     rates = []
     for curve in run.levels.values():
-        joined = stage(curve.vector_step[0])
-        later = np.array([stage(step) > joined for step in curve.vector_step], dtype=bool)
-        rates.append(curve.explore_rate[later])
+        # An evaluation's stage: 1 + the switches (last steps of the stages left) before it.
+        stages = np.searchsorted(run.switches, curve.vector_step, side="left")
+        rates.append(curve.explore_rate[stages > stages[0]])
     return np.concatenate(rates) if rates else np.empty(0)
 
 
