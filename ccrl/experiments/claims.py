@@ -101,6 +101,15 @@ def verdict(difference: float, low: float, high: float, better: str) -> str:
 
 
 # -- the three claims ----------------------------------------------------------------------
+def level_names(runs) -> dict[int, str]:
+    """``{level: "L<level> (<map name>)"}`` over the levels any run trained on, in order."""
+    names = {}
+    for run in runs:
+        for level, curve in run.levels.items():
+            names.setdefault(level, f"L{level} ({Path(curve.map).name})")
+    return dict(sorted(names.items()))
+
+
 def sample_efficiency_comparisons(runs, ours: str = "ccppo", other: str = "ppo",
                                   threshold: float = SAMPLE_EFFICIENCY_THRESHOLD,
                                   tau: float = EMA_TAU) -> list[Comparison]:
@@ -108,20 +117,18 @@ def sample_efficiency_comparisons(runs, ours: str = "ccppo", other: str = "ppo",
     ``threshold``, over the seeds that reached it (how many did is in the row). The paper
     claims CCPPO ahead on the last four levels only: on the first, CCPPO's first stage is
     PPO on that level alone, and the paper has PPO ahead there."""
-    levels = sorted({level for run in runs for level in run.levels})
+    names = level_names(runs)
     comparisons = []
-    for level in levels:
+    for level, name in names.items():
         values = {}
         for algorithm in (ours, other):
             reached = [transitions_to_reach(run.levels[level].level_transitions,
                                             run.levels[level].explore_rate, threshold, tau)
                        for run in runs if run.algorithm == algorithm and level in run.levels]
             values[algorithm] = tuple(v for v in reached if not math.isnan(v))
-        name = next(f"L{level} ({Path(run.levels[level].map).name})"
-                    for run in runs if level in run.levels)
         comparisons.append(Comparison(
             "Table I", f"transitions to EMA {threshold}", name, ours, other,
-            "lower" if level != levels[0] else "none", values[ours], values[other]))
+            "lower" if level != min(names) else "none", values[ours], values[other]))
     return comparisons
 
 

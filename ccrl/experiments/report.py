@@ -44,7 +44,7 @@ import logging
 import math
 import sys
 from collections import defaultdict
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -59,7 +59,12 @@ from ccrl.env.rendering import (
     TRAIL_COLOUR,
     UNSEEN_COLOURS,
 )
-from ccrl.experiments.claims import BOOTSTRAP_RESAMPLES, MIN_SEEDS, claims_table
+from ccrl.experiments.claims import (
+    BOOTSTRAP_RESAMPLES,
+    MIN_SEEDS,
+    claims_table,
+    level_names,
+)
 from ccrl.experiments.evaluate import (
     EPISODE_METRICS,
     EPISODES_CSV,
@@ -202,14 +207,6 @@ def find_episodes(root: Path, maps: Sequence[str] | None = None) -> list[dict]:
 
 
 # -- Table I -------------------------------------------------------------------------------
-def level_names(runs: list[Run]) -> dict[int, str]:
-    names = {}
-    for run in runs:
-        for level, curve in run.levels.items():
-            names.setdefault(level, f"L{level} ({Path(curve.map).name})")
-    return dict(sorted(names.items()))
-
-
 def sample_efficiency(runs: list[Run], threshold: float = SAMPLE_EFFICIENCY_THRESHOLD,
                       tau: float = EMA_TAU) -> list[dict]:
     """Table I rows: one per algorithm and level, transitions over the seeds."""
@@ -250,17 +247,23 @@ def sample_efficiency(runs: list[Run], threshold: float = SAMPLE_EFFICIENCY_THRE
     return table
 
 
+def markdown_table(header: Sequence[str], rows: Iterable[Sequence[object]]) -> list[str]:
+    """The lines of a Markdown table: the header, its rule, then one line per row."""
+    def line(cells):
+        return "| " + " | ".join(str(cell) for cell in cells) + " |"
+    return [line(header), "|---" * len(header) + "|", *(line(row) for row in rows)]
+
+
 def _level_table(table: list[dict], cell: Callable[[dict], str]) -> list[str]:
     """Markdown lines of one row per algorithm and one column per level of ``table``;
     ``cell`` writes a (algorithm, level) row of it, "-" where the algorithm has none."""
     levels = list(dict.fromkeys((row["level"], row["map"]) for row in table))
-    lines = ["| algorithm | " + " | ".join(name for _, name in levels) + " |",
-             "|---" * (len(levels) + 1) + "|"]
+    rows = []
     for algorithm in dict.fromkeys(row["algorithm"] for row in table):
-        rows = {row["level"]: row for row in table if row["algorithm"] == algorithm}
-        cells = [cell(rows[level]) if level in rows else "-" for level, _ in levels]
-        lines.append(f"| {display_name(algorithm)} | " + " | ".join(cells) + " |")
-    return lines
+        by_level = {row["level"]: row for row in table if row["algorithm"] == algorithm}
+        rows.append([display_name(algorithm),
+                     *(cell(by_level[level]) if level in by_level else "-" for level, _ in levels)])
+    return markdown_table(["algorithm", *(name for _, name in levels)], rows)
 
 
 def _reached_cell(row: dict, prefix: str = "") -> str:
@@ -421,15 +424,14 @@ def write_generalization(table: list[dict], out_dir: Path) -> None:
         "exploration rate, steps to 0.95 (the paper's exploration steps) and to 0.99 over "
         "the episodes that reached them (reached / episodes), path length in cells and the "
         "fraction of episodes ended by a collision.", "",
-        "| map | algorithm | seeds | exploration rate | steps to 0.95 | steps to 0.99 | "
-        "path length | collisions |",
-        "|---|---|---|---|---|---|---|---|",
+        *markdown_table(
+            ["map", "algorithm", "seeds", "exploration rate", "steps to 0.95",
+             "steps to 0.99", "path length", "collisions"],
+            ([Path(row["map"]).name, display_name(row["algorithm"]), row["seeds"] or "-",
+              mean_std_text(row, "explore_rate", 3), steps_text(row, "95"),
+              steps_text(row, "99"), mean_std_text(row, "path_length", 1),
+              f"{row['collision_rate']:.2f}"] for row in table)),
     ]
-    for row in table:
-        lines.append(f"| {Path(row['map']).name} | {display_name(row['algorithm'])} | "
-                     f"{row['seeds'] or '-'} | {mean_std_text(row, 'explore_rate', 3)} | "
-                     f"{steps_text(row, '95')} | {steps_text(row, '99')} | "
-                     f"{mean_std_text(row, 'path_length', 1)} | {row['collision_rate']:.2f} |")
     (out_dir / "generalization.md").write_text("\n".join(lines) + "\n")
 
 
@@ -487,6 +489,16 @@ def _claim_number(row: dict, value: float) -> str:
     return f"{value / 1e3:.1f}" if row["claim"] == "Table I" else f"{value:.3f}"
 
 
+def _claim_cells(row: dict) -> list[str]:
+    interval = ("" if math.isnan(row["low"]) else
+                f" [{_claim_number(row, row['low'])}, {_claim_number(row, row['high'])}]")
+    return [row["claim"], row["measure"], row["where"],
+            f"{display_name(row['algorithm'])} {_claim_number(row, row['mean'])} ({row['seeds']})",
+            f"{display_name(row['other'])} {_claim_number(row, row['other_mean'])} "
+            f"({row['other_seeds']})",
+            f"{_claim_number(row, row['difference'])}{interval}", row["verdict"]]
+
+
 def write_claims(table: list[dict], out_dir: Path) -> None:
     write_csv(out_dir / "claims.csv", table)
     lines = [
@@ -501,18 +513,10 @@ def write_claims(table: list[dict], out_dir: Path) -> None:
         "Fig. 4(a) takes every evaluation of a level after its own stage ended; Fig. 5 "
         "takes each seed's mean over its episodes on a map (of the final exploration rate, "
         "and of whether it reached 0.95), and per set of maps the mean of those.", "",
-        "| claim | measure | where | algorithm (seeds) | other (seeds) | difference [95 % interval] | verdict |",
-        "|---|---|---|---|---|---|---|",
+        *markdown_table(["claim", "measure", "where", "algorithm (seeds)", "other (seeds)",
+                         "difference [95 % interval]", "verdict"],
+                        (_claim_cells(row) for row in table)),
     ]
-    for row in table:
-        interval = ("" if math.isnan(row["low"]) else
-                    f" [{_claim_number(row, row['low'])}, {_claim_number(row, row['high'])}]")
-        lines.append(
-            f"| {row['claim']} | {row['measure']} | {row['where']} | "
-            f"{display_name(row['algorithm'])} {_claim_number(row, row['mean'])} ({row['seeds']}) | "
-            f"{display_name(row['other'])} {_claim_number(row, row['other_mean'])} "
-            f"({row['other_seeds']}) | {_claim_number(row, row['difference'])}{interval} | "
-            f"{row['verdict']} |")
     (out_dir / "claims.md").write_text("\n".join(lines) + "\n")
 
 
