@@ -14,7 +14,6 @@ from test_maps import grown_area, one_connected_area, unpadded
 
 from ccrl.cli.map import main
 from ccrl.env.maps import (
-    DEFAULT_PADDING,
     FREE,
     OCCUPIED,
     UNKNOWN,

@@ -62,7 +62,6 @@ from ccrl.training.config import (
     Config,
     ConfigError,
     EnvConfig,
-    Logger,
     MapsConfig,
     plain_config,
 )
