@@ -24,6 +24,11 @@ LOGS=${LOGS:-/tmp/sweeplogs}
 mkdir -p "$LOGS" "$BUDGET"
 
 start() {  # run_dir algorithm seed stop_when_converged niceness
+    # 9e118df has no run-directory lock: never start a second job on a run that trains.
+    if pgrep -f "ccrl-train .*hydra.run.dir=$1\$" > /dev/null; then
+        echo "already training: $1"
+        return
+    fi
     local resume=()
     [ -f "$1/checkpoints/last.pt" ] && resume=("resume=$1")
     echo "start $1 (stop_when_converged=$4, nice $5)"
