@@ -22,6 +22,7 @@ from ccrl.experiments.evaluate import (
     checkpoint_subjects,
     evaluate_on_map,
     run,
+    write_csv,
     write_results,
 )
 from ccrl.training.checkpoint import CheckpointError, save_checkpoint
@@ -161,6 +162,56 @@ def one_line(error) -> str:
     message = str(error.value)
     assert "\n" not in message
     return message
+
+
+def _files(directory):
+    return {name: (directory / name).read_bytes()
+            for name in ("evaluation.csv", "evaluation.json", "evaluation_episodes.csv")}
+
+
+def test_a_run_keeps_its_evaluation_when_another_test_is_run_on_it(tmp_path, caplog):
+    run_dir = make_run(tmp_path / "sweep")
+    run(config(checkpoint=str(run_dir)), tmp_path / "first")
+    kept = _files(run_dir)
+    # Another episode seed is another test set: its rows go to its out_dir only.
+    run(config(checkpoint=str(run_dir), seed=1), tmp_path / "second")
+    assert _files(run_dir) == kept
+    assert "left as it was" in caplog.text and str(run_dir) in caplog.text
+    with (tmp_path / "second" / "evaluation.csv").open() as file:
+        assert [row["eval_seed"] for row in csv.DictReader(file)] == ["1"]
+    # The same test again replaces its own rows, as before.
+    run(config(checkpoint=str(run_dir)), tmp_path / "third")
+    with (run_dir / "evaluation_episodes.csv").open() as file:
+        assert len(list(csv.DictReader(file))) == TINY.episodes
+
+
+def test_an_out_dir_holding_another_test_is_a_one_line_error_before_any_episode(tmp_path):
+    out = tmp_path / "out"
+    run(config(policy=PolicyKind.frontier), out)
+    kept = _files(out)
+    for other in ({"eval": EpisodesConfig(episodes=2, max_steps=25)},
+                  {"env": EvalEnvConfig(lidar=SensorOverrides(range_noise=0.05))}):
+        with pytest.raises(ConfigError, match="another test") as error:
+            run(config(policy=PolicyKind.frontier, **other), out)
+        message = str(error.value)
+        assert "\n" not in message and message.startswith("out_dir:")
+        assert str(out / "evaluation.csv") in message
+        assert _files(out) == kept
+
+
+def test_rows_written_before_rows_named_their_test_count_their_seed_and_episodes(tmp_path):
+    out = tmp_path / "out"
+    run(config(policy=PolicyKind.frontier), out)
+    for name in ("evaluation.csv", "evaluation_episodes.csv"):  # as older ccrl wrote them
+        with (out / name).open() as file:
+            rows = list(csv.DictReader(file))
+        write_csv(
+            out / name, [{k: v for k, v in row.items() if k != "protocol"} for row in rows])
+    with pytest.raises(ConfigError, match="seed=0 episodes=4"):
+        run(config(policy=PolicyKind.frontier, seed=1), out)
+    run(config(policy=PolicyKind.frontier), out)  # seed 0 and 4 episodes: the same test
+    with (out / "evaluation.csv").open() as file:
+        assert all(row["protocol"] for row in csv.DictReader(file))
 
 
 def test_a_missing_checkpoint_is_a_one_line_error_naming_the_path(tmp_path):

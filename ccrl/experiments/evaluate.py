@@ -43,8 +43,12 @@ Results of a training run's checkpoint also go into that run's directory, where
 ``ccrl-report`` finds them; all results go into ``out_dir`` (default: the Hydra run
 directory). Rows of the same policy, checkpoint and map already in those files are
 replaced (two runs whose policies share a name, say two ``ccppo seed=1``, keep their rows
-side by side, told apart by ``checkpoint``), so ``out_dir=SWEEP/baselines`` for ``policy=frontier`` and ``policy=random`` puts both
-baselines beside the learned policies in the sweep's report.
+side by side, told apart by ``checkpoint``), so ``out_dir=SWEEP/baselines`` for
+``policy=frontier`` and ``policy=random`` puts both baselines beside the learned policies
+in the sweep's report. Each row names its test in ``protocol`` (the episode seed and
+settings and any sensing override, :func:`evaluation_protocol`), and rows of another test
+are never replaced: a run's directory that holds them is left as it was (a warning names
+it), and an ``out_dir`` that holds them is a one-line error before any episode runs.
 
 Every key, its default and its range are in :class:`EvaluateConfig`. A bad key or value
 (a malformed generated entry included), a missing checkpoint, a file that is not a
@@ -411,7 +415,7 @@ def write_csv(path: Path, rows: list[dict]) -> None:
 def _json_value(key: str, value: str) -> Any:
     """CSV text back to JSON: names as text (a numeric seed as a number), counts as
     integers, metrics as floats; NaN and missing values as null."""
-    if key in ID_COLUMNS:
+    if key in ID_COLUMNS or key == "protocol":
         return int(value) if key == "seed" and value.lstrip("-").isdigit() else value
     if value == "":
         return None
@@ -437,6 +441,55 @@ def write_results(out_dir: Path, results: list[dict], episodes: list[dict]) -> N
     merged = [{key: _json_value(key, value) for key, value in row.items()}
               for row in _read_rows(out_dir / RESULTS_CSV)]
     (out_dir / RESULTS_JSON).write_text(json.dumps(merged, indent=2) + "\n")
+
+
+def evaluation_protocol(config: EvaluateConfig) -> str:
+    """What makes two evaluations of one policy on one map the same test: the episodes'
+    seed and settings, and every sensing override (the checkpoint's own sensing is the same
+    for the same checkpoint). Recorded in each row, so that rows of another test are never
+    replaced by this one's."""
+    episodes = dataclasses.asdict(config.eval)
+    sensing = {f"lidar.{key}": value for key, value in dataclasses.asdict(config.env.lidar).items()
+               if value is not None}
+    sensing.update({key: getattr(config.env, key) for key in ("agent_mark", "odometry_slip")
+                    if getattr(config.env, key) is not None})
+    if any(is_generated_level(spec) for spec in config.maps.test):
+        sensing.update(benchmark_size=config.maps.benchmark_size,
+                       benchmark_seed=config.maps.benchmark_seed)
+    parts = {"seed": config.seed, **episodes, **sensing}
+    return " ".join(f"{key}={_plain_text(value)}" for key, value in parts.items())
+
+
+def _plain_text(value) -> str:
+    return value.value if isinstance(value, Enum) else str(value)
+
+
+def _row_protocol(row: dict) -> str:
+    """A row's protocol; a row written before rows named it gives its seed and episodes,
+    the part of the protocol it records."""
+    if row.get("protocol"):
+        return row["protocol"]
+    return f"seed={int(float(row['eval_seed']))} episodes={int(float(row['episodes']))}"
+
+
+def _same_test(old: dict, protocol: str) -> bool:
+    if old.get("protocol"):
+        return old["protocol"] == protocol
+    settings = dict(part.split("=", 1) for part in protocol.split())
+    return _row_protocol(old) == f"seed={settings['seed']} episodes={settings['episodes']}"
+
+
+def protocol_clash(out_dir: Path, keys: list[tuple[str, str, str]], protocol: str) -> str | None:
+    """Where ``out_dir``'s ``evaluation.csv`` holds a row of one of ``keys`` (policy,
+    checkpoint, map) from another test than ``protocol``, which writing there would replace:
+    ``"holds POLICY on MAP from another test (...)"``, else None."""
+    wanted = set(keys)
+    for old in _read_rows(out_dir / RESULTS_CSV):
+        key = (str(old["policy"]), str(old.get("checkpoint") or ""), str(old["map"]))
+        if key in wanted and not _same_test(old, protocol):
+            return (f"holds {key[0]} on {key[2]} from another test "
+                    f"({_row_protocol(old)}; this one: {protocol})")
+    return None
 
 
 def mean_std_text(row: dict, name: str, digits: int) -> str:
@@ -518,7 +571,7 @@ def evaluate(subjects: list[Subject], config: EvaluateConfig,
             ids = {"policy": subject.name, "algorithm": subject.algorithm,
                    "seed": subject.seed, "checkpoint": subject.checkpoint,
                    "map": test.name if isinstance(test, MapPool) else test,
-                   "eval_seed": config.seed}
+                   "eval_seed": config.seed, "protocol": evaluation_protocol(config)}
             row, buildings = summarise(metrics), []
             if isinstance(test, MapPool):
                 played = rollout["map_index"][:, 0].numpy()
@@ -544,7 +597,7 @@ def _all_sets_row(last: dict, pooled: list[tuple[dict, np.ndarray, int]],
                for name in pooled[0][0]}
     offsets = np.cumsum([0] + [size for _, _, size in pooled])
     played = np.concatenate([maps + offset for (_, maps, _), offset in zip(pooled, offsets)])
-    ids = {key: last[key] for key in (*ID_COLUMNS, "eval_seed")}
+    ids = {key: last[key] for key in (*ID_COLUMNS, "eval_seed", "protocol")}
     return {**ids, "map": ALL_SETS, **summarise(metrics), "benchmark_seed": benchmark_seed,
             **building_spread(metrics["explore_rate"], played, int(offsets[-1])),
             "sets": len(pooled)}
@@ -576,14 +629,33 @@ def run(config: EvaluateConfig, default_out: str | Path) -> list[dict]:
         subjects = checkpoint_subjects(config.checkpoint, config.device, config.env)
     else:
         subjects = [baseline(config.policy, config.env)]
-    results, episodes = evaluate(subjects, config, test_maps)
+    # Nothing already written is lost: rows of another test (another episode seed, episode
+    # settings or sensing) are never replaced. For out_dir that is an error before any
+    # episode runs; a run's own directory is left as it was, with a warning.
     out_dir = Path(config.out_dir) if config.out_dir else Path(default_out)
+    protocol = evaluation_protocol(config)
+    names = [test.name if isinstance(test, MapPool) else test for test in test_maps]
+
+    def keys(chosen: list[Subject]) -> list[tuple[str, str, str]]:
+        return [(subject.name, subject.checkpoint or "", name)
+                for subject in chosen for name in names]
+
+    clash = protocol_clash(out_dir, keys(subjects), protocol)
+    if clash:
+        raise ConfigError(f"out_dir: {out_dir / RESULTS_CSV} {clash}; choose another out_dir")
+    results, episodes = evaluate(subjects, config, test_maps)
     write_results(out_dir, results, episodes)
     for subject in subjects:
-        if subject.run_dir is not None:
-            write_results(subject.run_dir,
-                          [row for row in results if row["policy"] == subject.name],
-                          [row for row in episodes if row["policy"] == subject.name])
+        if subject.run_dir is None or subject.run_dir.resolve() == out_dir.resolve():
+            continue
+        clash = protocol_clash(subject.run_dir, keys([subject]), protocol)
+        if clash:
+            log.warning("%s left as it was: it %s; these results are in %s only",
+                        subject.run_dir / RESULTS_CSV, clash, out_dir)
+            continue
+        write_results(subject.run_dir,
+                      [row for row in results if row["policy"] == subject.name],
+                      [row for row in episodes if row["policy"] == subject.name])
     print(format_table(results))
     print(f"results: {(out_dir / RESULTS_CSV).resolve()}")
     return results
