@@ -466,17 +466,22 @@ def _plain_text(value) -> str:
 
 def _row_protocol(row: dict) -> str:
     """A row's protocol; a row written before rows named it gives its seed and episodes,
-    the part of the protocol it records."""
+    the part of the protocol it records ("" if it records neither)."""
     if row.get("protocol"):
         return row["protocol"]
+    if not (row.get("eval_seed") and row.get("episodes")):
+        return ""
     return f"seed={int(float(row['eval_seed']))} episodes={int(float(row['episodes']))}"
 
 
 def _same_test(old: dict, protocol: str) -> bool:
+    """Whether ``old`` (a summary row) comes from the test ``protocol`` describes, as far as
+    it records its own; a row that records nothing counts as the same, as before."""
     if old.get("protocol"):
         return old["protocol"] == protocol
     settings = dict(part.split("=", 1) for part in protocol.split())
-    return _row_protocol(old) == f"seed={settings['seed']} episodes={settings['episodes']}"
+    recorded = _row_protocol(old)
+    return not recorded or recorded == f"seed={settings['seed']} episodes={settings['episodes']}"
 
 
 def protocol_clash(out_dir: Path, keys: list[tuple[str, str, str]], protocol: str) -> str | None:
