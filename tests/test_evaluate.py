@@ -212,6 +212,12 @@ def test_rows_written_before_rows_named_their_test_count_their_seed_and_episodes
     run(config(policy=PolicyKind.frontier), out)  # seed 0 and 4 episodes: the same test
     with (out / "evaluation.csv").open() as file:
         assert all(row["protocol"] for row in csv.DictReader(file))
+    # A row that records neither its seed nor its episode count is replaced, as before.
+    write_csv(out / "evaluation.csv", [{"policy": "frontier", "checkpoint": "",
+                                        "map": "tiny/box", "explore_rate_mean": 0.5}])
+    run(config(policy=PolicyKind.frontier, seed=1), out)
+    with (out / "evaluation.csv").open() as file:
+        assert [row["eval_seed"] for row in csv.DictReader(file)] == ["1"]
 
 
 def test_a_missing_checkpoint_is_a_one_line_error_naming_the_path(tmp_path):
