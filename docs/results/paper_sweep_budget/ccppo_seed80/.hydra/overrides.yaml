@@ -1,0 +1,8 @@
+- train.num_threads=1
+- progress=false
+- logger=none
+- preset=paper
+- curriculum.stop_when_converged=false
+- seed=80
+- algorithm=ccppo
+- resume=docs/results/paper_sweep_budget/ccppo_seed80

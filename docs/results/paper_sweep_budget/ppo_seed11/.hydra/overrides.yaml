@@ -1,0 +1,8 @@
+- train.num_threads=1
+- progress=false
+- logger=none
+- preset=paper
+- curriculum.stop_when_converged=false
+- seed=11
+- algorithm=ppo
+- resume=docs/results/paper_sweep_budget/ppo_seed11
