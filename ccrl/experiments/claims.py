@@ -118,6 +118,7 @@ def sample_efficiency_comparisons(runs, ours: str = "ccppo", other: str = "ppo",
     claims CCPPO ahead on the last four levels only: on the first, CCPPO's first stage is
     PPO on that level alone, and the paper has PPO ahead there."""
     names = level_names(runs)
+    first = min(names, default=None)
     comparisons = []
     for level, name in names.items():
         values = {}
@@ -128,7 +129,7 @@ def sample_efficiency_comparisons(runs, ours: str = "ccppo", other: str = "ppo",
             values[algorithm] = tuple(v for v in reached if not math.isnan(v))
         comparisons.append(Comparison(
             "Table I", f"transitions to EMA {threshold}", name, ours, other,
-            "lower" if level != min(names) else "none", values[ours], values[other]))
+            "lower" if level != first else "none", values[ours], values[other]))
     return comparisons
 
 

@@ -425,18 +425,19 @@ def _json_value(key: str, value: str) -> Any:
     return None if math.isnan(number) else number
 
 
+def _row_key(row: dict) -> tuple[str, str, str]:
+    """What a row is of: (policy, checkpoint, map). A file written before rows named their
+    checkpoint counts it as ""."""
+    return str(row["policy"]), str(row.get("checkpoint") or ""), str(row["map"])
+
+
 def write_results(out_dir: Path, results: list[dict], episodes: list[dict]) -> None:
     """Merge summary and per-episode rows into ``out_dir``'s three files: rows of the
     same (policy, checkpoint, map) are replaced, others kept."""
     out_dir.mkdir(parents=True, exist_ok=True)
-
-    def key(row: dict) -> tuple[str, str, str]:
-        # A file written before rows named their checkpoint counts it as "".
-        return str(row["policy"]), str(row.get("checkpoint") or ""), str(row["map"])
-
-    new = {key(row) for row in results}
+    new = {_row_key(row) for row in results}
     for name, rows in ((RESULTS_CSV, results), (EPISODES_CSV, episodes)):
-        kept = [row for row in _read_rows(out_dir / name) if key(row) not in new]
+        kept = [row for row in _read_rows(out_dir / name) if _row_key(row) not in new]
         write_csv(out_dir / name, kept + rows)
     merged = [{key: _json_value(key, value) for key, value in row.items()}
               for row in _read_rows(out_dir / RESULTS_CSV)]
@@ -466,7 +467,8 @@ def _plain_text(value) -> str:
 
 def _row_protocol(row: dict) -> str:
     """A row's protocol; a row written before rows named it gives its seed and episodes,
-    the part of the protocol it records ("" if it records neither)."""
+    the part of the protocol it records and the start of every protocol ("" if it records
+    neither)."""
     if row.get("protocol"):
         return row["protocol"]
     if not (row.get("eval_seed") and row.get("episodes")):
@@ -477,11 +479,10 @@ def _row_protocol(row: dict) -> str:
 def _same_test(old: dict, protocol: str) -> bool:
     """Whether ``old`` (a summary row) comes from the test ``protocol`` describes, as far as
     it records its own; a row that records nothing counts as the same, as before."""
-    if old.get("protocol"):
-        return old["protocol"] == protocol
-    settings = dict(part.split("=", 1) for part in protocol.split())
     recorded = _row_protocol(old)
-    return not recorded or recorded == f"seed={settings['seed']} episodes={settings['episodes']}"
+    if old.get("protocol"):
+        return recorded == protocol
+    return not recorded or protocol.startswith(f"{recorded} ")
 
 
 def protocol_clash(out_dir: Path, keys: list[tuple[str, str, str]], protocol: str) -> str | None:
@@ -490,7 +491,7 @@ def protocol_clash(out_dir: Path, keys: list[tuple[str, str, str]], protocol: st
     ``"holds POLICY on MAP from another test (...)"``, else None."""
     wanted = set(keys)
     for old in _read_rows(out_dir / RESULTS_CSV):
-        key = (str(old["policy"]), str(old.get("checkpoint") or ""), str(old["map"]))
+        key = _row_key(old)
         if key in wanted and not _same_test(old, protocol):
             return (f"holds {key[0]} on {key[2]} from another test "
                     f"({_row_protocol(old)}; this one: {protocol})")
