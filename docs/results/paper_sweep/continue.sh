@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Continues the paper sweep (issue 11) where its committed checkpoints stand, from an install
+# Continues the paper sweep (docs/REPRODUCE.md) where its committed checkpoints stand, from an install
 # of commit 9e118df outside the work tree, so that every run stays one version of the code.
 # Run from the repository root; it starts the jobs in the background and returns.
 #
