@@ -50,20 +50,21 @@ def simulated_rows(algorithm: str, seed: int, num_levels: int, max_steps: int) -
 
 
 def make_run(root: Path, algorithm: str, seed: int, num_levels: int = 2,
-             max_steps: int = 60_000, checkpoint: bool = False) -> Path:
-    run = root / f"{algorithm}_seed{seed}"
+             max_steps: int = 60_000, checkpoint: bool = False, name: str | None = None,
+             **config) -> Path:
+    """A run directory as ccrl-train writes it; ``config`` adds keys to its config
+    (``loss={"drac_coeff": 0.0}``), which goes into its checkpoint too."""
+    run = root / (name or f"{algorithm}_seed{seed}")
     (run / ".hydra").mkdir(parents=True)
-    (run / ".hydra" / "config.yaml").write_text(
-        yaml.safe_dump({"algorithm": {"name": algorithm, "schedule": "x"}, "seed": seed}))
+    config = {"algorithm": {"name": algorithm, "schedule": "x"}, "seed": seed, **config}
+    (run / ".hydra" / "config.yaml").write_text(yaml.safe_dump(config))
     with (run / "metrics.csv").open("w", newline="") as file:
         writer = csv.DictWriter(file, METRIC_COLUMNS)
         writer.writeheader()
         writer.writerows(simulated_rows(algorithm, seed, num_levels, max_steps))
     if checkpoint:
-        save_checkpoint(run / "checkpoints" / "last.pt", {
-            "agent": make_agent().state_dict(),
-            "config": {"algorithm": {"name": algorithm}, "seed": seed},
-        })
+        save_checkpoint(run / "checkpoints" / "last.pt",
+                        {"agent": make_agent().state_dict(), "config": config})
     return run
 
 
@@ -150,7 +151,8 @@ def test_the_table_shows_where_runs_that_stopped_short_stood(tmp_path):
     assert row["final_ema_mean"] == pytest.approx(smoothed)
     assert row["trained_transitions_mean"] == curve.level_transitions[-1] == 20_000
     text = (tmp_path / "report" / "sample_efficiency.md").read_text()
-    assert f"{smoothed:.2f} +- 0.00 after 20 (1/1)" in text.split("Where the runs stopped")[1]
+    # One run: no spread to show, so no "+- 0.00" that would read as runs that agree.
+    assert f"| {smoothed:.2f} after 20 (1/1) |" in text.split("Where the runs stopped")[1]
 
 
 @pytest.mark.slow

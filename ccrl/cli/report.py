@@ -14,7 +14,6 @@ from ccrl.env.maps import MapError
 from ccrl.experiments.metrics import EMA_TAU, SAMPLE_EFFICIENCY_THRESHOLD
 from ccrl.experiments.report import ReportError, report
 from ccrl.training.checkpoint import CheckpointError
-from ccrl.training.config import TEST_MAPS
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -22,9 +21,10 @@ def _parser() -> argparse.ArgumentParser:
         prog="ccrl-report", description="Table I and Figs. 4-6 of the paper from training runs.")
     parser.add_argument("dir", type=Path, help="a sweep (or run) directory of ccrl-train")
     parser.add_argument("--out", type=Path, help="output directory (default: DIR/report)")
-    parser.add_argument("--tau", type=float, default=EMA_TAU, help="EMA factor (default 0.9)")
+    parser.add_argument("--tau", type=float, default=EMA_TAU,
+                        help="EMA factor, in [0, 1) (default 0.9)")
     parser.add_argument("--threshold", type=float, default=SAMPLE_EFFICIENCY_THRESHOLD,
-                        help="Table I's exploration rate (default 0.95)")
+                        help="Table I's exploration rate, in [0, 1] (default 0.95)")
     parser.add_argument("--curve-seed", type=int, help="seed of Fig. 4(a) (default: the "
                         "smallest seed every algorithm has)")
     parser.add_argument("--test-maps", nargs="+", metavar="MAP",
@@ -37,8 +37,10 @@ def _parser() -> argparse.ArgumentParser:
     chooser.add_argument("--mapping-policy", choices=["frontier", "random"],
                          help="draw a baseline's episode instead")
     chooser.add_argument("--no-mapping", action="store_true", help="skip the mapping pictures")
-    mapping.add_argument("--maps", nargs="+", default=list(TEST_MAPS), metavar="MAP",
-                         help="maps to draw (default: the bundled test maps)")
+    mapping.add_argument("--maps", nargs="+", metavar="MAP",
+                         help="maps to draw (default: the drawn policy's own training maps "
+                         "and test maps, from its checkpoint's config; else the maps of the "
+                         "evaluation results found)")
     mapping.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
     mapping.add_argument("--max-steps", type=int, default=300, help="step limit (default 300)")
     mapping.add_argument("--greedy", action="store_true", help="most likely actions")

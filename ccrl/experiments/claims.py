@@ -102,12 +102,13 @@ def verdict(difference: float, low: float, high: float, better: str) -> str:
 
 # -- the three claims ----------------------------------------------------------------------
 def level_names(runs) -> dict[int, str]:
-    """``{level: "L<level> (<map name>)"}`` over the levels any run trained on, in order."""
-    names = {}
+    """``{level: "L<level> (<map name>)"}`` over the levels any run trained on, in order;
+    runs that trained on other maps at one level give ``"L1 (box / loop)"``."""
+    maps: dict[int, dict[str, None]] = defaultdict(dict)
     for run in runs:
         for level, curve in run.levels.items():
-            names.setdefault(level, f"L{level} ({Path(curve.map).name})")
-    return dict(sorted(names.items()))
+            maps[level].setdefault(Path(curve.map).name)
+    return {level: f"L{level} ({' / '.join(maps[level])})" for level in sorted(maps)}
 
 
 def sample_efficiency_comparisons(runs, ours: str = "ccppo", other: str = "ppo",
@@ -125,7 +126,7 @@ def sample_efficiency_comparisons(runs, ours: str = "ccppo", other: str = "ppo",
         for algorithm in (ours, other):
             reached = [transitions_to_reach(run.levels[level].level_transitions,
                                             run.levels[level].explore_rate, threshold, tau)
-                       for run in runs if run.algorithm == algorithm and level in run.levels]
+                       for run in runs if run.group == algorithm and level in run.levels]
             values[algorithm] = tuple(v for v in reached if not math.isnan(v))
         comparisons.append(Comparison(
             "Table I", f"transitions to EMA {threshold}", name, ours, other,
@@ -149,7 +150,7 @@ def forgetting_comparisons(runs, ours: str = "ccppo", other: str = "cppo") -> li
     levels it had already passed (raw evaluations, no EMA)."""
     values = {}
     for algorithm in (ours, other):
-        rates = [passed_level_rates(run) for run in runs if run.algorithm == algorithm]
+        rates = [passed_level_rates(run) for run in runs if run.group == algorithm]
         values[algorithm] = [r for r in rates if r.size]
     return [
         Comparison("Fig. 4(a)", f"{name} rate on levels already passed", "training levels",
@@ -209,8 +210,10 @@ def _seed_values(means: dict[tuple[str, str], dict[str, float]], algorithm: str,
 def claims_table(runs, episodes: list[dict], threshold: float = SAMPLE_EFFICIENCY_THRESHOLD,
                  tau: float = EMA_TAU) -> list[dict]:
     """Every comparison the runs and episodes allow: Table I and forgetting where both
-    algorithms have training runs, Fig. 5 where both have evaluated seeds."""
-    trained = {run.algorithm for run in runs}
+    algorithms have training runs, Fig. 5 where both have evaluated seeds. An algorithm is
+    a run's group (``ccrl.experiments.report.group_runs``): where an algorithm has several,
+    their names carry the keys that tell them apart, and none is compared."""
+    trained = {run.group for run in runs}
     evaluated = {row["algorithm"] for row in episodes if row.get("seed", "") != ""}
     comparisons = []
     if {"ccppo", "ppo"} <= trained:

@@ -45,7 +45,7 @@ import math
 import sys
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +53,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 from omegaconf import OmegaConf
 
+from ccrl.env.buildings import is_generated_level
 from ccrl.env.rendering import (
     AGENT_COLOUR,
     OBSTACLE_COLOUR,
@@ -85,7 +86,8 @@ from ccrl.experiments.metrics import (
     summarise,
     transitions_to_reach,
 )
-from ccrl.training.checkpoint import CHECKPOINT_NAME
+from ccrl.training.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
+from ccrl.training.config import TEST_MAPS, Config, plain_config
 
 log = logging.getLogger(__name__)
 
@@ -120,6 +122,43 @@ class Run:
     levels: dict[int, LevelCurve]
     #: Vectorised step of the last evaluation of each stage that was left.
     switches: list[int]
+    #: The training config as ``{dotted key: value}`` (lists as tuples), from the run's
+    #: checkpoint (see :func:`read_config`); empty when the run has none readable.
+    config: dict = field(default_factory=dict)
+    #: The file ``config`` came from (the checkpoint, or ``.hydra/config.yaml``).
+    config_file: str = ""
+    #: All transitions sampled by the run's last evaluation (``metrics.csv``).
+    transitions: int = 0
+    #: The experiment the run is a seed of (:func:`group_runs`); the algorithm until then.
+    group: str = ""
+
+    def __post_init__(self):
+        self.group = self.group or self.algorithm
+
+
+@dataclass
+class LeftOut:
+    """A run directory that the report leaves out, and why (one line)."""
+
+    path: Path
+    why: str
+
+
+@dataclass
+class Runs:
+    """What :func:`find_runs` found: the runs the report uses, grouped, and the others."""
+
+    runs: list[Run]
+    left_out: list[LeftOut]
+    #: Runs whose config came from ``.hydra/config.yaml`` (no readable checkpoint).
+    hydra_config: list[Path]
+
+
+#: Config keys that say how a run was executed or logged, not which experiment it is: runs
+#: that differ only in these (and the seed) are seeds of one experiment. ``maps.test``:
+#: evaluation maps, in the training config of older versions.
+RUN_ONLY_KEYS = ("seed", "resume", "progress", "logger", "objective", "device",
+                 "train.num_threads", "env.num_workers", "loss.compile", "maps.test")
 
 
 # -- reading -------------------------------------------------------------------------------
@@ -128,55 +167,215 @@ def _algorithm_key(name: str) -> tuple[int, str]:
             name)
 
 
-def display_name(algorithm: str) -> str:
-    return DISPLAY_NAMES.get(algorithm, algorithm)
+def _group_key(group: str) -> tuple[int, str, str]:
+    """Groups in the algorithms' display order; an algorithm's own name first."""
+    algorithm, _, rest = group.partition(" ")
+    return (*_algorithm_key(algorithm), rest)
 
 
-def colour(algorithm: str, all_algorithms: Sequence[str]) -> str:
-    """The same colour for an algorithm in every figure of one report."""
-    ordered = sorted(set(all_algorithms) | set(KNOWN_ALGORITHMS), key=_algorithm_key)
-    return f"C{ordered.index(algorithm) % 10}"
+def display_name(group: str) -> str:
+    """``CCPPO`` for ``ccppo``; a group's differing keys follow the algorithm's name."""
+    algorithm, _, rest = group.partition(" ")
+    return " ".join(filter(None, (DISPLAY_NAMES.get(algorithm, algorithm), rest)))
+
+
+def colour(group: str, all_groups: Sequence[str]) -> str:
+    """The same colour for an algorithm (or group) in every figure of one report."""
+    ordered = sorted(set(all_groups) | set(KNOWN_ALGORITHMS), key=_group_key)
+    return f"C{ordered.index(group) % 10}"
+
+
+def flatten(config: dict, prefix: str = "") -> dict:
+    """``{"a": {"b": 1}}`` as ``{"a.b": 1}``; lists as tuples, so that values hash."""
+    flat = {}
+    for key, value in config.items():
+        if isinstance(value, dict) and value:
+            flat.update(flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = _hashable(value)
+    return flat
+
+
+def _hashable(value):
+    if isinstance(value, (list, tuple)):
+        return tuple(map(_hashable, value))
+    if isinstance(value, dict):
+        return tuple(sorted((key, _hashable(item)) for key, item in value.items()))
+    return value
+
+
+def _with_defaults(flat: dict) -> dict:
+    """``flat`` with the keys of today's schema that it lacks (a run of an older version
+    ran with their defaults), except where it holds the key in another form (a schedule
+    by name where the schema has its ``_target_``)."""
+    defaults = flatten(plain_config(Config()))
+    filled = dict(flat)
+    for key, value in defaults.items():
+        parts = key.split(".")
+        prefixes = {".".join(parts[:i]) for i in range(1, len(parts))}
+        if key not in flat and not prefixes & flat.keys() \
+                and not any(other.startswith(key + ".") for other in flat):
+            filled[key] = value
+    return filled
+
+
+def read_config(path: Path) -> tuple[dict, str]:
+    """A run's training config, flattened, and the file it came from.
+
+    The checkpoint's config is the one the run trained with: only the run writes it.
+    ``.hydra/config.yaml`` is Hydra's, rewritten by any later command on the directory,
+    even a refused one; it is read only for a run without a readable checkpoint. Raises
+    :class:`ReportError` (one line naming the file) when neither can be read."""
+    checkpoint = path / CHECKPOINT_NAME
+    if checkpoint.is_file():
+        try:
+            return flatten(load_checkpoint(checkpoint)["config"]), str(checkpoint)
+        except CheckpointError as error:
+            log.warning("%s", error)
+    config_file = path / ".hydra" / "config.yaml"
+    if not config_file.is_file():
+        return {}, ""
+    log.warning("%s: no readable checkpoint; its config is read from %s, which a later "
+                "command on the directory can rewrite", path, config_file)
+    try:
+        config = OmegaConf.to_container(OmegaConf.load(config_file), resolve=True)
+    except Exception as error:  # noqa: BLE001 - YAML and interpolation errors alike
+        first_line = (str(error).strip().splitlines() or [repr(error)])[0]
+        raise ReportError(f"{config_file}: not a readable config ({first_line})") from None
+    if not isinstance(config, dict):
+        raise ReportError(f"{config_file}: not a readable config (not a mapping)")
+    return flatten(config), str(config_file)
+
+
+def read_metrics(path: Path) -> list[dict]:
+    """The rows of a ``metrics.csv`` with their numbers parsed; a row cut short (the last
+    one of a writer killed mid-line, which lacks its line end) or one that does not parse
+    is left out with a one-line warning naming the file and line."""
+    text = path.read_text()
+    lines = text.splitlines(keepends=True)
+    if lines and not lines[-1].endswith("\n"):
+        log.warning("%s: line %d is cut short (a writer killed mid-row); ignored",
+                    path, len(lines))
+        lines = lines[:-1]
+    rows = []
+    for number, row in enumerate(csv.DictReader(lines), start=2):
+        try:
+            parsed = {key: row[key] for key in ("map",) if row.get(key) is not None}
+            for key in ("vector_step", "transitions", "stage", "level", "level_transitions",
+                        "explore_rate"):
+                parsed[key] = float(row[key])
+        except (KeyError, TypeError, ValueError):
+            log.warning("%s: line %d is not a row of evaluations; ignored", path, number)
+            continue
+        rows.append(parsed)
+    return rows
 
 
 def read_run(path: Path) -> Run:
-    """A run directory: its ``metrics.csv`` and the algorithm and seed of its config."""
-    config_file = path / ".hydra" / "config.yaml"
-    config = OmegaConf.load(config_file) if config_file.is_file() else OmegaConf.create({})
-    algorithm = str(OmegaConf.select(config, "algorithm.name", default=None) or path.name)
-    seed = OmegaConf.select(config, "seed", default=None)
-    with (path / "metrics.csv").open(newline="") as file:
-        rows = list(csv.DictReader(file))
+    """A run directory: its ``metrics.csv`` and the config of its checkpoint."""
+    config, config_file = read_config(path)
+    algorithm = str(config.get("algorithm.name") or path.name)
+    seed = config.get("seed")
+    rows = read_metrics(path / "metrics.csv")
     by_level: dict[int, list[dict]] = defaultdict(list)
     for row in rows:
         by_level[int(row["level"])].append(row)
     levels = {
         level: LevelCurve(
             level, level_rows[0].get("map", f"L{level}"),
-            np.array([float(r["vector_step"]) for r in level_rows]),
-            np.array([float(r["level_transitions"]) for r in level_rows]),
-            np.array([float(r["explore_rate"]) for r in level_rows]),
+            np.array([r["vector_step"] for r in level_rows]),
+            np.array([r["level_transitions"] for r in level_rows]),
+            np.array([r["explore_rate"] for r in level_rows]),
         )
         for level, level_rows in sorted(by_level.items())
     }
-    switches = [int(float(a["vector_step"])) for a, b in zip(rows, rows[1:])
-                if int(b["stage"]) > int(a["stage"])]
-    return Run(path, algorithm, int(seed) if seed is not None else -1, levels, switches)
+    switches = [int(a["vector_step"]) for a, b in zip(rows, rows[1:]) if b["stage"] > a["stage"]]
+    return Run(path, algorithm, int(seed) if seed is not None else -1, levels, switches,
+               config, config_file, int(rows[-1]["transitions"]) if rows else 0)
+
+
+def experiment(run: Run) -> tuple:
+    """What makes runs seeds of one experiment: the config without :data:`RUN_ONLY_KEYS`."""
+    config = _with_defaults(run.config) if run.config else {"algorithm.name": run.algorithm}
+    return tuple(sorted((key, value) for key, value in config.items()
+                        if not any(key == k or key.startswith(k + ".") for k in RUN_ONLY_KEYS)))
+
+
+def _override_text(value) -> str:
+    """A config value as one writes it on the command line."""
+    if isinstance(value, tuple):
+        return "[" + ",".join(map(_override_text, value)) + "]"
+    if isinstance(value, bool):
+        return str(value).lower()
+    return "null" if value is None else str(value)
+
+
+def group_runs(runs: list[Run]) -> tuple[list[Run], list[LeftOut]]:
+    """Sets each run's ``group`` to its experiment's name and leaves out all but one run of
+    each (experiment, seed): the one with the most transitions (then the first by path).
+
+    A group is named by its algorithm, followed by the keys in which it differs from the
+    other groups of that algorithm (``ccppo loss.drac_coeff=0.0``); an algorithm with one
+    group keeps its plain name."""
+    experiments: dict[tuple, list[Run]] = defaultdict(list)
+    for run in runs:
+        experiments[experiment(run)].append(run)
+    by_algorithm: dict[str, list[tuple]] = defaultdict(list)
+    for key, members in experiments.items():
+        by_algorithm[members[0].algorithm].append(key)
+    kept, left_out = [], []
+    for algorithm, keys in by_algorithm.items():
+        configs = [dict(key) for key in keys]
+        differing = sorted(k for k in set().union(*configs)
+                           if len({_override_text(c.get(k, "-")) for c in configs}) > 1)
+        for key, config in zip(keys, configs):
+            name = " ".join([algorithm, *(f"{k}={_override_text(config.get(k, '-'))}"
+                                          for k in differing)])
+            by_seed: dict[int, list[Run]] = defaultdict(list)
+            for run in experiments[key]:
+                run.group = name
+                by_seed[run.seed].append(run)
+            for seed, same in by_seed.items():
+                best = min(same, key=lambda run: (-run.transitions, str(run.path)))
+                kept.append(best)
+                for run in same:
+                    if run is not best:
+                        why = (f"a duplicate of {best.path} ({display_name(name)}, seed "
+                               f"{seed}), which has the most transitions")
+                        log.warning("%s: %s; left out of the report", run.path, why)
+                        left_out.append(LeftOut(run.path, why))
+    return kept, left_out
+
+
+def scan_runs(root: Path) -> Runs:
+    """Every training run at or below ``root``, grouped (:func:`group_runs`) and sorted by
+    group then seed. A run with no evaluation yet (a crashed or just-started run's empty
+    ``metrics.csv``), an unreadable config or a duplicate is left out with a warning."""
+    paths = sorted({p.parent for p in root.glob("**/metrics.csv")
+                    if REPORT_DIR not in p.relative_to(root).parts[:1]})
+    runs, left_out, hydra_config = [], [], []
+    for path in paths:
+        try:
+            run = read_run(path)
+        except ReportError as error:
+            log.warning("%s; the run is left out of the report", error)
+            left_out.append(LeftOut(path, str(error)))
+            continue
+        if not run.levels:
+            log.warning("%s: no evaluation in its metrics.csv; left out of the report", path)
+            left_out.append(LeftOut(path, "no evaluation in its metrics.csv"))
+            continue
+        runs.append(run)
+        if run.config_file.endswith("config.yaml"):
+            hydra_config.append(path)
+    kept, duplicates = group_runs(runs)
+    return Runs(sorted(kept, key=lambda run: (_group_key(run.group), run.seed, str(run.path))),
+                left_out + duplicates, hydra_config)
 
 
 def find_runs(root: Path) -> list[Run]:
-    """Every training run at or below ``root``, by algorithm then seed; a run with no
-    evaluation yet (a crashed or just-started run's empty ``metrics.csv``) is skipped
-    with a warning."""
-    paths = sorted({p.parent for p in root.glob("**/metrics.csv")
-                    if REPORT_DIR not in p.relative_to(root).parts[:1]})
-    runs = []
-    for run in map(read_run, paths):
-        if run.levels:
-            runs.append(run)
-        else:
-            log.warning("%s: no evaluation in its metrics.csv; left out of the report",
-                        run.path)
-    return sorted(runs, key=lambda run: (_algorithm_key(run.algorithm), run.seed, str(run.path)))
+    """The runs of :func:`scan_runs` that the report uses."""
+    return scan_runs(root).runs
 
 
 def find_episodes(root: Path, maps: Sequence[str] | None = None) -> list[dict]:
@@ -209,11 +408,12 @@ def find_episodes(root: Path, maps: Sequence[str] | None = None) -> list[dict]:
 # -- Table I -------------------------------------------------------------------------------
 def sample_efficiency(runs: list[Run], threshold: float = SAMPLE_EFFICIENCY_THRESHOLD,
                       tau: float = EMA_TAU) -> list[dict]:
-    """Table I rows: one per algorithm and level, transitions over the seeds."""
+    """Table I rows: one per group (:func:`group_runs`; its name in ``algorithm``) and
+    level, transitions over the seeds; a std over fewer than two values is NaN."""
     table = []
-    algorithms = sorted({run.algorithm for run in runs}, key=_algorithm_key)
+    algorithms = sorted({run.group for run in runs}, key=_group_key)
     for algorithm in algorithms:
-        group = [run for run in runs if run.algorithm == algorithm]
+        group = [run for run in runs if run.group == algorithm]
         for level, name in level_names(runs).items():
             # A run whose curriculum never got to the level did not reach it either.
             reach = {start: [(run.seed, transitions_to_reach(
@@ -222,15 +422,15 @@ def sample_efficiency(runs: list[Run], threshold: float = SAMPLE_EFFICIENCY_THRE
                 if level in run.levels else float("nan")) for run in group]
                 for start in ("first", "debiased")}
             values = reach["first"]
-            mean, std = mean_std([value for _, value in values])
+            mean, std = _mean_spread([value for _, value in values])
             debiased = [value for _, value in reach["debiased"]]
-            debiased_mean, debiased_std = mean_std(debiased)
+            debiased_mean, debiased_std = _mean_spread(debiased)
             # Where the runs stood at their last evaluation, so that a budget too short
             # to reach the threshold shows how far from it each level was.
             curves = [run.levels[level] for run in group if level in run.levels]
             trained, _ = mean_std([curve.level_transitions[-1] for curve in curves])
-            final_mean, final_std = mean_std([ema(curve.explore_rate, tau)[-1]
-                                              for curve in curves])
+            final_mean, final_std = _mean_spread([ema(curve.explore_rate, tau)[-1]
+                                                  for curve in curves])
             table.append({
                 "algorithm": algorithm, "level": level, "map": name,
                 "runs": len(values),
@@ -245,6 +445,19 @@ def sample_efficiency(runs: list[Run], threshold: float = SAMPLE_EFFICIENCY_THRE
                 "final_ema_mean": final_mean, "final_ema_std": final_std,
             })
     return table
+
+
+def _mean_spread(values: Sequence[float]) -> tuple[float, float]:
+    """:func:`mean_std` of the non-NaN values, the std NaN over fewer than two: the spread
+    of one seed is not known, and 0 would read as seeds that agree."""
+    mean, std = mean_std(values)
+    return mean, std if np.count_nonzero(~np.isnan(np.asarray(values, float))) > 1 else math.nan
+
+
+def _plus_minus(mean: float, std: float, scale: float, digits: int) -> str:
+    """``mean +- std`` divided by ``scale``; the mean alone where the std is NaN."""
+    text = f"{mean / scale:.{digits}f}"
+    return text if math.isnan(std) else f"{text} +- {std / scale:.{digits}f}"
 
 
 def markdown_table(header: Sequence[str], rows: Iterable[Sequence[object]]) -> list[str]:
@@ -271,14 +484,14 @@ def _reached_cell(row: dict, prefix: str = "") -> str:
         return "-"
     if not row[f"{prefix}reached"]:
         return f"never (0/{row['runs']})"
-    return (f"{row[f'{prefix}transitions_mean'] / 1e3:.1f} +- "
-            f"{row[f'{prefix}transitions_std'] / 1e3:.1f} ({row[f'{prefix}reached']}/{row['runs']})")
+    return (f"{_plus_minus(row[f'{prefix}transitions_mean'], row[f'{prefix}transitions_std'], 1e3, 1)} "
+            f"({row[f'{prefix}reached']}/{row['runs']})")
 
 
 def _stopped_cell(row: dict) -> str:
     if not row["trained_runs"]:
         return "-"
-    return (f"{row['final_ema_mean']:.2f} +- {row['final_ema_std']:.2f} after "
+    return (f"{_plus_minus(row['final_ema_mean'], row['final_ema_std'], 1, 2)} after "
             f"{row['trained_transitions_mean'] / 1e3:.0f} ({row['trained_runs']}/{row['runs']})")
 
 
@@ -288,7 +501,8 @@ def write_sample_efficiency(table: list[dict], out_dir: Path, threshold: float, 
         "# Sample efficiency (the paper's Table I)", "",
         f"Transitions sampled on a level (x10^3) when the EMA (tau = {tau}) of its "
         f"evaluation exploration rate first reaches {threshold}: mean +- std over the seeds "
-        "that reach it, and (seeds that reach it / runs); a run that never trained on the "
+        "that reach it (the mean alone where one does), and (seeds that reach it / runs); "
+        "a run that never trained on the "
         "level counts as not reaching it. \"never\": no run reached it.", "",
         *_level_table(table, _reached_cell),
         "", "## The same with the bias-corrected EMA", "",
@@ -299,7 +513,8 @@ def write_sample_efficiency(table: list[dict], out_dir: Path, threshold: float, 
         *_level_table(table, lambda row: _reached_cell(row, "debiased_")),
         "", "## Where the runs stopped", "",
         f"EMA (tau = {tau}) of each level's evaluation exploration rate at the last "
-        "evaluation, mean +- std over the runs that trained on the level, after the "
+        "evaluation, mean +- std over the runs that trained on the level (the mean alone "
+        "over one), after the "
         "transitions sampled on it by then (x10^3, mean), and (runs that trained on it / "
         "runs).", "",
         *_level_table(table, _stopped_cell),
@@ -319,11 +534,11 @@ def _trained_points(curve: LevelCurve, tau: float) -> tuple[np.ndarray, np.ndarr
 def plot_training_curves(runs: list[Run], out: Path, curve_seed: int | None, tau: float,
                          threshold: float) -> int:
     """Writes Fig. 4(a) and 4(b) into one PNG; returns the seed shown in 4(a)."""
-    algorithms = sorted({run.algorithm for run in runs}, key=_algorithm_key)
+    algorithms = sorted({run.group for run in runs}, key=_group_key)
     names = level_names(runs)
     seeds = sorted({run.seed for run in runs})
     if curve_seed is None:
-        common = [s for s in seeds if all(any(r.seed == s and r.algorithm == a for r in runs)
+        common = [s for s in seeds if all(any(r.seed == s and r.group == a for r in runs)
                                           for a in algorithms)]
         curve_seed = (common or seeds)[0]
     figure = Figure(figsize=(4.2 * max(len(algorithms), len(names), 3), 9.0),
@@ -331,16 +546,18 @@ def plot_training_curves(runs: list[Run], out: Path, curve_seed: int | None, tau
     top, bottom = figure.subfigures(2, 1)
     top.suptitle(f"Fig. 4(a): exploration rate on each level met so far, seed {curve_seed} "
                  f"(EMA, tau = {tau})\ndotted: stage switches (vertical) and the first rate "
-                 "of each level that joins (horizontal)")
+                 "of each level that joins (horizontal); a curve ends where its run stopped "
+                 "(budget spent or converged)")
     bottom.suptitle("Fig. 4(b): exploration rate against the transitions sampled on each "
                     f"level, mean +- std over seeds (EMA, tau = {tau})\na curve ends where "
                     "its level leaves the training set; thin past the shortest run's end "
                     "(fewer seeds)")
     level_colour = {level: f"C{i % 10}" for i, level in enumerate(names)}
 
-    axes = top.subplots(1, len(algorithms), sharey=True, squeeze=False)[0]
+    # One x axis for all: runs that converge stop early, and their panels show it.
+    axes = top.subplots(1, len(algorithms), sharex=True, sharey=True, squeeze=False)[0]
     for ax, algorithm in zip(axes, algorithms):
-        run = next((r for r in runs if r.algorithm == algorithm and r.seed == curve_seed), None)
+        run = next((r for r in runs if r.group == algorithm and r.seed == curve_seed), None)
         ax.set_title(display_name(algorithm) + ("" if run else f" (no seed {curve_seed})"))
         ax.set_xlabel("total vectorised steps (x10^3)")
         ax.grid(alpha=0.3)
@@ -373,7 +590,7 @@ def plot_training_curves(runs: list[Run], out: Path, curve_seed: int | None, tau
         ax.grid(alpha=0.3)
         for algorithm in algorithms:
             points = [_trained_points(run.levels[level], tau) for run in runs
-                      if run.algorithm == algorithm and level in run.levels]
+                      if run.group == algorithm and level in run.levels]
             if not points:
                 continue
             grid = np.unique(np.concatenate([x for x, _ in points]))
@@ -402,7 +619,7 @@ def generalization_table(episodes: list[dict]) -> list[dict]:
     """Per algorithm and test map, :func:`ccrl.experiments.metrics.summarise` of its episodes pooled
     over the seeds (the paper's 100 episodes per map: 20 per seed), map by map."""
     maps = list(dict.fromkeys(row["map"] for row in episodes))
-    algorithms = sorted({row["algorithm"] for row in episodes}, key=_algorithm_key)
+    algorithms = sorted({row["algorithm"] for row in episodes}, key=_group_key)
     table = []
     for name in maps:
         for algorithm in algorithms:
@@ -438,7 +655,7 @@ def write_generalization(table: list[dict], out_dir: Path) -> None:
 def plot_generalization(episodes: list[dict], out: Path) -> None:
     """Bars of final exploration rate and steps to 0.95, per test map and algorithm."""
     maps = list(dict.fromkeys(row["map"] for row in episodes))
-    algorithms = sorted({row["algorithm"] for row in episodes}, key=_algorithm_key)
+    algorithms = sorted({row["algorithm"] for row in episodes}, key=_group_key)
     figure = Figure(figsize=(max(7.0, 2.0 + 0.45 * len(maps) * len(algorithms)), 7.5),
                     layout="constrained")
     figure.suptitle("Fig. 5: generalisation to the test maps (mean and std over episodes, "
@@ -464,15 +681,28 @@ def plot_generalization(episodes: list[dict], out: Path) -> None:
         heights = np.nan_to_num([m for m, _ in steps])
         spread = np.nan_to_num([s for _, s in steps])
         steps_ax.bar(x, heights, width, yerr=spread, capsize=3, color=c)
-        for xi, top, note in zip(x, heights + spread, notes):
-            steps_ax.annotate(note, (xi, top), xytext=(0, 3), textcoords="offset points",
-                              ha="center", va="bottom", fontsize="x-small", rotation=90)
+        # No episode reached 0.95: no bar at all, which would read as 0 steps, but a
+        # hatched outline over the whole height and the words.
+        missed = np.isnan([m for m, _ in steps])
+        if missed.any():
+            steps_ax.bar(x[missed], 1.0, width, bottom=0, color="none", edgecolor=c,
+                         hatch="//", linewidth=0.8, transform=steps_ax.get_xaxis_transform(),
+                         label=None)
+        for xi, top, note, miss in zip(x, heights + spread, notes, missed):
+            if miss:
+                steps_ax.annotate(f"not reached ({note})", (xi, 0.02), ha="center",
+                                  va="bottom", fontsize="x-small", rotation=90,
+                                  xycoords=steps_ax.get_xaxis_transform(),
+                                  bbox={"facecolor": "white", "edgecolor": "none", "pad": 1})
+            else:
+                steps_ax.annotate(note, (xi, top), xytext=(0, 3), textcoords="offset points",
+                                  ha="center", va="bottom", fontsize="x-small", rotation=90)
     rate_ax.set_ylabel("final exploration rate")
     rate_ax.set_ylim(0, 1.05)
     figure.legend(loc="outside lower center", ncols=min(len(algorithms), 5), fontsize="small")
     steps_ax.set_ylabel("steps to exploration rate 0.95")
-    steps_ax.set_title("episodes that reached 0.95 (counts above the bars: reached / episodes)",
-                       fontsize="small")
+    steps_ax.set_title("episodes that reached 0.95 (counts above the bars: reached / episodes; "
+                       "hatched: no episode reached it)", fontsize="small")
     steps_ax.set_xticks(positions, [Path(name).name for name in maps])
     steps_ax.set_xlabel("test map")
     steps_ax.margins(y=0.2)
@@ -556,25 +786,124 @@ def plot_mapping(subject, map_spec: str, out: Path, *, seed: int, max_steps: int
 
 
 def default_mapping_checkpoint(runs: list[Run]) -> Path | None:
-    """The first run's checkpoint, CCPPO first (runs are sorted by algorithm, seed)."""
+    """The first run's checkpoint, CCPPO first (runs are sorted by group, seed)."""
     for run in runs:
         if (run.path / CHECKPOINT_NAME).is_file():
             return run.path / CHECKPOINT_NAME
     return None
 
 
+def default_mapping_maps(config: dict, episodes: list[dict]) -> list[str]:
+    """Fig. 6's maps for a policy trained with ``config`` (flattened): its training maps,
+    then its test maps (``maps.test`` in the configs of older versions, else the maps of
+    the evaluation results found); the bundled test maps for none. A generated level is a
+    pool of buildings, not one map to draw: it is left out."""
+    train = list(config.get("maps.train", ()))
+    test = list(config.get("maps.test", ())) or list(dict.fromkeys(row["map"] for row in episodes))
+    maps = list(dict.fromkeys(spec for spec in train + test if not is_generated_level(spec)))
+    return maps or list(TEST_MAPS)
+
+
+def relabel_episodes(episodes: list[dict], runs: Runs) -> list[dict]:
+    """``episodes`` with each trained policy's ``algorithm`` set to the group of the run
+    whose checkpoint it is, and without the episodes of runs left out (duplicates).
+
+    A row names its checkpoint by the path it was evaluated from, often another
+    checkout's: it belongs to the run whose checkpoint path ends in the most of the same
+    parts (at least the run's directory name and ``checkpoints/last.pt``)."""
+    owners = {tuple(Path(run.path / CHECKPOINT_NAME).resolve().parts): run.group
+              for run in runs.runs}
+    owners.update({tuple(Path(left.path / CHECKPOINT_NAME).resolve().parts): None
+                   for left in runs.left_out})
+    needed = len(Path(CHECKPOINT_NAME).parts) + 1
+
+    def owner(checkpoint: str):
+        parts = Path(checkpoint).parts
+        best, best_length, tie = "", 0, False
+        for path, group in owners.items():
+            length = 0
+            while length < min(len(parts), len(path)) and parts[-1 - length] == path[-1 - length]:
+                length += 1
+            if length > best_length:
+                best, best_length, tie = group, length, False
+            elif length == best_length:
+                tie = True
+        return best if best_length >= needed and not tie else ""
+
+    relabelled, owner_of = [], {}
+    for row in episodes:
+        if not row.get("checkpoint"):
+            relabelled.append(row)
+            continue
+        if row["checkpoint"] not in owner_of:
+            owner_of[row["checkpoint"]] = owner(row["checkpoint"])
+        group = owner_of[row["checkpoint"]]
+        if group is not None:
+            relabelled.append({**row, "algorithm": group or row["algorithm"]})
+    return relabelled
+
+
+def write_runs(runs: Runs, root: Path, out_dir: Path) -> None:
+    """``runs.md``: how the runs below ``root`` were grouped into experiments, and the
+    runs left out (paths relative to ``root``)."""
+    def where(path: Path) -> str:
+        return str(path.relative_to(root)) if path.is_relative_to(root) else str(path)
+
+    groups = list(dict.fromkeys(run.group for run in runs.runs))
+    lines = [
+        "# Runs and their groups", "",
+        "Runs are seeds of one experiment when their training configs (each read from the "
+        "run's checkpoint) agree in every key but the seed and those that say how a run "
+        f"was executed or logged: {', '.join(RUN_ONLY_KEYS[1:])}. A group is named by its "
+        "algorithm and the keys in which it differs from the other groups of that "
+        "algorithm. Of several runs of one group and seed (a run and a copy of it) the "
+        "report keeps the one with the most transitions.", "",
+        *markdown_table(["group", "seeds", "runs"], (
+            [display_name(group),
+             " ".join(str(run.seed) for run in runs.runs if run.group == group),
+             " ".join(where(run.path) for run in runs.runs if run.group == group)]
+            for group in groups)),
+    ]
+    if runs.left_out:
+        lines += ["", "## Left out", "",
+                  *markdown_table(["run", "why"], ([where(left.path), left.why]
+                                                   for left in runs.left_out))]
+    if runs.hydra_config:
+        lines += ["", "## Config from .hydra/config.yaml", "",
+                  "These runs have no readable checkpoint; their config comes from "
+                  ".hydra/config.yaml, which a later command on the directory can rewrite: "
+                  + ", ".join(map(where, runs.hydra_config))]
+    (out_dir / "runs.md").write_text("\n".join(lines) + "\n")
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """A one-line :class:`ReportError` naming the first option outside its range."""
+    if not 0 <= args.tau < 1:  # also NaN: no comparison holds for it
+        raise ReportError(f"--tau must be in [0, 1) (the EMA's weight of the past), got {args.tau}")
+    if not 0 <= args.threshold <= 1:
+        raise ReportError(f"--threshold must be an exploration rate in [0, 1], got "
+                          f"{args.threshold}")
+    if not args.max_steps >= 1:
+        raise ReportError(f"--max-steps must be >= 1, got {args.max_steps}")
+
+
 def report(args: argparse.Namespace) -> list[Path]:
     """Writes every output that the directory's contents allow; returns their paths."""
+    check_args(args)
     root = args.dir
     if not root.is_dir():
         raise ReportError(f"{root}: no such directory")
     out_dir = args.out or root / REPORT_DIR
-    runs, episodes = find_runs(root), find_episodes(root, args.test_maps)
+    found = scan_runs(root)
+    runs, episodes = found.runs, relabel_episodes(find_episodes(root, args.test_maps), found)
     if not runs and not episodes:
         raise ReportError(f"{root}: no training runs (metrics.csv) or evaluation results "
                           f"({EPISODES_CSV}) in it")
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
+    if runs or found.left_out:
+        write_runs(found, root, out_dir)
+        written.append(out_dir / "runs.md")
     if runs:
         table = sample_efficiency(runs, args.threshold, args.tau)
         write_sample_efficiency(table, out_dir, args.threshold, args.tau)
@@ -592,15 +921,18 @@ def report(args: argparse.Namespace) -> list[Path]:
         write_claims(claims, out_dir)
         written += [out_dir / "claims.md", out_dir / "claims.csv"]
     if not args.no_mapping:
+        config = runs[0].config if runs else {}
         if args.mapping_policy:
             subject = baseline(PolicyKind(args.mapping_policy))
         else:
             checkpoint = args.mapping_checkpoint or default_mapping_checkpoint(runs)
             subject = checkpoint_subjects(checkpoint, "cpu")[0] if checkpoint else None
+            if subject is not None:
+                config = flatten(load_checkpoint(subject.checkpoint)["config"])
         if subject is None:
             print("ccrl-report: no checkpoint for the mapping pictures; give "
                   "--mapping-checkpoint or --mapping-policy", file=sys.stderr)
-        for map_spec in args.maps if subject else []:
+        for map_spec in (args.maps or default_mapping_maps(config, episodes)) if subject else []:
             out = out_dir / f"mapping_{Path(map_spec).stem}.png"
             plot_mapping(subject, map_spec, out, seed=args.seed, max_steps=args.max_steps,
                          greedy=args.greedy)
