@@ -11,7 +11,14 @@ import yaml
 from ccrl.agent.models import make_agent
 from ccrl.cli.report import main
 from ccrl.experiments.evaluate import write_results
-from ccrl.experiments.report import find_episodes, find_runs, sample_efficiency
+from ccrl.experiments.report import (
+    default_mapping_maps,
+    find_episodes,
+    find_runs,
+    plot_generalization,
+    plot_training_curves,
+    sample_efficiency,
+)
 from ccrl.training.checkpoint import save_checkpoint
 
 METRIC_COLUMNS = ("vector_step", "transitions", "stage", "level", "map", "level_transitions",
@@ -68,17 +75,18 @@ def make_run(root: Path, algorithm: str, seed: int, num_levels: int = 2,
     return run
 
 
-def fake_evaluation(directory: Path, algorithm: str, seed, maps=("test/a", "test/b")) -> None:
+def fake_evaluation(directory: Path, algorithm: str, seed, maps=("test/a", "test/b"),
+                    checkpoint: str = "") -> None:
     """Evaluation files as ccrl-evaluate writes them, with made-up episodes."""
     policy = f"{algorithm} seed={seed}" if seed != "" else algorithm
     episodes = [
-        {"policy": policy, "algorithm": algorithm, "seed": seed, "checkpoint": "", "map": m,
+        {"policy": policy, "algorithm": algorithm, "seed": seed, "checkpoint": checkpoint, "map": m,
          "eval_seed": 0, "episode": e, "explore_rate": 0.9 + 0.01 * e,
          "steps_90": 100.0, "steps_95": 150.0 + e if e else float("nan"),
          "steps_99": float("nan"), "path_length": 80.0, "collision": 0.0, "length": 300.0}
         for m in maps for e in range(3)
     ]
-    results = [{"policy": policy, "algorithm": algorithm, "seed": seed, "checkpoint": "",
+    results = [{"policy": policy, "algorithm": algorithm, "seed": seed, "checkpoint": checkpoint,
                 "map": m, "eval_seed": 0, "episodes": 3} for m in maps]
     write_results(directory, results, episodes)
 
@@ -222,3 +230,159 @@ def test_only_the_sweeps_own_evaluation_maps_make_the_generalisation_figure(swee
     fake_evaluation(sweep / "ccppo_seed1" / "side", "ccppo", 1, maps=("tiny/box",))
     assert {row["map"] for row in find_episodes(sweep)} == {"test/a", "test/b"}
     assert {row["map"] for row in find_episodes(sweep, ["tiny/box"])} == {"tiny/box"}
+
+
+# -- which runs are seeds of one experiment ------------------------------------------------
+def test_runs_that_differ_in_more_than_the_seed_are_groups_named_by_the_difference(tmp_path):
+    for seed in (1, 11):
+        for drac in (0.0, 0.1):
+            make_run(tmp_path, "ccppo", seed, name=f"drac{drac}_seed{seed}",
+                     loss={"drac_coeff": drac})
+    make_run(tmp_path, "ppo", 1, loss={"drac_coeff": 0.1})
+    runs = find_runs(tmp_path)
+    assert [(run.group, run.seed) for run in runs] == [
+        ("ccppo loss.drac_coeff=0.0", 1), ("ccppo loss.drac_coeff=0.0", 11),
+        ("ccppo loss.drac_coeff=0.1", 1), ("ccppo loss.drac_coeff=0.1", 11), ("ppo", 1)]
+    assert main([str(tmp_path), "--no-mapping"]) == 0
+    table = (tmp_path / "report" / "sample_efficiency.md").read_text()
+    assert "| CCPPO loss.drac_coeff=0.0 | " in table and "| CCPPO loss.drac_coeff=0.1 | " in table
+    assert "| PPO | " in table
+    with (tmp_path / "report" / "sample_efficiency.csv").open(newline="") as file:
+        assert {row["runs"] for row in csv.DictReader(file) if row["algorithm"] != "ppo"} == {"2"}
+
+
+def test_a_report_over_mixed_runs_keeps_experiments_apart_and_leaves_out_the_copy(
+        tmp_path, caplog):
+    """A run, the copy a resume= made of it (stopped earlier), and a run on other maps:
+    the same seed three times, two experiments."""
+    original = make_run(tmp_path / "train", "ccppo", 1, checkpoint=True,
+                        maps={"train": ["train/l1", "train/l2"]})
+    copy = make_run(tmp_path / "resumed", "ccppo", 1, checkpoint=True, max_steps=30_000,
+                    maps={"train": ["train/l1", "train/l2"]})
+    paper = make_run(tmp_path / "paper", "ccppo", 1, checkpoint=True,
+                     maps={"train": ["paper/l1", "paper/l2"]})
+    for run in (original, copy, paper):  # evaluated from another checkout of the sweep
+        fake_evaluation(run, "ccppo", 1, checkpoint=str(
+            Path("/elsewhere") / run.relative_to(tmp_path) / "checkpoints" / "last.pt"))
+    runs = find_runs(tmp_path)
+    assert sorted((run.group, run.path) for run in runs) == [
+        ("ccppo maps.train=[paper/l1,paper/l2]", paper),
+        ("ccppo maps.train=[train/l1,train/l2]", original)]
+    assert str(copy) in caplog.text and "duplicate" in caplog.text
+    assert main([str(tmp_path), "--no-mapping"]) == 0
+    listing = (tmp_path / "report" / "runs.md").read_text()
+    assert "| resumed/ccppo_seed1 | a duplicate of " in listing
+    with (tmp_path / "report" / "generalization.csv").open(newline="") as file:
+        rows = list(csv.DictReader(file))
+    # each group's own episodes (3 per map), none of the copy's
+    assert {(row["algorithm"], row["episodes"]) for row in rows} == {
+        ("ccppo maps.train=[paper/l1,paper/l2]", "3"),
+        ("ccppo maps.train=[train/l1,train/l2]", "3")}
+
+
+def test_the_config_comes_from_the_checkpoint_not_from_a_rewritten_hydra_config(tmp_path):
+    run = make_run(tmp_path, "ccppo", 1, checkpoint=True)
+    # what a refused `seed=2 resume=RUN` leaves behind
+    (run / ".hydra" / "config.yaml").write_text(
+        yaml.safe_dump({"algorithm": {"name": "ppo", "schedule": "x"}, "seed": 2}))
+    [found] = find_runs(tmp_path)
+    assert (found.algorithm, found.seed) == ("ccppo", 1)
+
+
+def test_a_run_without_a_checkpoint_reads_its_hydra_config_with_a_warning(tmp_path, caplog):
+    run = make_run(tmp_path, "ccppo", 1)
+    [found] = find_runs(tmp_path)
+    assert (found.algorithm, found.seed) == ("ccppo", 1)
+    assert f"{run}: no readable checkpoint" in caplog.text
+    assert str(run / ".hydra" / "config.yaml") in caplog.text
+
+
+def test_runs_without_an_evaluation_are_listed(sweep):
+    crashed = sweep / "ccppo_seed99"
+    crashed.mkdir()
+    (crashed / "metrics.csv").write_text(",".join(METRIC_COLUMNS) + "\n")
+    assert main([str(sweep), "--no-mapping"]) == 0
+    assert "| ccppo_seed99 | no evaluation in its metrics.csv |" in (
+        sweep / "report" / "runs.md").read_text()
+
+
+# -- bad input ------------------------------------------------------------------------------
+@pytest.mark.parametrize("option, value", [("--tau", "2"), ("--tau", "nan"), ("--tau", "1"),
+                                           ("--threshold", "-1"), ("--threshold", "nan")])
+def test_an_option_out_of_range_is_a_one_line_error(sweep, capsys, option, value):
+    assert main([str(sweep), "--no-mapping", option, value]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and error.startswith(f"ccrl-report: error: {option} must be")
+    assert not (sweep / "report").exists()
+
+
+def test_a_cut_short_last_row_of_metrics_is_ignored_with_a_warning(tmp_path, caplog):
+    run = make_run(tmp_path, "ccppo", 1)
+    [before] = find_runs(tmp_path)
+    with (run / "metrics.csv").open("a") as file:
+        file.write("61000,2440")  # a writer killed mid-row: no line end
+    [after] = find_runs(tmp_path)
+    assert after.transitions == before.transitions
+    assert all(np.array_equal(after.levels[level].explore_rate, curve.explore_rate)
+               for level, curve in before.levels.items())
+    lines = len((run / "metrics.csv").read_text().splitlines())
+    assert f"{run / 'metrics.csv'}: line {lines} is cut short" in caplog.text
+    assert main([str(tmp_path), "--no-mapping"]) == 0
+
+
+def test_a_broken_hydra_config_leaves_its_run_out_with_a_warning(sweep, caplog, capsys):
+    broken = make_run(sweep, "cppo", 1)
+    (broken / ".hydra" / "config.yaml").write_text("algorithm: [ccppo\n")
+    assert broken not in [run.path for run in find_runs(sweep)]
+    assert f"{broken / '.hydra' / 'config.yaml'}: not a readable config" in caplog.text
+    assert main([str(sweep), "--no-mapping"]) == 0
+    assert "| CCPPO |" in (sweep / "report" / "sample_efficiency.md").read_text()
+
+
+# -- figures --------------------------------------------------------------------------------
+def test_one_seed_that_reached_a_level_is_shown_without_a_spread(tmp_path):
+    make_run(tmp_path, "ccppo", 1)
+    make_run(tmp_path, "ccppo", 11, max_steps=5_000)  # too short to reach
+    assert main([str(tmp_path), "--no-mapping"]) == 0
+    table = (tmp_path / "report" / "sample_efficiency.md").read_text()
+    [row] = [row for row in sample_efficiency(find_runs(tmp_path)) if row["level"] == 1]
+    assert row["reached"] == 1 and math.isnan(row["transitions_std"])
+    assert f"| {row['transitions_mean'] / 1e3:.1f} (1/2) |" in table
+
+
+def test_fig5_draws_a_map_no_episode_reached_as_not_reached(tmp_path):
+    fake_evaluation(tmp_path / "a", "ccppo", 1)
+    fake_evaluation(tmp_path / "b", "ppo", 1)
+    episodes = [{**row, "steps_95": "nan"} if row["algorithm"] == "ppo" and row["map"] == "test/a"
+                else row for row in find_episodes(tmp_path)]
+    figure = plot_generalization(episodes, tmp_path / "fig5.png")
+    steps_ax = figure.axes[1]
+    assert [text.get_text() for text in steps_ax.texts].count("not reached (0/3)") == 1
+    hatched = [patch for patch in steps_ax.patches if patch.get_hatch()]
+    assert len(hatched) == 1 and hatched[0].get_height() > 0
+
+
+def test_fig4a_panels_share_one_x_axis(sweep):
+    runs = [run for run in find_runs(sweep) if run.seed == 1]
+    figure = plot_training_curves(runs, sweep / "fig4.png", None, 0.9, 0.95)
+    ccppo, ppo = figure.axes[:2]
+    assert ccppo.get_shared_x_axes().joined(ccppo, ppo)
+    assert "where its run stopped" in figure.subfigs[0]._suptitle.get_text()
+
+
+def test_fig6_maps_default_to_the_runs_own_training_and_test_maps():
+    config = {"maps.train": ("paper/l1_loop", "generated:rooms@0.5"), "maps.test": ("paper/t1",)}
+    assert default_mapping_maps(config, []) == ["paper/l1_loop", "paper/t1"]
+    evaluated = [{"map": "test/t3_maze"}, {"map": "paper/t2"}]
+    assert default_mapping_maps({"maps.train": ("tiny/box",)}, evaluated) == [
+        "tiny/box", "test/t3_maze", "paper/t2"]
+
+
+@pytest.mark.slow
+def test_fig6_draws_the_maps_of_the_runs_config_unless_told(tmp_path):
+    make_run(tmp_path, "ccppo", 1, checkpoint=True, maps={"train": ["tiny/box"]})
+    assert main([str(tmp_path), "--max-steps", "10"]) == 0
+    assert sorted(p.name for p in (tmp_path / "report").glob("mapping_*.png")) == ["mapping_box.png"]
+    assert main([str(tmp_path), "--max-steps", "10", "--maps", "tiny/corridor",
+                 "--out", str(tmp_path / "other")]) == 0
+    assert [p.name for p in (tmp_path / "other").glob("mapping_*.png")] == ["mapping_corridor.png"]

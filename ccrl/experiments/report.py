@@ -146,7 +146,7 @@ class LeftOut:
 
 @dataclass
 class Runs:
-    """What :func:`find_runs` found: the runs the report uses, grouped, and the others."""
+    """What :func:`scan_runs` found: the runs the report uses, grouped, and the others."""
 
     runs: list[Run]
     left_out: list[LeftOut]
@@ -532,8 +532,8 @@ def _trained_points(curve: LevelCurve, tau: float) -> tuple[np.ndarray, np.ndarr
 
 
 def plot_training_curves(runs: list[Run], out: Path, curve_seed: int | None, tau: float,
-                         threshold: float) -> int:
-    """Writes Fig. 4(a) and 4(b) into one PNG; returns the seed shown in 4(a)."""
+                         threshold: float) -> Figure:
+    """Writes Fig. 4(a) and 4(b) into one PNG; returns the figure."""
     algorithms = sorted({run.group for run in runs}, key=_group_key)
     names = level_names(runs)
     seeds = sorted({run.seed for run in runs})
@@ -611,7 +611,7 @@ def plot_training_curves(runs: list[Run], out: Path, curve_seed: int | None, tau
     axes[0].set_ylabel("exploration rate")
     axes[0].set_ylim(-0.02, 1.02)
     figure.savefig(out, dpi=110)
-    return curve_seed
+    return figure
 
 
 # -- Fig. 5 --------------------------------------------------------------------------------
@@ -652,8 +652,9 @@ def write_generalization(table: list[dict], out_dir: Path) -> None:
     (out_dir / "generalization.md").write_text("\n".join(lines) + "\n")
 
 
-def plot_generalization(episodes: list[dict], out: Path) -> None:
-    """Bars of final exploration rate and steps to 0.95, per test map and algorithm."""
+def plot_generalization(episodes: list[dict], out: Path) -> Figure:
+    """Bars of final exploration rate and steps to 0.95, per test map and algorithm, into
+    a PNG; returns the figure."""
     maps = list(dict.fromkeys(row["map"] for row in episodes))
     algorithms = sorted({row["algorithm"] for row in episodes}, key=_group_key)
     figure = Figure(figsize=(max(7.0, 2.0 + 0.45 * len(maps) * len(algorithms)), 7.5),
@@ -710,6 +711,7 @@ def plot_generalization(episodes: list[dict], out: Path) -> None:
     for ax in (rate_ax, steps_ax):
         ax.grid(axis="y", alpha=0.3)
     figure.savefig(out, dpi=110)
+    return figure
 
 
 # -- the claims ----------------------------------------------------------------------------
