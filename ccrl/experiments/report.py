@@ -4,34 +4,42 @@
     ccrl-report outputs/multirun/SWEEP --curve-seed 11 --mapping-checkpoint RUN --maps test/t3_maze
     ccrl-report outputs/multirun/SWEEP --mapping-policy frontier
 
-``DIR`` holds training runs (any directory below it with ``metrics.csv``; the algorithm and
-seed come from its ``.hydra/config.yaml``) and, optionally, ``ccrl-evaluate`` results
-(``evaluation_episodes.csv`` files, e.g. in the runs or in a baseline's ``out_dir`` below
-``DIR``). Written to ``DIR/report/``:
+``DIR`` holds training runs (any directory below it with ``metrics.csv``; the config, with
+the algorithm and seed, comes from its checkpoint, see :func:`read_config`) and,
+optionally, ``ccrl-evaluate`` results (``evaluation_episodes.csv`` files, e.g. in the runs
+or in a baseline's ``out_dir`` below ``DIR``). Runs whose configs differ in more than the
+seed and :data:`RUN_ONLY_KEYS` are separate experiments: every table and figure has one
+row, bar or panel per group (:func:`group_runs`). Written to ``DIR/report/``:
 
+``runs.md``
+    The groups, their seeds and runs, and the runs left out: duplicates of one (group,
+    seed), runs with no evaluation yet, unreadable configs.
 ``sample_efficiency.md`` / ``.csv``
     Table I: per algorithm and level, the transitions sampled on the level when the EMA
     (tau 0.9) of its evaluation exploration rate first reaches 0.95; mean +- std over the
-    seeds that reach it, with how many did; and where each level's EMA stood at the runs'
-    last evaluation (for runs stopped before the threshold).
+    seeds that reach it (the mean alone for one seed), with how many did; and where each
+    level's EMA stood at the runs' last evaluation (for runs stopped before the threshold).
 ``training_curves.png``
     Fig. 4(a), one panel per algorithm for one seed: each level's EMA exploration rate
     against total vectorised steps, stage switches as vertical lines and each new level's
-    first rate as a dotted horizontal line; Fig. 4(b), one panel per level: mean +- std over
+    first rate as a dotted horizontal line, on one x axis (a run that converged stops
+    short); Fig. 4(b), one panel per level: mean +- std over
     seeds against the transitions sampled on the level.
 ``generalization.md`` / ``.csv``
     When evaluation results exist: per test map and algorithm (episodes of all seeds
     pooled), the final exploration rate, steps to 0.95 and 0.99, path length, collisions.
 ``generalization.png``
     Fig. 5, when evaluation results exist: final exploration rate and steps to 0.95 per
-    test map and algorithm (episodes of all seeds pooled), mean with std error bars.
+    test map and algorithm (episodes of all seeds pooled), mean with std error bars; a
+    hatched bar marked "not reached" where no episode reached 0.95.
 ``claims.md`` / ``.csv``
     The paper's claims with the seed as the unit (:mod:`ccrl.experiments.claims`): CCPPO
     against PPO on Table I, against CPPO on forgetting, against both on the test maps;
     differences of means with 95 % bootstrap intervals and a verdict per row.
 ``mapping_<map>.png``
     Fig. 6: one episode of a chosen checkpoint (default: the first CCPPO run's) or baseline
-    on each map: the known map, the trajectory and the random obstacles.
+    on each map (default: :func:`default_mapping_maps`, the policy's own training and test
+    maps): the known map, the trajectory and the random obstacles.
 
 Means and standard deviations are numpy's (population std, ``ddof=0``).
 """
@@ -46,6 +54,7 @@ import sys
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -289,7 +298,7 @@ def read_run(path: Path) -> Run:
         )
         for level, level_rows in sorted(by_level.items())
     }
-    switches = [int(a["vector_step"]) for a, b in zip(rows, rows[1:]) if b["stage"] > a["stage"]]
+    switches = [int(a["vector_step"]) for a, b in pairwise(rows) if b["stage"] > a["stage"]]
     return Run(path, algorithm, int(seed) if seed is not None else -1, levels, switches,
                config, config_file, int(rows[-1]["transitions"]) if rows else 0)
 
@@ -854,12 +863,12 @@ def write_runs(runs: Runs, root: Path, out_dir: Path) -> None:
     groups = list(dict.fromkeys(run.group for run in runs.runs))
     lines = [
         "# Runs and their groups", "",
-        "Runs are seeds of one experiment when their training configs (each read from the "
-        "run's checkpoint) agree in every key but the seed and those that say how a run "
-        f"was executed or logged: {', '.join(RUN_ONLY_KEYS[1:])}. A group is named by its "
-        "algorithm and the keys in which it differs from the other groups of that "
-        "algorithm. Of several runs of one group and seed (a run and a copy of it) the "
-        "report keeps the one with the most transitions.", "",
+        ("Runs are seeds of one experiment when their training configs (each read from the "
+         "run's checkpoint) agree in every key but the seed and those that say how a run "
+         f"was executed or logged: {', '.join(RUN_ONLY_KEYS[1:])}. A group is named by its "
+         "algorithm and the keys in which it differs from the other groups of that "
+         "algorithm. Of several runs of one group and seed (a run and a copy of it) the "
+         "report keeps the one with the most transitions."), "",
         *markdown_table(["group", "seeds", "runs"], (
             [display_name(group),
              " ".join(str(run.seed) for run in runs.runs if run.group == group),
