@@ -308,7 +308,8 @@ def test_runs_without_an_evaluation_are_listed(sweep):
 
 # -- bad input ------------------------------------------------------------------------------
 @pytest.mark.parametrize("option, value", [("--tau", "2"), ("--tau", "nan"), ("--tau", "1"),
-                                           ("--threshold", "-1"), ("--threshold", "nan")])
+                                           ("--threshold", "-1"), ("--threshold", "nan"),
+                                           ("--max-steps", "0")])
 def test_an_option_out_of_range_is_a_one_line_error(sweep, capsys, option, value):
     assert main([str(sweep), "--no-mapping", option, value]) == 2
     error = capsys.readouterr().err
