@@ -1,6 +1,7 @@
 """The paper's claims with the seed as the unit: intervals, verdicts, and each measure."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from ccrl.experiments.claims import (
     claims_table,
     forgetting_comparisons,
     generalization_comparisons,
+    level_names,
     passed_level_rates,
     sample_efficiency_comparisons,
     verdict,
@@ -131,3 +133,11 @@ def test_the_table_leaves_out_comparisons_whose_algorithms_are_absent():
     assert claims_table(runs, episodes) == []  # a baseline has no seeds to compare over
     rows = claims_table(runs, episodes + [_episode("ppo", 1, "paper/t1", 0.8, False)])
     assert {(row["claim"], row["other"]) for row in rows} == {("Fig. 5", "ppo")}
+
+
+def test_a_level_trained_on_other_maps_names_each_of_them():
+    box = _curve(1, np.array([1000.0]), np.array([0.5]))
+    loop = LevelCurve(1, "paper/l1_loop", box.vector_step, box.level_transitions,
+                      box.explore_rate)
+    runs = [Run(Path("a"), "ccppo", 1, {1: box}, []), Run(Path("b"), "ccppo", 1, {1: loop}, [])]
+    assert level_names(runs) == {1: "L1 (l1 / l1_loop)"}

@@ -38,9 +38,9 @@ def _parser() -> argparse.ArgumentParser:
                          help="draw a baseline's episode instead")
     chooser.add_argument("--no-mapping", action="store_true", help="skip the mapping pictures")
     mapping.add_argument("--maps", nargs="+", metavar="MAP",
-                         help="maps to draw (default: the drawn policy's own training maps "
-                         "and test maps, from its checkpoint's config; else the maps of the "
-                         "evaluation results found)")
+                         help="maps to draw (default: the drawn policy's training maps, from "
+                         "its checkpoint's config, and the maps of the evaluation results "
+                         "found, or the test maps an older config names)")
     mapping.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
     mapping.add_argument("--max-steps", type=int, default=300, help="step limit (default 300)")
     mapping.add_argument("--greedy", action="store_true", help="most likely actions")
