@@ -373,3 +373,64 @@ def test_help_lists_every_key_with_its_description_and_only_the_groups_it_takes(
     assert "eval.episodes=20" in text and "one episode each" in text
     assert "env.lidar.model=null" in text and "preset: none, paper" in text
     assert "algorithm" not in text
+
+
+# -- the authors' released networks (checkpoint=paper:...) ---------------------------------
+def test_a_released_network_senses_with_the_papers_state_unless_told_otherwise(caplog):
+    [subject] = checkpoint_subjects("paper:ccppo:11", "cpu")
+    assert (subject.sensing.lidar.model, subject.sensing.agent_mark) == ("sampled", "paper")
+    with caplog.at_level("WARNING"):
+        [told] = checkpoint_subjects("paper:ccppo:11", "cpu",
+                                     EvalEnvConfig(lidar=SensorOverrides(model="exact")))
+    assert (told.sensing.lidar.model, told.sensing.agent_mark) == ("exact", "paper")
+    assert "paper:ccppo:11: evaluating with env.lidar.model=exact" in caplog.text
+    with pytest.raises(ConfigError, match="num_beams=20 does not fit paper:ccppo:11"):
+        checkpoint_subjects("paper:ccppo:11", "cpu",
+                            EvalEnvConfig(lidar=SensorOverrides(num_beams=20)))
+
+
+def test_an_algorithm_alone_names_its_five_released_seeds_beside_ccrls_runs(tmp_path):
+    run_dir = make_run(tmp_path, "ppo", seed=11)
+    subjects = checkpoint_subjects(["paper:ppo", str(run_dir)], "cpu")
+    assert [(s.name, s.algorithm, s.seed, s.checkpoint) for s in subjects[:5]] == [
+        (f"PPO (published) seed={seed}", "PPO (published)", seed, f"paper:ppo:{seed}")
+        for seed in (1, 11, 30, 80, 90)]
+    assert subjects[5].name == "ppo seed=11" and subjects[5].algorithm == "ppo"
+    assert all(subject.run_dir is None for subject in subjects[:5])
+
+
+def test_a_released_network_writes_rows_labelled_published_beside_a_run_of_the_same_seed(
+        tmp_path, capsys):
+    out = tmp_path / "out"
+    tiny = EpisodesConfig(episodes=1, max_steps=25)
+    run(config(checkpoint=str(make_run(tmp_path, "ccppo", seed=1)), eval=tiny), out)
+    run(config(checkpoint="paper:ccppo:1", eval=tiny), out)
+    with (out / "evaluation.csv").open() as file:
+        rows = {row["algorithm"]: row for row in csv.DictReader(file)}
+    assert set(rows) == {"ccppo", "CCPPO (published)"}
+    published = rows["CCPPO (published)"]
+    assert (published["policy"], published["seed"], published["checkpoint"], published["map"]) \
+        == ("CCPPO (published) seed=1", "1", "paper:ccppo:1", "tiny/box")
+    with (out / "evaluation_episodes.csv").open() as file:
+        episodes = [row for row in csv.DictReader(file) if row["algorithm"] == "CCPPO (published)"]
+    assert len(episodes) == 1 and episodes[0]["policy"] == "CCPPO (published) seed=1"
+    assert "CCPPO (published) seed=1" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("spec, choices", [
+    ("paper:bogus", "choose paper:ccppo, paper:cppo, paper:ppo"),
+    ("paper:ccppo:12", "the seeds are 1, 11, 30, 80, 90"),
+    ("[paper:ppo,paper:cppo:2]", "the seeds are 1, 11, 30, 80, 90"),
+])
+def test_a_spec_naming_no_released_network_is_a_one_line_error_before_any_episode(
+        spec, choices, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["ccrl-evaluate", f"checkpoint={spec}",
+                                      f"hydra.run.dir={tmp_path / 'run'}"])
+    with pytest.raises(SystemExit) as exit_:
+        main()
+    assert exit_.value.code == 2
+    error = capsys.readouterr().err
+    assert error.startswith("ccrl-evaluate: error: checkpoint=paper:") and error.count("\n") == 1
+    assert choices in error
+    assert not (tmp_path / "run").exists()

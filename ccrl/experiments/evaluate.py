@@ -78,6 +78,15 @@ from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.envs.utils import RandomPolicy
 
 from ccrl.agent.models import ActingPolicy, make_agent, sizes_from_specs
+from ccrl.agent.published import (
+    ALGORITHMS,
+    SPEC_PREFIX,
+    TRAINED_ENV,
+    PublishedSpecError,
+    is_published_spec,
+    load_published_agent,
+    parse_spec,
+)
 from ccrl.env.builders import EnvSettings, make_env
 from ccrl.env.buildings import is_generated_level
 from ccrl.env.frontier import FrontierPolicy
@@ -188,7 +197,9 @@ class EvaluateConfig:
     policy: PolicyKind = described(PolicyKind.checkpoint, "checkpoint (a trained policy), "
                                    "frontier or random")
     checkpoint: Any = described(None, "With policy=checkpoint: a checkpoint file, a run or "
-                                      "sweep directory, or a list of these")
+                                      "sweep directory, the authors' released networks "
+                                      "(paper:ccppo, paper:cppo, paper:ppo; one seed: "
+                                      "paper:ccppo:11), or a list of these")
     maps: EvalMapsConfig = field(default_factory=EvalMapsConfig)
     eval: EpisodesConfig = field(default_factory=EpisodesConfig)
     env: EvalEnvConfig = field(default_factory=EvalEnvConfig)
@@ -372,13 +383,44 @@ def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None
     return ActingPolicy(agent.to(device).eval()), config, sensing
 
 
+def published_subjects(spec: str, device: str, env: EvalEnvConfig | None = None
+                       ) -> list[Subject]:
+    """One :class:`Subject` per released network of the paper's authors that ``spec``
+    names (``paper:ALGORITHM[:SEED]``, :mod:`ccrl.agent.published`), sensing as they were
+    trained (the paper's sampled lidar and agent mark) unless ``env`` sets a key. Their
+    rows say ``published``: algorithm ``CCPPO (published)``, never ccrl's ``ccppo``."""
+    subjects = []
+    for algorithm, seed in _published_networks(spec):
+        source = f"{SPEC_PREFIX}{algorithm}:{seed}"
+        sensing = sensor_settings({"env": TRAINED_ENV}, env or EvalEnvConfig(), source)
+        specimen = make_env(SPECIMEN_MAP, 1, sensing)
+        agent = load_published_agent(
+            algorithm, seed, **sizes_from_specs(specimen.observation_spec, specimen.action_spec))
+        actor = ActingPolicy(agent.to(device).eval())
+        label = f"{ALGORITHMS[algorithm]} (published)"
+        subjects.append(Subject(lambda env, actor=actor: actor, f"{label} seed={seed}", label,
+                                seed, source, None, sensing))
+    return subjects
+
+
+def _published_networks(spec: str) -> list[tuple[str, int]]:
+    try:
+        return parse_spec(spec)
+    except PublishedSpecError as error:
+        raise ConfigError(str(error)) from None
+
+
 def checkpoint_subjects(spec: Any, device: str, env: EvalEnvConfig | None = None
                         ) -> list[Subject]:
     """One :class:`Subject` per checkpoint named by ``spec`` (see ``checkpoint``), sensing
-    as it was trained unless ``env`` sets a key."""
+    as it was trained unless ``env`` sets a key; ``paper:...`` entries give the authors'
+    networks (:func:`published_subjects`)."""
     specs = [spec] if isinstance(spec, (str, Path)) else list(spec)
-    paths = [path for item in specs for path in find_checkpoints(item)]
-    subjects, names = [], set()
+    subjects = [subject for item in specs if is_published_spec(item)
+                for subject in published_subjects(item, device, env)]
+    paths = [path for item in specs if not is_published_spec(item)
+             for path in find_checkpoints(item)]
+    names = {subject.name for subject in subjects}
     for path in paths:
         actor, config, sensing = load_actor(path, device, env)
         algorithm = (config.get("algorithm") or {}).get("name", "checkpoint")
@@ -620,6 +662,9 @@ def check_config(config: EvaluateConfig) -> None:
                           "directory), or policy=frontier or policy=random")
     if not (config.checkpoint is None or isinstance(config.checkpoint, (str, list))):
         raise ConfigError(f"checkpoint must be a path or a list of paths, got {config.checkpoint!r}")
+    specs = config.checkpoint if isinstance(config.checkpoint, list) else [config.checkpoint]
+    for spec in filter(is_published_spec, specs):
+        _published_networks(spec)
     check_device(config.device)
 
 
