@@ -7,6 +7,7 @@
 #   ccrl-evaluate policy=random maps.test=[test/t3_maze,my_map.png]
 #   ccrl-evaluate preset=paper policy=frontier                         # the paper's test maps
 #   ccrl-evaluate preset=generated policy=frontier                     # held-out generated buildings
+#   ccrl-evaluate preset=paper checkpoint=paper:ccppo                  # the authors' released networks
 defaults:
   - evaluate_base
   - preset: none

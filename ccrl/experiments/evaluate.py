@@ -8,6 +8,7 @@
     ccrl-evaluate checkpoint=RUN env.lidar.range_noise=0.05 env.lidar.dropout=0.1  # noisier
     ccrl-evaluate preset=generated checkpoint=RUN              # held-out generated buildings
     ccrl-evaluate policy=frontier maps.test=[generated:rooms@0.7] maps.benchmark_size=20
+    ccrl-evaluate preset=paper checkpoint=paper:ccppo          # the authors' released networks
 
 Each policy explores each map in one batched env of ``eval.episodes`` copies, one episode
 per copy (random obstacles and start pose, success threshold 1.0, step limit 300); a copy
@@ -49,6 +50,16 @@ in the sweep's report. Each row names its test in ``protocol`` (the episode seed
 settings and any sensing override, :func:`evaluation_protocol`), and rows of another test
 are never replaced: a run's directory that holds them is left as it was (a warning names
 it), and an ``out_dir`` that holds them is a one-line error before any episode runs.
+
+The authors' released networks (:mod:`ccrl.agent.published`): ``checkpoint=paper:ccppo``,
+``paper:cppo`` or ``paper:ppo`` evaluates an algorithm's five networks (seeds 1, 11, 30, 80,
+90), ``paper:ccppo:11`` one of them; they mix with paths in a list. They sense as they were
+trained, with the paper's sampled lidar and agent mark, whatever the preset; a set
+``env.*`` key overrides that as it does a checkpoint's (logged), and a beam count the
+network cannot read is an error. Their rows name the source: policy ``CCPPO (published)
+seed=11``, algorithm ``CCPPO (published)``, checkpoint ``paper:ccppo:11``, so they never
+merge with ccrl's ``ccppo`` runs; with ``out_dir=SWEEP/published`` they are one more row of
+``ccrl-report SWEEP``'s generalisation table and figure.
 
 Every key, its default and its range are in :class:`EvaluateConfig`. A bad key or value
 (a malformed generated entry included), a missing checkpoint, a file that is not a
