@@ -397,6 +397,7 @@ def test_an_algorithm_alone_names_its_five_released_seeds_beside_ccrls_runs(tmp_
         for seed in (1, 11, 30, 80, 90)]
     assert subjects[5].name == "ppo seed=11" and subjects[5].algorithm == "ppo"
     assert all(subject.run_dir is None for subject in subjects[:5])
+    assert len(checkpoint_subjects(["paper:ppo", "paper:ppo:11"], "cpu")) == 5
 
 
 def test_a_released_network_writes_rows_labelled_published_beside_a_run_of_the_same_seed(

@@ -10,7 +10,13 @@ import yaml
 
 from ccrl.agent.models import make_agent
 from ccrl.cli.report import main
-from ccrl.experiments.evaluate import write_results
+from ccrl.experiments.evaluate import (
+    EpisodesConfig,
+    EvalMapsConfig,
+    EvaluateConfig,
+    write_results,
+)
+from ccrl.experiments.evaluate import run as evaluate
 from ccrl.experiments.report import find_episodes, find_runs, sample_efficiency
 from ccrl.training.checkpoint import save_checkpoint
 
@@ -220,3 +226,14 @@ def test_only_the_sweeps_own_evaluation_maps_make_the_generalisation_figure(swee
     fake_evaluation(sweep / "ccppo_seed1" / "side", "ccppo", 1, maps=("tiny/box",))
     assert {row["map"] for row in find_episodes(sweep)} == {"test/a", "test/b"}
     assert {row["map"] for row in find_episodes(sweep, ["tiny/box"])} == {"tiny/box"}
+
+
+def test_the_authors_released_networks_are_rows_of_their_own_beside_ccrls_runs(sweep):
+    evaluate(EvaluateConfig(checkpoint="paper:ccppo:1", maps=EvalMapsConfig(test=["tiny/box"]),
+                            eval=EpisodesConfig(episodes=1, max_steps=10)), sweep / "published")
+    assert main([str(sweep), "--no-mapping"]) == 0
+    with (sweep / "report" / "generalization.csv").open(newline="") as file:
+        rows = {(r["algorithm"], r["map"]): r for r in csv.DictReader(file)}
+    assert int(rows[("CCPPO (published)", "tiny/box")]["episodes"]) == 1
+    assert int(rows[("ccppo", "test/a")]["episodes"]) == 6  # ccrl's own rows as they were
+    assert "| box | CCPPO (published) | 1 |" in (sweep / "report" / "generalization.md").read_text()

@@ -427,8 +427,9 @@ def checkpoint_subjects(spec: Any, device: str, env: EvalEnvConfig | None = None
     as it was trained unless ``env`` sets a key; ``paper:...`` entries give the authors'
     networks (:func:`published_subjects`)."""
     specs = [spec] if isinstance(spec, (str, Path)) else list(spec)
-    subjects = [subject for item in specs if is_published_spec(item)
-                for subject in published_subjects(item, device, env)]
+    # A released network named twice (paper:ccppo and paper:ccppo:11) is evaluated once.
+    subjects = list({subject.name: subject for item in specs if is_published_spec(item)
+                     for subject in published_subjects(item, device, env)}.values())
     paths = [path for item in specs if not is_published_spec(item)
              for path in find_checkpoints(item)]
     names = {subject.name for subject in subjects}
