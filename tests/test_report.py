@@ -10,7 +10,13 @@ import yaml
 
 from ccrl.agent.models import make_agent
 from ccrl.cli.report import main
-from ccrl.experiments.evaluate import write_results
+from ccrl.experiments.evaluate import (
+    EpisodesConfig,
+    EvalMapsConfig,
+    EvaluateConfig,
+    write_results,
+)
+from ccrl.experiments.evaluate import run as evaluate
 from ccrl.experiments.report import (
     default_mapping_maps,
     find_episodes,
@@ -387,3 +393,14 @@ def test_fig6_draws_the_maps_of_the_runs_config_unless_told(tmp_path):
     assert main([str(tmp_path), "--max-steps", "10", "--maps", "tiny/corridor",
                  "--out", str(tmp_path / "other")]) == 0
     assert [p.name for p in (tmp_path / "other").glob("mapping_*.png")] == ["mapping_corridor.png"]
+
+
+def test_the_authors_released_networks_are_rows_of_their_own_beside_ccrls_runs(sweep):
+    evaluate(EvaluateConfig(checkpoint="paper:ccppo:1", maps=EvalMapsConfig(test=["tiny/box"]),
+                            eval=EpisodesConfig(episodes=1, max_steps=10)), sweep / "published")
+    assert main([str(sweep), "--no-mapping"]) == 0
+    with (sweep / "report" / "generalization.csv").open(newline="") as file:
+        rows = {(r["algorithm"], r["map"]): r for r in csv.DictReader(file)}
+    assert int(rows[("CCPPO (published)", "tiny/box")]["episodes"]) == 1
+    assert int(rows[("ccppo", "test/a")]["episodes"]) == 6  # ccrl's own rows as they were
+    assert "| box | CCPPO (published) | 1 |" in (sweep / "report" / "generalization.md").read_text()

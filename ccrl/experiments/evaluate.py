@@ -8,6 +8,7 @@
     ccrl-evaluate checkpoint=RUN env.lidar.range_noise=0.05 env.lidar.dropout=0.1  # noisier
     ccrl-evaluate preset=generated checkpoint=RUN              # held-out generated buildings
     ccrl-evaluate policy=frontier maps.test=[generated:rooms@0.7] maps.benchmark_size=20
+    ccrl-evaluate preset=paper checkpoint=paper:ccppo          # the authors' released networks
 
 Each policy explores each map in one batched env of ``eval.episodes`` copies, one episode
 per copy (random obstacles and start pose, success threshold 1.0, step limit 300); a copy
@@ -50,6 +51,16 @@ settings and any sensing override, :func:`evaluation_protocol`), and rows of ano
 are never replaced: a run's directory that holds them is left as it was (a warning names
 it), and an ``out_dir`` that holds them is a one-line error before any episode runs.
 
+The authors' released networks (:mod:`ccrl.agent.published`): ``checkpoint=paper:ccppo``,
+``paper:cppo`` or ``paper:ppo`` evaluates an algorithm's five networks (seeds 1, 11, 30, 80,
+90), ``paper:ccppo:11`` one of them; they mix with paths in a list. They sense as they were
+trained, with the paper's sampled lidar and agent mark, whatever the preset; a set
+``env.*`` key overrides that as it does a checkpoint's (logged), and a beam count the
+network cannot read is an error. Their rows name the source: policy ``CCPPO (published)
+seed=11``, algorithm ``CCPPO (published)``, checkpoint ``paper:ccppo:11``, so they never
+merge with ccrl's ``ccppo`` runs; with ``out_dir=SWEEP/published`` they are one more row of
+``ccrl-report SWEEP``'s generalisation table and figure.
+
 Every key, its default and its range are in :class:`EvaluateConfig`. A bad key or value
 (a malformed generated entry included), a missing checkpoint, a file that is not a
 checkpoint, weights that do not fit the model or a generated set no building of which
@@ -78,6 +89,15 @@ from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.envs.utils import RandomPolicy
 
 from ccrl.agent.models import ActingPolicy, make_agent, sizes_from_specs
+from ccrl.agent.published import (
+    ALGORITHMS,
+    SPEC_PREFIX,
+    TRAINED_ENV,
+    PublishedSpecError,
+    is_published_spec,
+    load_published_agent,
+    parse_spec,
+)
 from ccrl.env.builders import EnvSettings, make_env
 from ccrl.env.buildings import is_generated_level
 from ccrl.env.frontier import FrontierPolicy
@@ -188,7 +208,9 @@ class EvaluateConfig:
     policy: PolicyKind = described(PolicyKind.checkpoint, "checkpoint (a trained policy), "
                                    "frontier or random")
     checkpoint: Any = described(None, "With policy=checkpoint: a checkpoint file, a run or "
-                                      "sweep directory, or a list of these")
+                                      "sweep directory, the authors' released networks "
+                                      "(paper:ccppo, paper:cppo, paper:ppo; one seed: "
+                                      "paper:ccppo:11), or a list of these")
     maps: EvalMapsConfig = field(default_factory=EvalMapsConfig)
     eval: EpisodesConfig = field(default_factory=EpisodesConfig)
     env: EvalEnvConfig = field(default_factory=EvalEnvConfig)
@@ -372,13 +394,45 @@ def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None
     return ActingPolicy(agent.to(device).eval()), config, sensing
 
 
+def published_subjects(spec: str, device: str, env: EvalEnvConfig | None = None
+                       ) -> list[Subject]:
+    """One :class:`Subject` per released network of the paper's authors that ``spec``
+    names (``paper:ALGORITHM[:SEED]``, :mod:`ccrl.agent.published`), sensing as they were
+    trained (the paper's sampled lidar and agent mark) unless ``env`` sets a key. Their
+    rows say ``published``: algorithm ``CCPPO (published)``, never ccrl's ``ccppo``."""
+    subjects = []
+    for algorithm, seed in _published_networks(spec):
+        source = f"{SPEC_PREFIX}{algorithm}:{seed}"
+        sensing = sensor_settings({"env": TRAINED_ENV}, env or EvalEnvConfig(), source)
+        specimen = make_env(SPECIMEN_MAP, 1, sensing)
+        agent = load_published_agent(
+            algorithm, seed, **sizes_from_specs(specimen.observation_spec, specimen.action_spec))
+        actor = ActingPolicy(agent.to(device).eval())
+        label = f"{ALGORITHMS[algorithm]} (published)"
+        subjects.append(Subject(lambda env, actor=actor: actor, f"{label} seed={seed}", label,
+                                seed, source, None, sensing))
+    return subjects
+
+
+def _published_networks(spec: str) -> list[tuple[str, int]]:
+    try:
+        return parse_spec(spec)
+    except PublishedSpecError as error:
+        raise ConfigError(str(error)) from None
+
+
 def checkpoint_subjects(spec: Any, device: str, env: EvalEnvConfig | None = None
                         ) -> list[Subject]:
     """One :class:`Subject` per checkpoint named by ``spec`` (see ``checkpoint``), sensing
-    as it was trained unless ``env`` sets a key."""
+    as it was trained unless ``env`` sets a key; ``paper:...`` entries give the authors'
+    networks (:func:`published_subjects`)."""
     specs = [spec] if isinstance(spec, (str, Path)) else list(spec)
-    paths = [path for item in specs for path in find_checkpoints(item)]
-    subjects, names = [], set()
+    # A released network named twice (paper:ccppo and paper:ccppo:11) is evaluated once.
+    subjects = list({subject.name: subject for item in specs if is_published_spec(item)
+                     for subject in published_subjects(item, device, env)}.values())
+    paths = [path for item in specs if not is_published_spec(item)
+             for path in find_checkpoints(item)]
+    names = {subject.name for subject in subjects}
     for path in paths:
         actor, config, sensing = load_actor(path, device, env)
         algorithm = (config.get("algorithm") or {}).get("name", "checkpoint")
@@ -620,6 +674,9 @@ def check_config(config: EvaluateConfig) -> None:
                           "directory), or policy=frontier or policy=random")
     if not (config.checkpoint is None or isinstance(config.checkpoint, (str, list))):
         raise ConfigError(f"checkpoint must be a path or a list of paths, got {config.checkpoint!r}")
+    specs = config.checkpoint if isinstance(config.checkpoint, list) else [config.checkpoint]
+    for spec in filter(is_published_spec, specs):
+        _published_networks(spec)
     check_device(config.device)
 
 
