@@ -1,5 +1,9 @@
 """The Gymnasium entry point reuses the simulator and transforms and passes the checker."""
 
+import subprocess
+import sys
+import textwrap
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -91,3 +95,43 @@ def test_no_obstacles_need_no_room_for_them(tmp_path):
     env = gym.make(ENV_ID, map=str(corridor), num_obstacles=0)
     obs, info = env.reset(seed=0)
     assert 0 < info["explore_rate"] <= 1
+
+
+def _python(code: str) -> subprocess.CompletedProcess:
+    """``code`` as a script of its own (no main guard), in a fresh interpreter."""
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True,
+                          text=True, timeout=600)
+
+
+def test_importing_ccrl_leaves_the_multiprocessing_start_method_as_it_was():
+    # A fresh interpreter: this one imported torchrl long ago.
+    result = _python("""
+        import multiprocessing
+        multiprocessing.set_start_method("forkserver")
+        import ccrl.env.gym, ccrl.training.loop
+        print(multiprocessing.get_start_method())
+        """)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split()[-1] == "forkserver"
+    result = _python("""
+        import multiprocessing
+        import ccrl.env.gym
+        print(multiprocessing.get_start_method(allow_none=True))
+        """)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split()[-1] == "None"  # unset: the platform's default applies
+
+
+@pytest.mark.slow
+def test_an_async_vector_env_runs_in_a_script_without_a_main_guard():
+    result = _python(f"""
+        import gymnasium as gym
+        import ccrl.env.gym
+        envs = gym.make_vec("{ENV_ID}", num_envs=2, vectorization_mode="async", map="tiny/box")
+        envs.reset(seed=0)
+        observations, *_ = envs.step(envs.action_space.sample())
+        envs.close()
+        print(observations["map_obs"].shape)
+        """)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.splitlines()[-1:] == ["(2, 2, 24, 24)"]

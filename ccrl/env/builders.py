@@ -205,7 +205,10 @@ def make_parallel_env(
     makers = [partial(make_env, m, num_envs_per_map, settings,
                       native_autoreset=native_autoreset, **env_kwargs) for m in maps]
     if num_workers not in (0, 1):
-        batched = ParallelEnv  # its workers run their own step_and_maybe_reset
+        # Its workers run their own step_and_maybe_reset. They spawn whatever start method
+        # the process has (importing ccrl leaves it as it was): spawn is what they are
+        # tested with, and fork in a process running torch threads can hang.
+        batched = partial(ParallelEnv, mp_start_method="spawn")
     else:
         batched = NativeAutoResetSerialEnv if native_autoreset else SerialEnv
     env = batched(len(maps), makers)
