@@ -25,6 +25,7 @@ from ccrl.experiments.evaluate import (
     write_csv,
     write_results,
 )
+from ccrl.experiments.videos import gif_frames
 from ccrl.training.checkpoint import CheckpointError, save_checkpoint
 from ccrl.training.config import ConfigError
 
@@ -291,11 +292,22 @@ def test_baselines_sense_with_the_given_lidar():
     ("policy=greedy", "policy"),
     ("eval.episodes=0", "eval.episodes"),
     ("eval.success_threshold=1.5", "eval.success_threshold"),
+    ("video=abc", "video"),
 ])
 def test_bad_keys_and_values_are_one_line_errors_naming_the_key(override, key):
     with pytest.raises(ConfigError) as error:
         check_overrides(["policy=frontier", override])
     assert one_line(error).startswith(key) or f" {key}" in one_line(error)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("video=-1", "video must be >= 0, got -1"),
+    ("video=5", "video=5 exceeds eval.episodes=4: a video is one of the evaluation's episodes"),
+])
+def test_a_video_count_out_of_range_is_a_one_line_error(override, message):
+    with pytest.raises(ConfigError) as error:
+        check_overrides(["policy=frontier", "eval.episodes=4", override])
+    assert one_line(error) == message
 
 
 @pytest.mark.parametrize("sweep, key", [
@@ -328,6 +340,28 @@ def test_the_command_runs_a_baseline_and_writes_its_files(tmp_path, monkeypatch,
     main()
     assert (tmp_path / "run" / "evaluation.csv").is_file()
     assert "frontier" in capsys.readouterr().out
+
+
+def test_video_writes_the_first_episodes_of_each_map_as_gifs_beside_unchanged_results(
+        tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    common = ["ccrl-evaluate", "policy=random", "maps.test=[tiny/box,tiny/corridor]",
+              "eval.episodes=3", "eval.max_steps=15"]
+    for name, extra in (("plain", []), ("videos", ["video=2"])):
+        monkeypatch.setattr(sys, "argv", [*common, *extra, f"hydra.run.dir={tmp_path / name}"])
+        main()
+    plain, videos = tmp_path / "plain", tmp_path / "videos"
+    assert (plain / "evaluation_episodes.csv").read_text() == \
+        (videos / "evaluation_episodes.csv").read_text()
+    assert not (plain / "videos").exists()
+    gifs = sorted(path.name for path in (videos / "videos").iterdir())
+    assert gifs == [f"random__tiny_{name}__{episode}.gif"
+                    for name in ("box", "corridor") for episode in (0, 1)]
+    with (videos / "evaluation_episodes.csv").open() as file:
+        for row in csv.DictReader(file):
+            path = videos / "videos" / f"random__{row['map'].replace('/', '_')}__{row['episode']}.gif"
+            if int(row["episode"]) < 2:
+                assert len(gif_frames(path)) == int(float(row["length"])) + 1
 
 
 def test_the_command_reports_a_missing_checkpoint_in_one_line(tmp_path, monkeypatch, capsys):

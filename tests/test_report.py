@@ -12,6 +12,7 @@ from ccrl.agent.models import make_agent
 from ccrl.cli.report import main
 from ccrl.experiments.evaluate import write_results
 from ccrl.experiments.report import find_episodes, find_runs, sample_efficiency
+from ccrl.experiments.videos import write_episode_videos
 from ccrl.training.checkpoint import save_checkpoint
 
 METRIC_COLUMNS = ("vector_step", "transitions", "stage", "level", "map", "level_transitions",
@@ -189,6 +190,15 @@ def test_report_writes_every_file(sweep, capsys):
     assert "| Table I | transitions to EMA 0.95 | L2 (l2) | CCPPO " in claims
     assert "| Fig. 5 | final exploration rate | test/ (2 maps) | CCPPO " in claims
     assert str(out / "mapping_box.png") in capsys.readouterr().out
+
+
+def test_the_report_links_the_episode_videos_of_an_evaluation(sweep, capsys):
+    frames = np.zeros((2, 4, 4, 3), dtype=np.uint8)
+    write_episode_videos(sweep / "baselines", "frontier", "tiny/box", [frames])
+    assert main([str(sweep), "--no-mapping"]) == 0
+    index = (sweep / "report" / "videos.md").read_text()
+    assert "(../baselines/videos/frontier__tiny_box__0.gif)" in index
+    assert str(sweep / "report" / "videos.md") in capsys.readouterr().out
 
 
 @pytest.mark.slow

@@ -8,6 +8,7 @@
     ccrl-evaluate checkpoint=RUN env.lidar.range_noise=0.05 env.lidar.dropout=0.1  # noisier
     ccrl-evaluate preset=generated checkpoint=RUN              # held-out generated buildings
     ccrl-evaluate policy=frontier maps.test=[generated:rooms@0.7] maps.benchmark_size=20
+    ccrl-evaluate checkpoint=RUN video=2     # and GIFs of 2 episodes per map (out_dir/videos)
 
 Each policy explores each map in one batched env of ``eval.episodes`` copies, one episode
 per copy (random obstacles and start pose, success threshold 1.0, step limit 300); a copy
@@ -91,6 +92,7 @@ from ccrl.experiments.metrics import (
     episode_metrics,
     summarise,
 )
+from ccrl.experiments.videos import FrameRecorder, write_episode_videos
 from ccrl.training.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
 from ccrl.training.config import (
     TEST_MAPS,
@@ -201,6 +203,8 @@ class EvaluateConfig:
     num_threads: int = bounded(1, ge=0, help="torch threads (0: torch's default, all cores)")
     out_dir: str | None = described(None, "Where all results go besides the runs' own "
                                           "directories (null: Hydra's run directory)")
+    video: int = bounded(0, ge=0, help="Episodes per policy and map written as GIFs to "
+                                       "out_dir/videos (the first of eval.episodes; 0: none)")
 
 
 ConfigStore.instance().store(name="evaluate_base", node=EvaluateConfig)
@@ -218,8 +222,10 @@ def make_eval_env(map_spec: str | MapPool, config: EpisodesConfig, seed: int,
     return make_env(map_spec, copies, settings, seed=seed, keep_raw=True)
 
 
-def run_episodes(env: EnvBase, policy: Callable, max_steps: int) -> TensorDictBase:
-    """One episode in every copy of ``env``: the rollout, ``[copies, T]``.
+def run_episodes(env: EnvBase, policy: Callable, max_steps: int,
+                 recorder: FrameRecorder | None = None) -> TensorDictBase:
+    """One episode in every copy of ``env``: the rollout, ``[copies, T]``; ``recorder``
+    takes the frames of its copies (the same reset and steps as without it).
 
     TorchRL's rollout with ``break_when_all_done`` freezes a copy's entries at its first
     ``done`` (later ones repeat that step) and ends when every copy is done, so no copy
@@ -227,8 +233,14 @@ def run_episodes(env: EnvBase, policy: Callable, max_steps: int) -> TensorDictBa
     moves on), so a picture of a final state needs a one-copy env, as ``ccrl-report`` uses.
     """
     with torch.no_grad():
-        return env.rollout(max_steps, policy, break_when_any_done=False,
-                           break_when_all_done=True, auto_cast_to_device=True)
+        start = {} if recorder is None else {"auto_reset": False,
+                                             "tensordict": recorder.reset(env),
+                                             "callback": recorder}
+        rollout = env.rollout(max_steps, policy, break_when_any_done=False,
+                              break_when_all_done=True, auto_cast_to_device=True, **start)
+        if recorder is not None:
+            recorder(env)  # TorchRL calls back after every step but the last
+        return rollout
 
 
 def rollout_metrics(rollout: TensorDictBase) -> dict[str, np.ndarray]:
@@ -244,14 +256,16 @@ def rollout_metrics(rollout: TensorDictBase) -> dict[str, np.ndarray]:
 
 
 def evaluate_on_map(subject: Subject, map_spec: str | MapPool, config: EpisodesConfig,
-                    seed: int) -> tuple[dict[str, np.ndarray], TensorDictBase, EnvBase]:
+                    seed: int, recorder: FrameRecorder | None = None
+                    ) -> tuple[dict[str, np.ndarray], TensorDictBase, EnvBase]:
     """Per-episode metrics of one policy on one map or one pool, with the rollout and its
-    env; the rollout's ``map_index`` says which map of a pool each copy played."""
+    env; the rollout's ``map_index`` says which map of a pool each copy played. A
+    ``recorder`` takes the frames of its first copies' episodes."""
     env = make_eval_env(map_spec, config, seed, subject.sensing)
     torch.manual_seed(seed)  # sampled and random actions: the same whatever ran before
     exploration = ExplorationType.DETERMINISTIC if config.greedy else ExplorationType.RANDOM
     with set_exploration_type(exploration):
-        rollout = run_episodes(env, subject.make_policy(env), config.max_steps)
+        rollout = run_episodes(env, subject.make_policy(env), config.max_steps, recorder)
     return rollout_metrics(rollout), rollout, env
 
 
@@ -562,22 +576,30 @@ def load_test_maps(config: EvaluateConfig) -> list[str | MapPool]:
 
 
 def evaluate(subjects: list[Subject], config: EvaluateConfig,
-             test_maps: list[str | MapPool] | None = None) -> tuple[list[dict], list[dict]]:
+             test_maps: list[str | MapPool] | None = None, video_dir: Path | None = None
+             ) -> tuple[list[dict], list[dict]]:
     """Summary rows and per-episode rows of every subject on every map of ``test_maps``
     (default: :func:`load_test_maps`). A generated set's row adds the spread over its
     buildings (:func:`ccrl.experiments.metrics.building_spread`), its episodes name their
-    building, and with two sets or more a row :data:`ALL_SETS` pools them."""
+    building, and with two sets or more a row :data:`ALL_SETS` pools them. With
+    ``config.video`` and a ``video_dir``, the first ``config.video`` episodes of each
+    subject on each map go there as GIFs (:mod:`ccrl.experiments.videos`)."""
     test_maps = load_test_maps(config) if test_maps is None else test_maps
     num_sets = sum(isinstance(test, MapPool) for test in test_maps)
     results, episodes = [], []
     for subject in subjects:
         pooled: list[tuple[dict, np.ndarray, int]] = []  # a set's metrics, buildings, size
         for test in test_maps:
-            metrics, rollout, _ = evaluate_on_map(subject, test, config.eval, config.seed)
+            recorder = FrameRecorder(config.video) if config.video and video_dir else None
+            metrics, rollout, _ = evaluate_on_map(subject, test, config.eval, config.seed,
+                                                  recorder)
             ids = {"policy": subject.name, "algorithm": subject.algorithm,
                    "seed": subject.seed, "checkpoint": subject.checkpoint,
                    "map": test.name if isinstance(test, MapPool) else test,
                    "eval_seed": config.seed, "protocol": evaluation_protocol(config)}
+            if recorder is not None:
+                write_episode_videos(video_dir, subject.name, ids["map"],
+                                     recorder.episodes(metrics["length"]))
             row, buildings = summarise(metrics), []
             if isinstance(test, MapPool):
                 played = rollout["map_index"][:, 0].numpy()
@@ -621,6 +643,9 @@ def check_config(config: EvaluateConfig) -> None:
     if not (config.checkpoint is None or isinstance(config.checkpoint, (str, list))):
         raise ConfigError(f"checkpoint must be a path or a list of paths, got {config.checkpoint!r}")
     check_device(config.device)
+    if config.video > config.eval.episodes:
+        raise ConfigError(f"video={config.video} exceeds eval.episodes={config.eval.episodes}: "
+                          f"a video is one of the evaluation's episodes")
 
 
 def run(config: EvaluateConfig, default_out: str | Path) -> list[dict]:
@@ -649,7 +674,7 @@ def run(config: EvaluateConfig, default_out: str | Path) -> list[dict]:
     clash = protocol_clash(out_dir, keys(subjects), protocol)
     if clash:
         raise ConfigError(f"out_dir: {out_dir / RESULTS_CSV} {clash}; choose another out_dir")
-    results, episodes = evaluate(subjects, config, test_maps)
+    results, episodes = evaluate(subjects, config, test_maps, video_dir=out_dir)
     write_results(out_dir, results, episodes)
     for subject in subjects:
         if subject.run_dir is None or subject.run_dir.resolve() == out_dir.resolve():

@@ -85,6 +85,7 @@ from ccrl.experiments.metrics import (
     summarise,
     transitions_to_reach,
 )
+from ccrl.experiments.videos import write_video_index
 from ccrl.training.checkpoint import CHECKPOINT_NAME
 
 log = logging.getLogger(__name__)
@@ -587,6 +588,7 @@ def report(args: argparse.Namespace) -> list[Path]:
         plot_generalization(episodes, out_dir / "generalization.png")
         written += [out_dir / name for name in
                     ("generalization.md", "generalization.csv", "generalization.png")]
+    written += write_video_index(root, out_dir)  # ccrl-evaluate video=N's GIFs, linked
     claims = claims_table(runs, episodes, args.threshold, args.tau)
     if claims:
         write_claims(claims, out_dir)
