@@ -3,10 +3,12 @@
 import csv
 import json
 import sys
+from pathlib import Path
 
 import pytest
 import torch
 import yaml
+from PIL import Image
 
 from ccrl.agent.models import make_agent
 from ccrl.cli.evaluate import check_overrides, main
@@ -362,6 +364,22 @@ def test_video_writes_the_first_episodes_of_each_map_as_gifs_beside_unchanged_re
             path = videos / "videos" / f"random__{row['map'].replace('/', '_')}__{row['episode']}.gif"
             if int(row["episode"]) < 2:
                 assert len(gif_frames(path)) == int(float(row["length"])) + 1
+
+
+def test_the_readme_snippet_loads_a_checkpoint_acts_and_renders(tmp_path, monkeypatch, capsys):
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    section = readme.split("### Use a trained policy in Python", 1)[1]
+    code = section.split("```python\n", 1)[1].split("```", 1)[0]
+    checkpoint = make_run(tmp_path) / "checkpoints" / "last.pt"
+    assert "outputs/ccppo/RUN/checkpoints/last.pt" in code
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code.replace("outputs/ccppo/RUN/checkpoints/last.pt", str(checkpoint)),
+                 "README.md", "exec"), {})
+    printed = capsys.readouterr().out.split()
+    assert printed[0] == "steps" and 1 <= int(printed[1]) <= 300
+    assert printed[2] == "explored" and 0 < float(printed[3]) <= 1
+    with Image.open(tmp_path / "final.png") as picture:
+        assert picture.mode == "RGB" and min(picture.size) > 0
 
 
 def test_the_command_reports_a_missing_checkpoint_in_one_line(tmp_path, monkeypatch, capsys):
