@@ -2,10 +2,14 @@
 configuration, need no network, and a resumed run continues the same tracked run."""
 
 import csv
+from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
+from ccrl.experiments.videos import gif_frames
+from ccrl.training.checkpoint import load_checkpoint
 from ccrl.training.config import ConfigError, load_config
 from ccrl.training.loggers import flat_config
 from ccrl.training.loop import train
@@ -32,9 +36,7 @@ def test_the_configuration_is_flattened_to_dotted_keys():
     assert flat == {"optim.lr": 3e-4, "maps.train": "['a', 'b']", "seed": 1}
 
 
-@pytest.mark.slow
-def test_wandb_offline_logs_every_evaluation_and_a_resumed_run_keeps_its_wandb_id(
-        tmp_path, monkeypatch):
+def _offline_wandb(tmp_path, monkeypatch):
     pytest.importorskip("wandb")
     for name, value in {"WANDB_MODE": "offline", "WANDB_SILENT": "true",
                         "WANDB_CONFIG_DIR": tmp_path / "config",
@@ -43,6 +45,12 @@ def test_wandb_offline_logs_every_evaluation_and_a_resumed_run_keeps_its_wandb_i
                         # A busy CI machine starts W&B's service slowly: wait, do not fail.
                         "WANDB_INIT_TIMEOUT": 600, "WANDB__SERVICE_WAIT": 600}.items():
         monkeypatch.setenv(name, str(value))
+
+
+@pytest.mark.slow
+def test_wandb_offline_logs_every_evaluation_and_a_resumed_run_keeps_its_wandb_id(
+        tmp_path, monkeypatch):
+    _offline_wandb(tmp_path, monkeypatch)
     run_dir = tmp_path / "run"
     _train(run_dir, "logger=wandb", "train.max_steps=16")
     _train(run_dir, "logger=wandb", "train.max_steps=24", f"resume={run_dir}")
@@ -86,3 +94,41 @@ def test_a_lab_logger_without_its_package_is_a_one_line_error(monkeypatch):
     with pytest.raises(ConfigError, match=r"logger=wandb needs the wandb package: "
                                           r"pip install 'ccrl\[wandb\]'"):
         load_config(["logger=wandb"])
+
+
+@pytest.mark.slow
+def test_eval_video_writes_each_evaluations_episode_as_a_gif_and_changes_no_result(tmp_path):
+    plain, filmed = tmp_path / "plain", tmp_path / "filmed"
+    _train(plain, "train.max_steps=16")
+    _train(filmed, "train.max_steps=16", "eval.video=true")
+    assert (plain / "metrics.csv").read_text() == (filmed / "metrics.csv").read_text()
+    weights = [load_checkpoint(run / "checkpoints" / "last.pt")["agent"] for run in (plain, filmed)]
+    assert all(torch.equal(weights[0][name], weights[1][name]) for name in weights[0])
+    assert not list((plain / "logs").glob("**/*.gif"))
+    with open(filmed / "metrics.csv", newline="") as file:
+        steps = {int(row["vector_step"]): float(row["episode_steps"]) for row in csv.DictReader(file)}
+    gifs = sorted((filmed / "logs" / "videos").iterdir())
+    assert [gif.name for gif in gifs] == ["eval_L1_16.gif", "eval_L1_8.gif"]
+    for step, length in steps.items():  # eval.episodes=1: the mean is the filmed episode
+        assert len(gif_frames(filmed / "logs" / "videos" / f"eval_L1_{step}.gif")) == length + 1
+
+
+@pytest.mark.slow
+def test_eval_video_goes_to_mlflow_as_artifacts(tmp_path, monkeypatch):
+    mlflow = pytest.importorskip("mlflow")
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    run_dir = tmp_path / "run"
+    _train(run_dir, "logger=mlflow", "train.max_steps=16", "eval.video=true")
+    client = mlflow.MlflowClient(f"sqlite:///{run_dir / 'logs' / 'mlflow.db'}")
+    run, = client.search_runs([client.get_experiment_by_name("ccrl").experiment_id])
+    logged = sorted(Path(item.path).name for item in client.list_artifacts(run.info.run_id, "videos"))
+    assert logged == ["eval_L1_16.gif", "eval_L1_8.gif"]
+
+
+@pytest.mark.slow
+def test_eval_video_goes_to_wandb_as_videos(tmp_path, monkeypatch):
+    _offline_wandb(tmp_path, monkeypatch)
+    run_dir = tmp_path / "run"
+    _train(run_dir, "logger=wandb", "train.max_steps=16", "eval.video=true")
+    segment, = (run_dir / "logs" / "wandb").glob("offline-run-*")
+    assert len(list((segment / "files" / "media" / "videos").glob("**/*.gif"))) == 2

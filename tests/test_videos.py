@@ -11,6 +11,7 @@ from ccrl.experiments.evaluate import (
 )
 from ccrl.experiments.videos import (
     FrameRecorder,
+    first_copies,
     gif_frames,
     video_name,
     write_episode_videos,
@@ -24,7 +25,7 @@ EPISODES = EpisodesConfig(episodes=3, max_steps=20)
 def test_a_recorder_takes_the_rendered_frames_of_each_episode_up_to_its_end():
     subject = baseline(PolicyKind.random)
     plain, _, _ = evaluate_on_map(subject, "tiny/box", EPISODES, seed=3)
-    recorder = FrameRecorder(EPISODES.episodes)
+    recorder = FrameRecorder(first_copies(EPISODES.episodes))
     metrics, _, env = evaluate_on_map(subject, "tiny/box", EPISODES, seed=3, recorder=recorder)
     for name in plain:  # the same episodes with or without frames taken
         np.testing.assert_array_equal(plain[name], metrics[name])
@@ -41,7 +42,7 @@ def test_a_recorder_takes_the_rendered_frames_of_each_episode_up_to_its_end():
 
 
 def test_a_gif_plays_every_frame_exactly_for_one_frame_time(tmp_path):
-    recorder = FrameRecorder(EPISODES.episodes)
+    recorder = FrameRecorder(first_copies(EPISODES.episodes))
     metrics, _, _ = evaluate_on_map(baseline(PolicyKind.random), "tiny/box", EPISODES, seed=0,
                                     recorder=recorder)
     for index, frames in enumerate(recorder.episodes(metrics["length"])):

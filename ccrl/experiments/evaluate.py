@@ -92,7 +92,7 @@ from ccrl.experiments.metrics import (
     episode_metrics,
     summarise,
 )
-from ccrl.experiments.videos import FrameRecorder, write_episode_videos
+from ccrl.experiments.videos import FrameRecorder, first_copies, write_episode_videos
 from ccrl.training.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
 from ccrl.training.config import (
     TEST_MAPS,
@@ -233,13 +233,11 @@ def run_episodes(env: EnvBase, policy: Callable, max_steps: int,
     moves on), so a picture of a final state needs a one-copy env, as ``ccrl-report`` uses.
     """
     with torch.no_grad():
-        start = {} if recorder is None else {"auto_reset": False,
-                                             "tensordict": recorder.reset(env),
-                                             "callback": recorder}
+        recording = {} if recorder is None else recorder.rollout_kwargs(env)
         rollout = env.rollout(max_steps, policy, break_when_any_done=False,
-                              break_when_all_done=True, auto_cast_to_device=True, **start)
+                              break_when_all_done=True, auto_cast_to_device=True, **recording)
         if recorder is not None:
-            recorder(env)  # TorchRL calls back after every step but the last
+            recorder(env)  # the frame after the last step
         return rollout
 
 
@@ -590,7 +588,7 @@ def evaluate(subjects: list[Subject], config: EvaluateConfig,
     for subject in subjects:
         pooled: list[tuple[dict, np.ndarray, int]] = []  # a set's metrics, buildings, size
         for test in test_maps:
-            recorder = FrameRecorder(config.video) if config.video and video_dir else None
+            recorder = FrameRecorder(first_copies(config.video)) if config.video and video_dir else None
             metrics, rollout, _ = evaluate_on_map(subject, test, config.eval, config.seed,
                                                   recorder)
             ids = {"policy": subject.name, "algorithm": subject.algorithm,

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -30,26 +31,45 @@ VIDEOS_DIR = "videos"
 FPS = 10
 
 
-class FrameRecorder:
-    """``env.render(i)`` of copies ``0 .. copies-1`` of a batched ccrl env, taken after the
-    reset (:meth:`reset`) and after every step (:meth:`__call__`);
-    :meth:`episodes` cuts each copy's frames at its first ``done``."""
+def first_copies(copies: int) -> Callable[[EnvBase], list[np.ndarray]]:
+    """An env to ``env.render(i)`` of its first ``copies`` copies (as many as it has)."""
+    def render(env: EnvBase) -> list[np.ndarray]:
+        return [env.base_env.render(index)
+                for index in range(min(copies, int(env.batch_size.numel())))]
+    return render
 
-    def __init__(self, copies: int):
-        self.copies = copies
+
+def first_copy_of_each_env(env: EnvBase) -> list[np.ndarray]:
+    """``render(0)`` of each env of a serial batch (training's ``[levels, copies]``
+    evaluation env): TorchRL's ``SerialEnv`` keeps them in ``_envs``, with no public
+    accessor."""
+    return [worker.base_env.render(0) for worker in env._envs]
+
+
+class FrameRecorder:
+    """Frames of a batched ccrl env, ``render(env)`` (:func:`first_copies`,
+    :func:`first_copy_of_each_env`) after the reset (:meth:`reset`) and after every step
+    (:meth:`__call__`); :meth:`episodes` cuts each recorded copy's frames at its first
+    ``done``."""
+
+    def __init__(self, render: Callable[[EnvBase], list[np.ndarray]]):
+        self.render = render
         self.frames: list[list[np.ndarray]] = []
 
     def _take(self, env: EnvBase) -> None:
-        for index, frames in enumerate(self.frames):
-            frames.append(env.base_env.render(index))
+        for frames, frame in zip(self.frames, self.render(env)):
+            frames.append(frame)
 
     def reset(self, env: EnvBase) -> TensorDictBase:
-        """``env.reset()``, then the first frame of each recorded copy (of the first
-        ``copies``, as many as ``env`` has)."""
+        """``env.reset()``, then the first frame of each recorded copy."""
         tensordict = env.reset()
-        self.frames = [[] for _ in range(min(self.copies, int(env.batch_size.numel())))]
-        self._take(env)
+        self.frames = [[frame] for frame in self.render(env)]
         return tensordict
+
+    def rollout_kwargs(self, env: EnvBase) -> dict:
+        """What ``env.rollout`` takes to be recorded: it resets here and calls back after
+        every step but its last (call the recorder once more after it)."""
+        return {"auto_reset": False, "tensordict": self.reset(env), "callback": self}
 
     def __call__(self, env: EnvBase, tensordict: TensorDictBase | None = None) -> None:
         """A frame of each recorded copy: TorchRL's rollout callback after a step (it

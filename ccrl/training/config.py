@@ -288,6 +288,9 @@ class EvalConfig:
     episodes: int = bounded(3, ge=1, help="Episodes per evaluated level (one per env copy)")
     success_threshold: float = bounded(1.0, gt=0.0, le=1.0, help="Exploration rate that "
                                        "ends an evaluation episode")
+    video: bool = described(False, "A GIF of each evaluated level's first episode at every "
+                                   "evaluation, in RUN_DIR/logs/videos and to logger=wandb "
+                                   "or mlflow")
 
 
 @dataclass

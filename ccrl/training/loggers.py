@@ -15,6 +15,12 @@ run keeps logging where it left off.
 
 W&B and MLflow also get the run's configuration, flattened to dotted keys
 (``optim.lr``), once, when the run starts.
+
+With ``eval.video=true`` every evaluation writes a GIF of each evaluated level's first
+episode to ``RUN_DIR/logs/videos/eval_L<level>_<vector step>.gif``
+(:func:`log_videos`), whatever the logger; W&B logs it as a video under ``eval/L<level>``
+at that step, MLflow as an artifact under ``videos/``. TorchRL's own ``log_video`` is not
+used: it needs moviepy (W&B, TensorBoard) or torchcodec (MLflow) to encode.
 """
 
 from __future__ import annotations
@@ -25,9 +31,11 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from torchrl.record.loggers import Logger as TorchRLLogger
-from torchrl.record.loggers import MLFlowLogger, get_logger
+from torchrl.record.loggers import MLFlowLogger, WandbLogger, get_logger
 
+from ccrl.experiments.videos import VIDEOS_DIR, write_gif
 from ccrl.training.config import Logger
 
 #: The TorchRL logger's directory inside a run directory.
@@ -58,6 +66,26 @@ def make_logger(kind: Logger, run_dir: Path, config: Mapping[str, Any],
     if resumed_at is None:
         logger.log_hparams(flat_config(config))
     return logger
+
+
+def log_videos(logger: TorchRLLogger | None, logs: Path, videos: Mapping[str, np.ndarray],
+               step: int) -> list[Path]:
+    """Each of ``videos`` (a tag such as ``eval/L2`` to uint8 frames ``[T, H, W, 3]``) as
+    ``logs/videos/TAG_STEP.gif``, then to ``logger`` if it is W&B's or MLflow's; returns
+    the GIFs."""
+    written = []
+    for tag, frames in videos.items():
+        path = write_gif(logs / VIDEOS_DIR / f"{tag.replace('/', '_')}_{step}.gif", frames)
+        written.append(path)
+        if isinstance(logger, WandbLogger):
+            import wandb
+
+            logger.log_metrics({tag: wandb.Video(str(path), format="gif")}, step=step)
+        elif isinstance(logger, MLFlowLogger):
+            import mlflow
+
+            mlflow.log_artifact(str(path), artifact_path=VIDEOS_DIR)
+    return written
 
 
 def trim_logged_scalars(logs: Path, vector_step: int) -> None:

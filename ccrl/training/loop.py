@@ -48,6 +48,7 @@ from ccrl.agent.losses import PPODrACLoss, PPOUpdate, make_advantage
 from ccrl.agent.models import ActingPolicy, make_agent, sizes_from_specs
 from ccrl.env.builders import make_env, make_parallel_env
 from ccrl.env.episodes import in_first_episode
+from ccrl.experiments.videos import FrameRecorder, first_copy_of_each_env
 from ccrl.threads import ThreadPlan
 from ccrl.training.checkpoint import (
     CHECKPOINT_NAME,
@@ -73,7 +74,7 @@ from ccrl.training.curriculum import (
     make_stages,
 )
 from ccrl.training.levels import Level, load_levels
-from ccrl.training.loggers import make_logger
+from ccrl.training.loggers import LOGS_DIR, log_videos, make_logger
 from ccrl.training.rundir import Interrupted, StopSignals, check_new_run, owned
 
 log = logging.getLogger(__name__)
@@ -449,32 +450,41 @@ def _count(config: Config, counters: dict, curriculum: Curriculum, data: TensorD
 
 
 @torch.no_grad()
-def evaluate(env: EnvBase, policy, max_steps: int) -> dict[str, torch.Tensor]:
+def evaluate(env: EnvBase, policy, max_steps: int, video: bool = False
+             ) -> dict[str, torch.Tensor]:
     """One episode on every copy of a ``[levels, copies]`` env with sampled actions.
 
     Returns, per level (``[levels]``), the mean final exploration rate, the mean episode
-    return and the mean episode length.
+    return and the mean episode length; with ``video``, ``"videos"``: the frames of each
+    level's first copy's episode (:mod:`ccrl.experiments.videos`; rendering draws no
+    random numbers).
     """
+    recorder = FrameRecorder(first_copy_of_each_env) if video else None
     with set_exploration_type(ExplorationType.RANDOM):
         # Copies that end early restart (batched envs cannot step part of a worker);
         # only the steps up to each copy's first ``done`` count.
         rollout = env.rollout(max_steps, policy, break_when_any_done=False,
-                              auto_cast_to_device=True)
+                              auto_cast_to_device=True,
+                              **({} if recorder is None else recorder.rollout_kwargs(env)))
     in_episode = in_first_episode(rollout["next", "done"].squeeze(-1))
     returns = rollout["next", "reward"].squeeze(-1).masked_fill(~in_episode, 0.0).sum(-1)
     steps = in_episode.sum(-1)
     rates = rollout["next", "explore_rate"].gather(-1, (steps - 1).unsqueeze(-1)).squeeze(-1)
-    return {
+    result = {
         "explore_rate": rates.mean(-1),
         "return": returns.mean(-1),
         "episode_steps": steps.float().mean(-1),
     }
+    if recorder is not None:
+        recorder(env)  # the frame after the last step
+        result["videos"] = recorder.episodes(steps[:, 0].numpy())
+    return result
 
 
 def _evaluate_stage(config, eval_env, policy, curriculum, counters) -> dict:
     """Evaluates the stage's levels; records them in the curriculum and the counters."""
     eval_env.set_seed(derive_seed(config.seed, EVAL_STREAM, counters["evaluations"]))
-    result = evaluate(eval_env, policy, config.env.max_episode_steps)
+    result = evaluate(eval_env, policy, config.env.max_episode_steps, config.eval.video)
     counters["evaluations"] += 1
     counters["eval_mark"] = counters["vector_step"] // config.eval.every
     levels = curriculum.stage.evaluated
@@ -495,7 +505,8 @@ def _evaluate_stage(config, eval_env, policy, curriculum, counters) -> dict:
         })
         scalars[f"eval/L{level + 1}_explore_rate"] = rates[level]
         scalars[f"eval/L{level + 1}_return"] = float(result["return"][i])
-    return {"rows": rows, "scalars": scalars, "explore_rate": rates}
+    videos = {f"eval/L{level + 1}": frames for level, frames in zip(levels, result.get("videos", []))}
+    return {"rows": rows, "scalars": scalars, "explore_rate": rates, "videos": videos}
 
 
 # -- outputs ---------------------------------------------------------------------------
@@ -525,6 +536,7 @@ class Report:
 
     def __init__(self, config: Config, run_dir: Path, rows: list[dict], vector_step: int):
         self.metrics = MetricsFile(run_dir / "metrics.csv", rows)
+        self.logs = run_dir / LOGS_DIR
         self.logger = make_logger(
             config.logger, run_dir,
             plain_config(config),
@@ -562,6 +574,7 @@ class Report:
         self.latest.update(result["explore_rate"])
         self.metrics.write(result["rows"])
         self.scalars(result["scalars"], vector_step)
+        log_videos(self.logger, self.logs, result["videos"], vector_step)
         self.show(_progress_text(curriculum, self.latest))
 
     def close(self) -> None:
