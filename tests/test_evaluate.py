@@ -2,6 +2,7 @@
 
 import csv
 import json
+import runpy
 import sys
 from pathlib import Path
 
@@ -372,9 +373,10 @@ def test_the_readme_snippet_loads_a_checkpoint_acts_and_renders(tmp_path, monkey
     code = section.split("```python\n", 1)[1].split("```", 1)[0]
     checkpoint = make_run(tmp_path) / "checkpoints" / "last.pt"
     assert "outputs/ccppo/RUN/checkpoints/last.pt" in code
+    snippet = tmp_path / "snippet.py"
+    snippet.write_text(code.replace("outputs/ccppo/RUN/checkpoints/last.pt", str(checkpoint)))
     monkeypatch.chdir(tmp_path)
-    exec(compile(code.replace("outputs/ccppo/RUN/checkpoints/last.pt", str(checkpoint)),
-                 "README.md", "exec"), {})
+    runpy.run_path(str(snippet), run_name="__main__")
     printed = capsys.readouterr().out.split()
     assert printed[0] == "steps" and 1 <= int(printed[1]) <= 300
     assert printed[2] == "explored" and 0 < float(printed[3]) <= 1

@@ -100,7 +100,7 @@ def test_no_obstacles_need_no_room_for_them(tmp_path):
 def _python(code: str) -> subprocess.CompletedProcess:
     """``code`` as a script of its own (no main guard), in a fresh interpreter."""
     return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True,
-                          text=True, timeout=600)
+                          text=True, timeout=600, check=False)
 
 
 def test_importing_ccrl_leaves_the_multiprocessing_start_method_as_it_was():
