@@ -362,7 +362,8 @@ def test_video_writes_the_first_episodes_of_each_map_as_gifs_beside_unchanged_re
                     for name in ("box", "corridor") for episode in (0, 1)]
     with (videos / "evaluation_episodes.csv").open() as file:
         for row in csv.DictReader(file):
-            path = videos / "videos" / f"random__{row['map'].replace('/', '_')}__{row['episode']}.gif"
+            name = f"random__{row['map'].replace('/', '_')}__{row['episode']}.gif"
+            path = videos / "videos" / name
             if int(row["episode"]) < 2:
                 assert len(gif_frames(path)) == int(float(row["length"])) + 1
 

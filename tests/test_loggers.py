@@ -106,7 +106,8 @@ def test_eval_video_writes_each_evaluations_episode_as_a_gif_and_changes_no_resu
     assert all(torch.equal(weights[0][name], weights[1][name]) for name in weights[0])
     assert not list((plain / "logs").glob("**/*.gif"))
     with open(filmed / "metrics.csv", newline="") as file:
-        steps = {int(row["vector_step"]): float(row["episode_steps"]) for row in csv.DictReader(file)}
+        steps = {int(row["vector_step"]): float(row["episode_steps"])
+                 for row in csv.DictReader(file)}
     gifs = sorted((filmed / "logs" / "videos").iterdir())
     assert [gif.name for gif in gifs] == ["eval_L1_16.gif", "eval_L1_8.gif"]
     for step, length in steps.items():  # eval.episodes=1: the mean is the filmed episode
@@ -121,7 +122,8 @@ def test_eval_video_goes_to_mlflow_as_artifacts(tmp_path, monkeypatch):
     _train(run_dir, "logger=mlflow", "train.max_steps=16", "eval.video=true")
     client = mlflow.MlflowClient(f"sqlite:///{run_dir / 'logs' / 'mlflow.db'}")
     run, = client.search_runs([client.get_experiment_by_name("ccrl").experiment_id])
-    logged = sorted(Path(item.path).name for item in client.list_artifacts(run.info.run_id, "videos"))
+    artifacts = client.list_artifacts(run.info.run_id, "videos")
+    logged = sorted(Path(item.path).name for item in artifacts)
     assert logged == ["eval_L1_16.gif", "eval_L1_8.gif"]
 
 

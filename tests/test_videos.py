@@ -55,7 +55,8 @@ def test_a_gif_plays_every_frame_exactly_for_one_frame_time(tmp_path):
 
 
 def test_video_names_are_file_names_and_the_report_index_links_each_gif(tmp_path):
-    assert video_name("ccppo seed=1 (/a/b.pt)", "tiny/box", 0) == "ccppo_seed=1_a_b.pt__tiny_box__0.gif"
+    assert video_name("ccppo seed=1 (/a/b.pt)", "tiny/box", 0) == \
+        "ccppo_seed=1_a_b.pt__tiny_box__0.gif"
     frames = np.zeros((2, 4, 4, 3), dtype=np.uint8)
     frames[1] = 255
     run = tmp_path / "sweep" / "eval"

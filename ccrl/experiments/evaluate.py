@@ -588,7 +588,8 @@ def evaluate(subjects: list[Subject], config: EvaluateConfig,
     for subject in subjects:
         pooled: list[tuple[dict, np.ndarray, int]] = []  # a set's metrics, buildings, size
         for test in test_maps:
-            recorder = FrameRecorder(first_copies(config.video)) if config.video and video_dir else None
+            recorder = (FrameRecorder(first_copies(config.video))
+                        if config.video and video_dir else None)
             metrics, rollout, _ = evaluate_on_map(subject, test, config.eval, config.seed,
                                                   recorder)
             ids = {"policy": subject.name, "algorithm": subject.algorithm,

@@ -6,8 +6,8 @@ are the evaluation's own episodes (the same copies, seeds and actions as its row
 frame after the reset and one per step up to the episode's end, each shown for
 ``1 / FPS`` s: an episode of length ``L`` plays ``(L + 1) / FPS`` seconds. (A GIF stores
 a run of identical frames, such as the step into a wall that ends an episode, as one frame
-shown for their summed time; :func:`gif_frames` reads them back one per ``1 / FPS``.) ``ccrl-report`` lists the GIFs it finds in
-``videos.md`` (:func:`write_video_index`).
+shown for their summed time; :func:`gif_frames` reads them back one per ``1 / FPS``.)
+``ccrl-report`` lists the GIFs it finds in ``videos.md`` (:func:`write_video_index`).
 
 GIF rather than MP4: Pillow writes it (a dependency), while TorchRL's MP4 writer needs
 torchcodec and an ffmpeg; a frame has a dozen colours, which GIF's palette holds exactly.

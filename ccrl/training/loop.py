@@ -505,7 +505,8 @@ def _evaluate_stage(config, eval_env, policy, curriculum, counters) -> dict:
         })
         scalars[f"eval/L{level + 1}_explore_rate"] = rates[level]
         scalars[f"eval/L{level + 1}_return"] = float(result["return"][i])
-    videos = {f"eval/L{level + 1}": frames for level, frames in zip(levels, result.get("videos", []))}
+    videos = {f"eval/L{level + 1}": frames
+              for level, frames in zip(levels, result.get("videos", []))}
     return {"rows": rows, "scalars": scalars, "explore_rate": rates, "videos": videos}
 
 
