@@ -14,6 +14,7 @@ from PIL import Image
 from ccrl.agent.models import make_agent
 from ccrl.cli.evaluate import check_overrides, main
 from ccrl.env.maps import MapError
+from ccrl.env.video import gif_frames
 from ccrl.experiments.evaluate import (
     EpisodesConfig,
     EvalEnvConfig,
@@ -28,7 +29,6 @@ from ccrl.experiments.evaluate import (
     write_csv,
     write_results,
 )
-from ccrl.experiments.videos import gif_frames
 from ccrl.training.checkpoint import CheckpointError, save_checkpoint
 from ccrl.training.config import ConfigError
 

@@ -18,7 +18,7 @@ LAYERS = ("env", "agent", "training", "experiments", "cli")
 #: Inside ccrl.env, lowest first.
 ENV_ORDER = ("maps", "map_pool", "actions", "lidar", "kernels", "rendering", "episodes", "rewards",
              "dynamics", "odometry", "simulator", "transforms", "builders", "frontier", "buildings",
-             "building_stream", "gym")
+             "building_stream", "gym", "video")
 
 
 def module_name(path: Path) -> str:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from ccrl.experiments.videos import gif_frames
+from ccrl.env.video import gif_frames
 from ccrl.training.checkpoint import load_checkpoint
 from ccrl.training.config import ConfigError, load_config
 from ccrl.training.loggers import flat_config

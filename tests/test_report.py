@@ -10,9 +10,9 @@ import yaml
 
 from ccrl.agent.models import make_agent
 from ccrl.cli.report import main
+from ccrl.env.video import write_episode_videos
 from ccrl.experiments.evaluate import write_results
 from ccrl.experiments.report import find_episodes, find_runs, sample_efficiency
-from ccrl.experiments.videos import write_episode_videos
 from ccrl.training.checkpoint import save_checkpoint
 
 METRIC_COLUMNS = ("vector_step", "transitions", "stage", "level", "map", "level_transitions",

@@ -86,13 +86,13 @@ from ccrl.env.lidar import LidarConfig
 from ccrl.env.map_pool import MapPool
 from ccrl.env.maps import load_maps
 from ccrl.env.odometry import check_slip
+from ccrl.env.video import FrameRecorder, first_copies, write_episode_videos
 from ccrl.experiments.metrics import (
     REACH_THRESHOLDS,
     building_spread,
     episode_metrics,
     summarise,
 )
-from ccrl.experiments.videos import FrameRecorder, first_copies, write_episode_videos
 from ccrl.training.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
 from ccrl.training.config import (
     TEST_MAPS,
@@ -104,8 +104,8 @@ from ccrl.training.config import (
     Precision,
     bounded,
     check_bounds,
-    check_generated_levels,
     check_device,
+    check_generated_levels,
     described,
 )
 from ccrl.training.levels import generated_pool
@@ -581,7 +581,7 @@ def evaluate(subjects: list[Subject], config: EvaluateConfig,
     buildings (:func:`ccrl.experiments.metrics.building_spread`), its episodes name their
     building, and with two sets or more a row :data:`ALL_SETS` pools them. With
     ``config.video`` and a ``video_dir``, the first ``config.video`` episodes of each
-    subject on each map go there as GIFs (:mod:`ccrl.experiments.videos`)."""
+    subject on each map go there as GIFs (:mod:`ccrl.env.video`)."""
     test_maps = load_test_maps(config) if test_maps is None else test_maps
     num_sets = sum(isinstance(test, MapPool) for test in test_maps)
     results, episodes = [], []

@@ -59,6 +59,7 @@ from ccrl.env.rendering import (
     TRAIL_COLOUR,
     UNSEEN_COLOURS,
 )
+from ccrl.env.video import write_video_index
 from ccrl.experiments.claims import (
     BOOTSTRAP_RESAMPLES,
     MIN_SEEDS,
@@ -85,7 +86,6 @@ from ccrl.experiments.metrics import (
     summarise,
     transitions_to_reach,
 )
-from ccrl.experiments.videos import write_video_index
 from ccrl.training.checkpoint import CHECKPOINT_NAME
 
 log = logging.getLogger(__name__)

@@ -35,7 +35,7 @@ import numpy as np
 from torchrl.record.loggers import Logger as TorchRLLogger
 from torchrl.record.loggers import MLFlowLogger, WandbLogger, get_logger
 
-from ccrl.experiments.videos import VIDEOS_DIR, write_gif
+from ccrl.env.video import VIDEOS_DIR, write_gif
 from ccrl.training.config import Logger
 
 #: The TorchRL logger's directory inside a run directory.

@@ -48,7 +48,7 @@ from ccrl.agent.losses import PPODrACLoss, PPOUpdate, make_advantage
 from ccrl.agent.models import ActingPolicy, make_agent, sizes_from_specs
 from ccrl.env.builders import make_env, make_parallel_env
 from ccrl.env.episodes import in_first_episode
-from ccrl.experiments.videos import FrameRecorder, first_copy_of_each_env
+from ccrl.env.video import FrameRecorder, first_copy_of_each_env
 from ccrl.threads import ThreadPlan
 from ccrl.training.checkpoint import (
     CHECKPOINT_NAME,
@@ -456,7 +456,7 @@ def evaluate(env: EnvBase, policy, max_steps: int, video: bool = False
 
     Returns, per level (``[levels]``), the mean final exploration rate, the mean episode
     return and the mean episode length; with ``video``, ``"videos"``: the frames of each
-    level's first copy's episode (:mod:`ccrl.experiments.videos`; rendering draws no
+    level's first copy's episode (:mod:`ccrl.env.video`; rendering draws no
     random numbers).
     """
     recorder = FrameRecorder(first_copy_of_each_env) if video else None

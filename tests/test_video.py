@@ -2,14 +2,7 @@
 
 import numpy as np
 
-from ccrl.experiments.evaluate import (
-    EpisodesConfig,
-    PolicyKind,
-    baseline,
-    evaluate_on_map,
-    make_eval_env,
-)
-from ccrl.experiments.videos import (
+from ccrl.env.video import (
     FrameRecorder,
     first_copies,
     gif_frames,
@@ -17,6 +10,13 @@ from ccrl.experiments.videos import (
     write_episode_videos,
     write_gif,
     write_video_index,
+)
+from ccrl.experiments.evaluate import (
+    EpisodesConfig,
+    PolicyKind,
+    baseline,
+    evaluate_on_map,
+    make_eval_env,
 )
 
 EPISODES = EpisodesConfig(episodes=3, max_steps=20)
