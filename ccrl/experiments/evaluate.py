@@ -104,8 +104,8 @@ from ccrl.training.config import (
     Precision,
     bounded,
     check_bounds,
-    check_device,
     check_generated_levels,
+    check_device,
     described,
 )
 from ccrl.training.levels import generated_pool
