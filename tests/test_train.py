@@ -441,6 +441,7 @@ def test_an_optuna_search_runs_its_trials_and_reports_the_best_summary(tmp_path)
 
 
 def test_the_slurm_launcher_takes_its_documented_keys():
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")  # the slurm extra
     from hydra import compose, initialize_config_module
 
     from ccrl.training.config import register_configs
