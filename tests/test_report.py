@@ -10,6 +10,7 @@ import yaml
 
 from ccrl.agent.models import make_agent
 from ccrl.cli.report import main
+from ccrl.env.video import write_episode_videos
 from ccrl.experiments.evaluate import (
     EpisodesConfig,
     EvalMapsConfig,
@@ -205,6 +206,15 @@ def test_report_writes_every_file(sweep, capsys):
     assert "| Table I | transitions to EMA 0.95 | L2 (l2) | CCPPO " in claims
     assert "| Fig. 5 | final exploration rate | test/ (2 maps) | CCPPO " in claims
     assert str(out / "mapping_box.png") in capsys.readouterr().out
+
+
+def test_the_report_links_the_episode_videos_of_an_evaluation(sweep, capsys):
+    frames = np.zeros((2, 4, 4, 3), dtype=np.uint8)
+    write_episode_videos(sweep / "baselines", "frontier", "tiny/box", [frames])
+    assert main([str(sweep), "--no-mapping"]) == 0
+    index = (sweep / "report" / "videos.md").read_text()
+    assert "(../baselines/videos/frontier__tiny_box__0.gif)" in index
+    assert str(sweep / "report" / "videos.md") in capsys.readouterr().out
 
 
 @pytest.mark.slow

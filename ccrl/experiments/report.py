@@ -69,6 +69,7 @@ from ccrl.env.rendering import (
     TRAIL_COLOUR,
     UNSEEN_COLOURS,
 )
+from ccrl.env.video import write_video_index
 from ccrl.experiments.claims import (
     BOOTSTRAP_RESAMPLES,
     MIN_SEEDS,
@@ -927,6 +928,7 @@ def report(args: argparse.Namespace) -> list[Path]:
         plot_generalization(episodes, out_dir / "generalization.png")
         written += [out_dir / name for name in
                     ("generalization.md", "generalization.csv", "generalization.png")]
+    written += write_video_index(root, out_dir)  # ccrl-evaluate video=N's GIFs, linked
     claims = claims_table(runs, episodes, args.threshold, args.tau)
     if claims:
         write_claims(claims, out_dir)
