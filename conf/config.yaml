@@ -23,10 +23,18 @@ hydra:
     dir: outputs/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}_seed${seed}
   sweep:
     dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
-    # A search's trials (hydra/sweeper=tune) get _trial<N>: they share the seed.
-    subdir: ${algorithm.name}_seed${seed}${ccrl.trial:${hydra.sweeper._target_},${hydra.job.num}}
+    # ALGO_seedS, then the job's other swept values (ccrl-train puts only those in
+    # override_dirname), e.g. ccppo_seed1_optim.lr=0.001; a search's trials
+    # (hydra/sweeper=tune) get _trial<N> instead: they share the seed.
+    subdir: ${algorithm.name}_seed${seed}${ccrl.job:${hydra.job.override_dirname},${hydra.sweeper._target_}}${ccrl.trial:${hydra.sweeper._target_},${hydra.job.num}}
   job_logging:
     formatters:
       simple:
         # The run's name in every line: a parallel sweep's jobs share one terminal.
-        format: "[%(asctime)s][${algorithm.name}_seed${seed}][%(levelname)s] - %(message)s"
+        format: "[%(asctime)s][${algorithm.name}_seed${seed}${ccrl.job:${hydra.job.override_dirname},${hydra.sweeper._target_}}][%(levelname)s] - %(message)s"
+    loggers:
+      # TorchRL's INFO lines ("Initialized LazyTensorStorage ...") are chatter; its
+      # warnings go through the run's own handlers (console and train.log).
+      torchrl:
+        level: WARNING
+        propagate: true

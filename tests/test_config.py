@@ -13,8 +13,10 @@ from ccrl.training.config import (
     AgentMark,
     Config,
     ConfigError,
+    MAX_JOB_SUFFIX,
     Logger,
     describe_keys,
+    job_suffix,
     load_config,
     register_configs,
 )
@@ -162,6 +164,7 @@ def test_the_command_line_reports_a_bad_override_in_one_line_naming_the_key(
     (["seed=1,2", "logger=csv,comet"], "logger: Invalid value 'comet'"),
     (["seed=range(0,3)", "train.max_steps=5,0"], "train.max_steps must be >= 1, got 0"),
     (["algorithm=ppo,cppo", "seed=1,-2"], "seed must be >= 0, got -2"),
+    (["maps.train=[tiny/box],[tiny/boxx]"], "maps.train: tiny/boxx: no such map"),
 ])
 def test_a_sweep_that_one_job_could_not_start_is_refused_in_one_line(sweep, message):
     with pytest.raises(ConfigError) as error:
@@ -178,6 +181,32 @@ def test_the_command_line_check_leaves_good_hydra_overrides_to_hydra(tmp_path):
     check_command_line(["-m", "seed=1,11", "algorithm=ccppo,cppo,ppo", "preset=paper",
                         "resume=sweep/${algorithm.name}_seed${seed}"])
     check_command_line(["-m", "seed=1,2", "resume=${hydra:runtime.output_dir}"])
+
+
+def test_resuming_a_run_directory_continues_in_it_unless_told_otherwise(tmp_path):
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "last.pt").touch()
+    assert f"hydra.run.dir='{run}'" in check_command_line([f"resume={run}"])
+    assert f"hydra.run.dir='{run}'" in check_command_line([f"resume={run}/checkpoints/last.pt"])
+    given = check_command_line([f"resume={run}", f"hydra.run.dir={tmp_path / 'copy'}"])
+    assert [arg for arg in given if arg.startswith("hydra.run.dir=")] == [
+        f"hydra.run.dir={tmp_path / 'copy'}"]
+    (tmp_path / "loose.pt").touch()  # a checkpoint outside a run: a new run directory
+    assert not any(arg.startswith("hydra.run.dir=")
+                   for arg in check_command_line([f"resume={tmp_path / 'loose.pt'}"]))
+
+
+def test_a_sweep_job_directory_names_its_swept_values_safely_and_briefly():
+    basic = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
+    assert job_suffix("", basic) == ""  # a seed x algorithm sweep: ALGO_seedS
+    assert job_suffix("maps.train=[tiny/box],optim.lr=0.001", basic) == (
+        "_maps.train=tiny-box,optim.lr=0.001")
+    assert job_suffix("optim.lr=0.001", "hydra_plugins.hydra_optuna_sweeper.OptunaSweeper") == ""
+    long_a, long_b = ("maps.train=[" + ",".join(["train/l1_loop"] * 9) + f"],seed={s}"
+                      for s in "ab")
+    assert len(job_suffix(long_a, basic)) <= MAX_JOB_SUFFIX + 1
+    assert job_suffix(long_a, basic) != job_suffix(long_b, basic)
 
 
 def _cli(*overrides, cwd):

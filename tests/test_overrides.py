@@ -4,7 +4,13 @@ import pytest
 from hydra import initialize_config_module
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
-from ccrl.cli.overrides import check_sweep, is_hydra_override, sweep_probes
+from ccrl.cli.overrides import (
+    EXCLUDE_KEYS,
+    check_sweep,
+    is_hydra_override,
+    job_naming_override,
+    sweep_probes,
+)
 from ccrl.training.config import ConfigError, register_configs
 
 
@@ -45,3 +51,15 @@ def test_a_check_that_refuses_a_probe_stops_the_sweep():
 ])
 def test_hydras_own_overrides_are_told_from_ours(arg, hydras):
     assert is_hydra_override(arg) is hydras
+
+
+def test_a_multirun_names_its_jobs_by_the_keys_it_sweeps_bar_seed_and_algorithm():
+    naming = job_naming_override(["seed=1,2", "algorithm=ppo,cppo", "optim.lr=0.1,0.2",
+                                  "+loss.x=3", "train.max_steps=8", "progress=false,true",
+                                  "hydra.sweep.dir=x"])
+    key, value = naming.split("=", 1)
+    left_out = set(OverridesParser.create().parse_override(naming).value())
+    assert key == EXCLUDE_KEYS
+    assert {"seed", "algorithm", "loss.x", "train.max_steps", "progress"} <= left_out
+    assert "optim.lr" not in left_out and not any(k.startswith("hydra") for k in left_out)
+    assert job_naming_override(["optim.lr=0.1,0.2", f"{EXCLUDE_KEYS}=[seed]"]) is None

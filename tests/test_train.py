@@ -48,7 +48,7 @@ def test_ppo_learns_to_explore_the_tiny_box(tmp_path):
         "curriculum.threshold=0.9", "curriculum.stop_when_converged=true",
     ]), tmp_path)
     rates = [float(row["explore_rate"]) for row in _metrics(tmp_path)]
-    assert summary["finished"], f"no convergence within 2048 steps: {rates}"
+    assert summary["converged"], f"no convergence within 2048 steps: {rates}"
     assert sum(rates[-2:]) / 2 >= 0.9
     assert summary["vector_step"] <= 2048
 
@@ -111,7 +111,9 @@ def test_outputs_metrics_checkpoint_summary_and_logger_files(tmp_path):
 def test_stop_when_converged_ends_the_run_early(tmp_path):
     summary = _run(tmp_path, "maps.train=[tiny/box]", "train.max_steps=800",
                    "curriculum.threshold=0", "curriculum.stop_when_converged=true")
-    assert summary["finished"] and summary["vector_step"] == 8
+    assert summary["converged"] and summary["vector_step"] == 8
+    assert summary["ended"] == "converged"
+    assert loop.final_line(tmp_path, summary).startswith(f"{tmp_path}: converged at vector")
 
 
 @pytest.mark.slow
@@ -304,7 +306,7 @@ def test_a_signal_saves_a_checkpoint_and_prints_the_resume_command(tmp_path, sig
     assert process.returncode == code, stderr[-2000:]
     assert "Traceback" not in stderr and f"resume={run_dir}" in stderr
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["stopped_by"] == signal.Signals(signum).name
+    assert summary["stopped_by"] == summary["ended"] == signal.Signals(signum).name
     assert load_checkpoint(run_dir)["counters"]["vector_step"] == summary["vector_step"]
     assert not (run_dir / LOCK_NAME).exists()
 
@@ -376,6 +378,77 @@ def test_resume_auto_starts_a_new_run_or_continues_the_directorys_own(tmp_path):
     rows = _metrics(tmp_path)
     assert _run(tmp_path, "train.max_steps=16", "resume=auto")["vector_step"] == 16
     assert _metrics(tmp_path)[: len(rows)] == rows and len(_metrics(tmp_path)) == 2 * len(rows)
+
+
+def test_resume_auto_of_a_finished_run_trains_nothing_and_keeps_its_summary(tmp_path):
+    first = _run(tmp_path, "maps.train=[tiny/box]", "train.max_steps=8")
+    assert first["ended"] == "budget" and not first["converged"] and first["wall_s"] > 0
+    summary = (tmp_path / "summary.json").read_text()
+    checkpoint = (tmp_path / "checkpoints" / "last.pt").read_bytes()
+    again = _run(tmp_path, "maps.train=[tiny/box]", "train.max_steps=8", "resume=auto")
+    assert again == first
+    assert (tmp_path / "summary.json").read_text() == summary
+    assert (tmp_path / "checkpoints" / "last.pt").read_bytes() == checkpoint
+
+
+def test_the_final_line_reads_summaries_from_before_the_ended_key(tmp_path):
+    old = {"vector_step": 1024, "transitions": 4096, "finished": False, "stopped_by": None,
+           "transitions_per_s": 12.5}
+    assert loop.final_line(tmp_path, old) == (
+        f"{tmp_path}: ended at vector step 1024, 4,096 transitions (12.5 transitions/s)")
+    stopped = {**old, "stopped_by": "SIGTERM"}
+    assert "stopped by SIGTERM at vector step 1024" in loop.final_line(tmp_path, stopped)
+
+
+@pytest.mark.slow
+def test_a_multirun_over_another_key_stopped_in_its_second_job_resumes_each_in_its_own_dir(
+        tmp_path):
+    sweep = tmp_path / "sweep"
+    command = [sys.executable, "-m", "ccrl.cli.train", "-m", "optim.lr=0.001,0.0003", *TINY,
+               "logger=none", "maps.train=[tiny/box]", "train.max_steps=64",
+               f"hydra.sweep.dir={sweep}"]
+    runs = {lr: sweep / f"ccppo_seed1_optim.lr={lr}" for lr in ("0.001", "0.0003")}
+    process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    for _ in range(1500):  # job 0 done, job 1 saved its first evaluation
+        if (runs["0.0003"] / "checkpoints" / "last.pt").is_file() or process.poll() is not None:
+            break
+        time.sleep(0.2)
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode in (0, 143), stderr[-2000:]
+    first_summary = (runs["0.001"] / "summary.json").read_text()
+    again = subprocess.run([*command, "resume=auto"], capture_output=True, text=True,
+                           cwd=tmp_path, timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert sorted(path.name for path in sweep.iterdir() if path.is_dir()) == sorted(
+        path.name for path in runs.values())
+    for lr, run_dir in runs.items():
+        state = load_checkpoint(run_dir)
+        assert state["config"]["optim"]["lr"] == float(lr)
+        assert state["counters"]["vector_step"] == 64 and len(state["metrics"]) == 8
+    assert (runs["0.001"] / "summary.json").read_text() == first_summary
+
+
+@pytest.mark.slow
+def test_resume_of_a_run_directory_continues_there_and_the_console_reads_cleanly(tmp_path):
+    run_dir = tmp_path / "run"
+    _run(run_dir, "maps.train=[tiny/box]", "train.max_steps=8")
+    result = subprocess.run(
+        [sys.executable, "-m", "ccrl.cli.train", *[o for o in TINY if o != "progress=false"],
+         "progress=true", "logger=none", "maps.train=[tiny/box]", "train.max_steps=16",
+         f"resume={run_dir}"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
+        timeout=300, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    assert result.returncode == 0, result.stdout[-2000:]
+    assert not (tmp_path / "outputs").exists()
+    assert load_checkpoint(run_dir)["counters"]["vector_step"] == 16
+    # One terminal: log lines start their own line, never after the bar's text.
+    pieces = re.split(r"[\r\n]", result.stdout)
+    logged = [piece for piece in pieces if "][INFO] - " in piece]
+    assert logged and all(piece.startswith("[") for piece in logged), logged
+    assert "LazyTensorStorage" not in result.stdout
+    assert any(f"] - {run_dir}: finished its budget at vector step 16, 16 transitions in "
+               in piece for piece in logged), logged[-1]
 
 
 @pytest.mark.slow

@@ -27,6 +27,33 @@ def without_hydra_overrides(overrides: list[str]) -> list[str]:
     return [arg for arg in overrides if not is_hydra_override(arg)]
 
 
+#: Keys that never name a sweep job's directory: seed and algorithm name every one
+#: already (``ALGO_seedS``), the others change how a run is watched or continued, not
+#: what it learns.
+UNNAMED_KEYS = ("seed", "algorithm", "resume", "progress", "logger", "train.num_threads")
+#: Hydra's list of the keys its ``hydra.job.override_dirname`` leaves out.
+EXCLUDE_KEYS = "hydra.job.config.override_dirname.exclude_keys"
+
+
+def job_naming_override(overrides: list[str]) -> str | None:
+    """The Hydra override that makes each job's ``hydra.job.override_dirname`` (and so its
+    directory, ``conf/config.yaml``'s ``hydra.sweep.subdir``) hold its values of the keys
+    that this multirun sweeps, bar :data:`UNNAMED_KEYS`: every other key of the command
+    line is the same in all jobs. The same command line gives the same names, which is how
+    ``resume=auto`` finds each job's directory again. None where the command sets the list
+    itself or does not parse (Hydra reports that)."""
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except HydraException:
+        return None
+    if any(override.key_or_group == EXCLUDE_KEYS for override in parsed):
+        return None
+    ours = [override for override in parsed if not override.is_hydra_override()]
+    unnamed = set(UNNAMED_KEYS) | {override.key_or_group for override in ours
+                                   if not override.is_sweep_override()}
+    return f"{EXCLUDE_KEYS}=[{','.join(repr(key) for key in sorted(unnamed))}]"
+
+
 def check_sweep(config_name: str, overrides: list[str],
                 check: Callable[[DictConfig], None]) -> None:
     """Refuses a multirun whose jobs could not all start, in one line and before any job

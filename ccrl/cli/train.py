@@ -18,10 +18,10 @@ from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from ccrl.cli.overrides import check_sweep, without_hydra_overrides
-from ccrl.env.buildings import GenerationError
-from ccrl.env.maps import MapError
-from ccrl.training.checkpoint import CheckpointError
+from ccrl.cli.overrides import check_sweep, job_naming_override, without_hydra_overrides
+from ccrl.env.buildings import GenerationError, is_generated_level
+from ccrl.env.maps import MapError, load_map
+from ccrl.training.checkpoint import CheckpointError, resolve_checkpoint
 from ccrl.training.config import (
     ConfigError,
     override_error,
@@ -29,7 +29,7 @@ from ccrl.training.config import (
     to_config,
 )
 from ccrl.training.loop import AUTO_RESUME, TrainingError, auto_resume, train
-from ccrl.training.rundir import LOCK_NAME, Interrupted, RunDirError, check_new_run
+from ccrl.training.rundir import LOCK_NAME, Interrupted, RunDirError, check_new_run, run_of
 
 register_configs()
 
@@ -78,29 +78,75 @@ def _remove_if_only_hydra(run_dir: Path) -> None:
         shutil.rmtree(run_dir, ignore_errors=True)
 
 
-def check_command_line(overrides: list[str]) -> None:
+def check_command_line(overrides: list[str]) -> list[str]:
     """Composes the config once before Hydra does, to refuse a bad command line in one
     line: an unknown key, a wrong type or choice (:func:`override_error`), and a single run
     into a directory that holds another run, before Hydra writes its ``.hydra/`` record
-    there. A multirun's jobs are composed by :func:`check_sweep` (each job checks its own
-    directory when it starts)."""
+    there. A multirun's jobs are composed by :func:`check_sweep`, with their maps (each job
+    checks its own directory when it starts).
+
+    Returns the command line Hydra gets: with the override that names each job (its
+    directory and log lines) by its swept values (:func:`job_naming_override`), and for a
+    single run that resumes a run directory, ``hydra.run.dir=`` there unless it gives
+    one."""
     flags = {arg for arg in overrides if arg.startswith("-")}
     if flags and flags <= {"-m", "--multirun"}:
+        job_overrides = [arg for arg in overrides if arg not in flags]
         with initialize_config_module("ccrl.conf", version_base=None):
-            check_sweep("config", [arg for arg in overrides if arg not in flags], to_config)
-        return
+            check_sweep("config", job_overrides, _check_job)
+        return _named(overrides, job_overrides)
     if flags:
-        return  # --help, --cfg, --config-dir ...: Hydra's business
+        return overrides  # --help, --cfg, --config-dir ...: Hydra's business
     with initialize_config_module("ccrl.conf", version_base=None):
         try:
             cfg = compose("config", overrides=overrides, return_hydra_config=True)
         except (HydraException, OmegaConfBaseException) as error:
             if _is_hydra_override_at_fault(overrides):
-                return  # a key of Hydra's own: Hydra reports it in full below
+                return overrides  # a key of Hydra's own: Hydra reports it in full below
             raise override_error(error) from None
     run_dir = Path(str(OmegaConf.select(cfg, "hydra.run.dir")))
     resume = OmegaConf.select(cfg, "resume")
+    if resume not in (None, AUTO_RESUME) and not any(
+            arg.lstrip("+").startswith("hydra.run.dir=") for arg in overrides):
+        continued = _run_dir_of(resume)
+        if continued is not None:
+            # Resuming a run continues it where it is, not in a new dated directory.
+            run_dir = continued
+            overrides = [*overrides, f"hydra.run.dir={_quoted(str(continued))}"]
     check_new_run(run_dir, auto_resume(run_dir) if resume == AUTO_RESUME else resume)
+    return _named(overrides, overrides)
+
+
+def _named(command_line: list[str], overrides: list[str]) -> list[str]:
+    """``command_line`` with the override that names its jobs (:func:`job_naming_override`)."""
+    naming = job_naming_override(overrides)
+    return command_line if naming is None else [*command_line, naming]
+
+
+def _run_dir_of(resume: str) -> Path | None:
+    """The run directory ``resume=`` continues: the one it names, or the one whose
+    ``checkpoints/`` holds the file it names; None for a checkpoint file elsewhere."""
+    checkpoint = resolve_checkpoint(resume).resolve()
+    run_dir = run_of(checkpoint)
+    return None if run_dir == checkpoint.parent else run_dir
+
+
+def _quoted(value: str) -> str:
+    """``value`` as a Hydra override value: quoted, so a path's ``=`` or ``,`` stays."""
+    return "'" + value.replace("'", "\\'") + "'"
+
+
+def _check_job(cfg: DictConfig) -> None:
+    """One sweep job's config, checked as its job would check it before training,
+    including that every map of ``maps.train`` loads (generated levels are checked by
+    :func:`to_config`)."""
+    config = to_config(cfg)
+    for spec in config.maps.train:
+        if not is_generated_level(spec):
+            try:
+                load_map(spec, num_obstacles=config.env.num_obstacles)
+            except (MapError, ValueError) as error:
+                raise ConfigError(f"maps.train: {error}") from None
 
 
 def _is_hydra_override_at_fault(overrides: list[str]) -> bool:
@@ -118,7 +164,7 @@ def _is_hydra_override_at_fault(overrides: list[str]) -> bool:
 def main() -> None:
     """``ccrl-train [overrides]`` / ``python -m ccrl.cli.train [overrides]``."""
     try:
-        check_command_line(sys.argv[1:])
+        sys.argv[1:] = check_command_line(sys.argv[1:])
     except (ConfigError, CheckpointError) as error:
         print(f"ccrl-train: error: {error}", file=sys.stderr)
         sys.exit(2)

@@ -28,7 +28,9 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import hashlib
 import importlib.util
+import re
 import typing
 from dataclasses import dataclass, field
 from enum import Enum
@@ -340,6 +342,7 @@ def register_configs() -> None:
     ConfigStore.instance().store(name="base_config", node=Config)
     register_help_resolver()
     OmegaConf.register_new_resolver("ccrl.trial", trial_suffix, replace=True)
+    OmegaConf.register_new_resolver("ccrl.job", job_suffix, replace=True)
 
 
 def trial_suffix(sweeper_target: str, job_number: int) -> str:
@@ -348,6 +351,27 @@ def trial_suffix(sweeper_target: str, job_number: int) -> str:
     seed and an algorithm and so would share ``ALGO_seedS``; nothing otherwise, which
     keeps a seed sweep's directories, and ``resume=`` paths into them, as they were."""
     return f"_trial{job_number}" if "optuna" in sweeper_target.lower() else ""
+
+
+#: Longest ``job_suffix``; a longer one keeps its start and a hash of the whole.
+MAX_JOB_SUFFIX = 80
+
+
+def job_suffix(override_dirname: str, sweeper_target: str) -> str:
+    """``${ccrl.job:${hydra.job.override_dirname},${hydra.sweeper._target_}}`` in a sweep
+    job's directory name: ``_`` and the job's swept values other than seed and algorithm
+    (``ccrl-train`` leaves the rest out of ``override_dirname``), made a safe directory
+    name: ``/`` becomes ``-``, brackets, quotes and spaces go, and past
+    :data:`MAX_JOB_SUFFIX` characters the rest becomes a hash. Nothing for a seed x
+    algorithm sweep, so its jobs keep ``ALGO_seedS``, and nothing under a search sweeper,
+    whose trials are told apart by :func:`trial_suffix`."""
+    if not override_dirname or "optuna" in sweeper_target.lower():
+        return ""
+    name = re.sub(r"[^\w.=,+-]", "", override_dirname.replace("/", "-"))
+    if len(name) > MAX_JOB_SUFFIX:
+        digest = hashlib.sha1(override_dirname.encode()).hexdigest()[:8]
+        name = f"{name[:MAX_JOB_SUFFIX - 9]}-{digest}"
+    return f"_{name}"
 
 
 def register_help_resolver() -> None:

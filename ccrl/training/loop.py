@@ -43,6 +43,7 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from tqdm import tqdm
+from tqdm.contrib.logging import logging_redirect_tqdm
 
 from ccrl.agent.losses import PPODrACLoss, PPOUpdate, make_advantage
 from ccrl.agent.models import ActingPolicy, make_agent, sizes_from_specs
@@ -113,7 +114,8 @@ def train(config: Config, run_dir: str | Path) -> dict:
         _check_resumable(config, state["config"])
     run_dir.mkdir(parents=True, exist_ok=True)
     check_new_run(run_dir, config.resume)
-    with owned(run_dir), StopSignals() as signals:
+    # Log lines print above the progress bar, not glued onto it.
+    with owned(run_dir), StopSignals() as signals, logging_redirect_tqdm():
         if discard_partial(run_dir / CHECKPOINT_NAME):
             log.info("removed the half-written checkpoint of a killed run")
         summary = _run(config, run_dir, state, signals)
@@ -123,6 +125,7 @@ def train(config: Config, run_dir: str | Path) -> dict:
 
 
 def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals) -> dict:
+    started = time.perf_counter()
     threads = ThreadPlan.from_setting(config.train.num_threads)
     torch.manual_seed(config.seed)
     maps = load_levels(config.maps.train, num_obstacles=config.env.num_obstacles,
@@ -136,6 +139,10 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
     update = make_update(agent, config)
     curriculum = make_curriculum(config, len(maps))
     counters, rows, saved_rng = _restore(config, state, agent, update.optimizer, curriculum)
+    if state is not None and should_stop(config, counters, curriculum):
+        return _finished_already(config, run_dir, counters, curriculum, rows)
+    if state is not None:
+        log.info("resumed %s at vector step %d", config.resume, counters["vector_step"])
     resumed_at = counters["transitions"]
     report = Report(config, run_dir, rows, counters["vector_step"])
 
@@ -182,9 +189,39 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
     if envs is not None:
         envs.close()
     report.close()
-    return _write_summary(run_dir, counters, curriculum, report.seconds,
-                          counters["transitions"] - resumed_at, signals.name,
-                          report.metrics.rows)
+    summary = _write_summary(run_dir, counters, curriculum, report.seconds,
+                             counters["transitions"] - resumed_at, signals.name,
+                             report.metrics.rows, ended=_ending(config, counters, curriculum,
+                                                                signals.name),
+                             wall_s=time.perf_counter() - started)
+    log.info("%s", final_line(run_dir, summary))
+    return summary
+
+
+def _finished_already(config: Config, run_dir: Path, counters: dict, curriculum: Curriculum,
+                      rows: list[dict]) -> dict:
+    """A resumed run with nothing left to train: its ``summary.json`` as it was (one is
+    written only where there is none, a checkpoint resumed into a new directory)."""
+    path = run_dir / "summary.json"
+    if path.is_file():
+        summary = json.loads(path.read_text())
+    else:
+        summary = _write_summary(run_dir, counters, curriculum, {}, 0, rows=rows,
+                                 ended=_ending(config, counters, curriculum, None))
+    log.info("%s: nothing to train (train.max_steps=%d); %s", config.resume,
+             config.train.max_steps, final_line(run_dir, summary))
+    return summary
+
+
+def _ending(config: Config, counters: dict, curriculum: Curriculum,
+            stopped_by: str | None) -> str:
+    """Why the run ended: ``budget`` (``train.max_steps``), ``converged`` (the last stage,
+    with ``curriculum.stop_when_converged``) or the stop signal's name."""
+    if stopped_by is not None:
+        return stopped_by
+    if counters["vector_step"] < config.train.max_steps:
+        return "converged"
+    return "budget"
 
 
 #: ``resume=auto``: continue the run directory's own checkpoint when it has one.
@@ -306,7 +343,6 @@ def _restore(config: Config, state: dict | None, agent, optimizer, curriculum: C
                 group[key] = getattr(config.optim, key)
     curriculum.load_state_dict(state["curriculum"])
     counters.update(state["counters"])
-    log.info("resumed %s at vector step %d", config.resume, counters["vector_step"])
     return counters, state["metrics"], state["rng"]
 
 
@@ -622,10 +658,16 @@ def _progress_text(curriculum: Curriculum, latest: dict[int, float]) -> str:
 
 def _write_summary(run_dir: Path, counters: dict, curriculum: Curriculum, seconds: dict,
                    sampled: int, stopped_by: str | None = None,
-                   rows: list[dict] = ()) -> dict:
-    """The run's counters, its last evaluation and timings, written to ``summary.json``
-    and logged. The rate is of this process: the ``sampled`` transitions over its own
-    seconds (a resumed run's earlier transitions took earlier seconds)."""
+                   rows: list[dict] = (), *, ended: str | None = None,
+                   wall_s: float | None = None) -> dict:
+    """The run's counters, its last evaluation and timings, written to ``summary.json``.
+    The rate is of this process: the ``sampled`` transitions over its own phase seconds
+    (a resumed run's earlier transitions took earlier seconds); ``wall_s`` is this
+    process's wall clock from loading the maps to the end.
+
+    ``converged``: the last stage met ``curriculum.threshold`` (summaries written before
+    this key existed call it ``finished``); ``ended``: why the run ended, ``budget``,
+    ``converged`` or the stop signal's name (:func:`final_line` reads both kinds)."""
     total = sum(value for key, value in seconds.items() if key != "first_update")
     last = [row for row in rows if row["vector_step"] == rows[-1]["vector_step"]] if rows else []
     summary = {
@@ -634,12 +676,33 @@ def _write_summary(run_dir: Path, counters: dict, curriculum: Curriculum, second
         "explore_rate": (round(float(np.mean([row["explore_rate"] for row in last])), 6)
                          if last else None),
         "stage": curriculum.stage_index + 1,
-        "finished": curriculum.finished,
+        "converged": curriculum.finished,
+        "ended": ended,
         "level_transitions": curriculum.level_transitions,
         "seconds": {key: round(value, 2) for key, value in seconds.items()},
+        "wall_s": None if wall_s is None else round(wall_s, 2),
         "transitions_per_s": round(sampled / total, 1) if total else None,
         "stopped_by": stopped_by,
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    log.info("done: %s", json.dumps(summary))
     return summary
+
+
+def final_line(run_dir: Path, summary: dict) -> str:
+    """One line on how a run ended, from its ``summary``: directory, why it ended,
+    transitions and wall clock, e.g. ``outputs/x: finished its budget at vector step
+    1024, 4,096 transitions in 12.3 s (333.0 transitions/s)``. A summary older than the
+    ``ended`` key gives ``ended`` or ``stopped by SIGNAL``."""
+    converged = summary.get("converged", summary.get("finished"))
+    ended = summary.get("ended") or summary.get("stopped_by")
+    how = {"budget": "finished its budget", "converged": "converged",
+           None: "ended"}.get(ended, f"stopped by {ended}")
+    if how == "finished its budget" and converged:
+        how += " (its last stage converged)"
+    text = (f"{run_dir}: {how} at vector step {summary['vector_step']}, "
+            f"{summary['transitions']:,} transitions")
+    if summary.get("wall_s") is not None:
+        text += f" in {summary['wall_s']:.1f} s"
+    if summary.get("transitions_per_s") is not None:
+        text += f" ({summary['transitions_per_s']} transitions/s)"
+    return text
