@@ -9,11 +9,11 @@ from omegaconf.errors import OmegaConfBaseException
 
 from ccrl.cli.train import check_command_line
 from ccrl.training.config import (
+    MAX_JOB_SUFFIX,
     TRAIN_MAPS,
     AgentMark,
     Config,
     ConfigError,
-    MAX_JOB_SUFFIX,
     Logger,
     describe_keys,
     job_suffix,

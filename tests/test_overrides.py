@@ -57,7 +57,7 @@ def test_a_multirun_names_its_jobs_by_the_keys_it_sweeps_bar_seed_and_algorithm(
     naming = job_naming_override(["seed=1,2", "algorithm=ppo,cppo", "optim.lr=0.1,0.2",
                                   "+loss.x=3", "train.max_steps=8", "progress=false,true",
                                   "hydra.sweep.dir=x"])
-    key, value = naming.split("=", 1)
+    key = naming.split("=", 1)[0]
     left_out = set(OverridesParser.create().parse_override(naming).value())
     assert key == EXCLUDE_KEYS
     assert {"seed", "algorithm", "loss.x", "train.max_steps", "progress"} <= left_out

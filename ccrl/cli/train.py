@@ -29,7 +29,13 @@ from ccrl.training.config import (
     to_config,
 )
 from ccrl.training.loop import AUTO_RESUME, TrainingError, auto_resume, train
-from ccrl.training.rundir import LOCK_NAME, Interrupted, RunDirError, check_new_run, run_of
+from ccrl.training.rundir import (
+    LOCK_NAME,
+    Interrupted,
+    RunDirError,
+    check_new_run,
+    run_of,
+)
 
 register_configs()
 

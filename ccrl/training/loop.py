@@ -191,8 +191,8 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
     report.close()
     summary = _write_summary(run_dir, counters, curriculum, report.seconds,
                              counters["transitions"] - resumed_at, signals.name,
-                             report.metrics.rows, ended=_ending(config, counters, curriculum,
-                                                                signals.name),
+                             report.metrics.rows,
+                             ended=_ending(config, counters, signals.name),
                              wall_s=time.perf_counter() - started)
     log.info("%s", final_line(run_dir, summary))
     return summary
@@ -207,14 +207,13 @@ def _finished_already(config: Config, run_dir: Path, counters: dict, curriculum:
         summary = json.loads(path.read_text())
     else:
         summary = _write_summary(run_dir, counters, curriculum, {}, 0, rows=rows,
-                                 ended=_ending(config, counters, curriculum, None))
-    log.info("%s: nothing to train (train.max_steps=%d); %s", config.resume,
+                                 ended=_ending(config, counters, None))
+    log.info("resumed %s: nothing left to train (train.max_steps=%d); %s", config.resume,
              config.train.max_steps, final_line(run_dir, summary))
     return summary
 
 
-def _ending(config: Config, counters: dict, curriculum: Curriculum,
-            stopped_by: str | None) -> str:
+def _ending(config: Config, counters: dict, stopped_by: str | None) -> str:
     """Why the run ended: ``budget`` (``train.max_steps``), ``converged`` (the last stage,
     with ``curriculum.stop_when_converged``) or the stop signal's name."""
     if stopped_by is not None:
