@@ -277,6 +277,8 @@ def test_ccrl_train_help_shows_the_groups_and_the_keys(tmp_path):
 def test_every_log_line_names_its_run():
     # A parallel sweep's jobs write to one terminal: each line says which run it is.
     register_configs()
+    # The command line as ccrl-train hands it to Hydra.
+    overrides = check_command_line(["algorithm=ppo", "seed=7", "train.max_steps=9"])
     with initialize_config_module("ccrl.conf", version_base=None):
-        cfg = compose("config", overrides=["algorithm=ppo", "seed=7"], return_hydra_config=True)
+        cfg = compose("config", overrides=overrides, return_hydra_config=True)
     assert "[ppo_seed7]" in cfg.hydra.job_logging.formatters.simple.format
