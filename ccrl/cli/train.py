@@ -108,7 +108,8 @@ def check_command_line(overrides: list[str]) -> list[str]:
             cfg = compose("config", overrides=overrides, return_hydra_config=True)
         except (HydraException, OmegaConfBaseException) as error:
             if _is_hydra_override_at_fault(overrides):
-                return overrides  # a key of Hydra's own: Hydra reports it in full below
+                # A key of Hydra's own: Hydra reports it in full below.
+                return _named(overrides, overrides)
             raise override_error(error) from None
     run_dir = Path(str(OmegaConf.select(cfg, "hydra.run.dir")))
     resume = OmegaConf.select(cfg, "resume")
