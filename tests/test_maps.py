@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from ccrl.env.buildings import BuildingSpec, generate_building
 from ccrl.env.maps import (
     DEFAULT_PADDING,
     FREE,
@@ -30,6 +31,14 @@ TEST = ["test/t1_small_office", "test/t2_warehouse", "test/t3_maze", "test/t4_la
 TINY = ["tiny/box", "tiny/corridor"]
 PAPER = [f"paper/{name}" for name in ("l1_loop", "l2_corridor", "l3_rooms", "l4_corner",
                                       "l5_combination", "t1", "t2", "t3", "t4", "t5")]
+# The held-out set (maps/heldout/README.md): the generator's spec and seed of each series.
+HELDOUT_SEED = 7
+HELDOUT_SPECS = {
+    "corridors": BuildingSpec(features=("corridors",), difficulty=0.8, rows=(35, 45), cols=(60, 75)),
+    "rooms": BuildingSpec(features=("rooms",), difficulty=0.8, rows=(35, 45), cols=(45, 60)),
+}
+HELDOUT = [f"heldout/{feature}-d0.8-s{HELDOUT_SEED}-{index:04d}"
+           for feature in HELDOUT_SPECS for index in range(5)]
 
 
 def room(rows: int, cols: int) -> np.ndarray:
@@ -238,8 +247,8 @@ def test_no_obstacles_need_only_a_free_cell_for_the_agent():
 # ---- bundled maps --------------------------------------------------------------------------
 
 
-def test_bundled_names_list_the_train_test_tiny_and_paper_maps():
-    assert bundled_map_names() == sorted(TEST + TINY + TRAIN + PAPER)
+def test_bundled_names_list_the_train_test_tiny_paper_and_heldout_maps():
+    assert bundled_map_names() == sorted(TEST + TINY + TRAIN + PAPER + HELDOUT)
 
 
 def test_paper_maps_have_the_papers_inside_sizes_and_its_licence_beside_them():
@@ -257,7 +266,7 @@ def test_paper_corridor_level_is_two_rooms_joined_by_a_three_cell_corridor():
     assert len(corridor_rows) >= 10 and (corridor_rows == 3).all()
 
 
-@pytest.mark.parametrize("name", TRAIN + TEST + TINY + PAPER)
+@pytest.mark.parametrize("name", TRAIN + TEST + TINY + PAPER + HELDOUT)
 def test_bundled_map_loads_with_defaults_as_one_connected_area(name):
     grid_map = load_map(name)
     assert grid_map.name == name
@@ -276,6 +285,38 @@ def test_test_maps_have_sizes_of_their_own():
     test_sizes = [inner_shape(load_map(name).grid) for name in TEST]
     assert not train_sizes & set(test_sizes)
     assert all(15 <= min(size) and max(size) <= 40 for size in test_sizes)
+
+
+def test_heldout_maps_are_larger_than_every_training_level():
+    training = [inner_shape(load_map(name).grid) for name in TRAIN + PAPER[:5]]
+    largest_side = max(max(size) for size in training)
+    for name in HELDOUT:
+        rows, cols = inner_shape(load_map(name).grid)
+        assert max(rows, cols) > max(30, largest_side), name
+        assert min(rows, cols) > 30, name
+
+
+def _heldout_text(name: str) -> tuple[str, str]:
+    """(first comment line, map text) of a held-out map file."""
+    path = Path(__file__).resolve().parent.parent / "maps" / f"{name}.txt"
+    header, _, text = path.read_text(encoding="utf-8").partition("\n")
+    return header, text
+
+
+@pytest.mark.parametrize("name", HELDOUT)
+def test_heldout_map_names_the_spec_seed_and_index_of_its_series(name):
+    feature, index = name.removeprefix("heldout/").split("-")[0], int(name[-4:])
+    header, _ = _heldout_text(name)
+    expected = f"generated:{HELDOUT_SPECS[feature].label()},seed={HELDOUT_SEED},index={index}"
+    assert header.startswith(f"; {expected}:")
+
+
+def test_a_heldout_map_is_what_the_generator_draws_from_its_seed():
+    # One building redrawn (with its solvability check, the slow part); the headers tie
+    # the others to the same spec and seed.
+    name = "heldout/corridors-d0.8-s7-0000"
+    building = generate_building(HELDOUT_SPECS["corridors"], HELDOUT_SEED, index=0)
+    assert map_to_text(building.grid) == _heldout_text(name)[1]
 
 
 def test_irregular_test_map_has_outside_cells_within_its_outline():
