@@ -2,6 +2,7 @@
 
 import csv
 import json
+import subprocess
 import sys
 
 import pytest
@@ -155,6 +156,41 @@ def test_two_runs_whose_policies_share_a_name_keep_their_rows_side_by_side(tmp_p
             kept = {row["checkpoint"]: float(row["explore_rate_mean"])
                     for row in csv.DictReader(file)}
         assert kept == {"b/last.pt": 0.7, "a/last.pt": 0.6}
+
+
+
+#: A process that merges ``count`` results of its own policy into ``out_dir``, one at a time.
+_MERGER = """
+import sys
+from pathlib import Path
+from ccrl.experiments.evaluate import write_results
+out_dir, name, count = Path(sys.argv[1]), sys.argv[2], int(sys.argv[3])
+sys.stdin.readline()  # both start together
+for i in range(count):
+    row = {"policy": f"{name}{i}", "algorithm": name, "seed": "", "checkpoint": "",
+           "map": "m", "eval_seed": 0, "episodes": 1, "explore_rate_mean": 0.5}
+    write_results(out_dir, [row], [row])
+"""
+
+
+@pytest.mark.slow
+def test_evaluations_writing_into_one_out_dir_at_once_keep_each_others_rows(tmp_path):
+    count = 40
+    mergers = [subprocess.Popen([sys.executable, "-c", _MERGER, str(tmp_path), name,
+                                 str(count)], stdin=subprocess.PIPE, text=True)
+               for name in ("a", "b")]
+    for merger in mergers:
+        merger.stdin.write("go\n")
+        merger.stdin.flush()
+    for merger in mergers:
+        merger.stdin.close()
+        assert merger.wait(timeout=300) == 0
+    expected = {f"{name}{i}" for name in ("a", "b") for i in range(count)}
+    for name in ("evaluation.csv", "evaluation_episodes.csv"):
+        with (tmp_path / name).open() as file:
+            assert {row["policy"] for row in csv.DictReader(file)} == expected, name
+    assert {row["policy"] for row in json.loads((tmp_path / "evaluation.json").read_text())
+            } == expected
 
 
 # -- errors ---------------------------------------------------------------------------------

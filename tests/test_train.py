@@ -465,3 +465,172 @@ def test_a_resumed_runs_rate_counts_only_its_own_transitions(tmp_path):
                .items() if k != "first_update")
     # summary.json rounds the seconds to 0.01 s: loose, yet far from the 3x of all 24.
     assert summary["transitions_per_s"] * busy == pytest.approx(own, rel=0.25)
+
+
+def _train_command(run_dir, *overrides):
+    return [sys.executable, "-m", "ccrl.cli.train", *TINY, "logger=none",
+            "maps.train=[tiny/box]", *overrides, f"hydra.run.dir={run_dir}"]
+
+
+def _files(directory):
+    """Every file under ``directory`` with its bytes."""
+    return {path.relative_to(directory): path.read_bytes()
+            for path in sorted(directory.rglob("*")) if path.is_file()}
+
+
+@pytest.mark.slow
+def test_a_failed_command_never_removes_the_directory_of_a_starting_run(tmp_path):
+    # Run A owns the directory and has written only Hydra's files so far, as while it
+    # draws a generated pool.
+    run_dir = tmp_path / "run"
+    (run_dir / ".hydra").mkdir(parents=True)
+    (run_dir / ".hydra" / "config.yaml").write_text("seed: 1\n")
+    (run_dir / "train.log").write_text("")
+    starting = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    try:
+        (run_dir / LOCK_NAME).write_text(f"{starting.pid}\n")
+        before = _files(run_dir)
+        for bad in (["train.max_steps=0"], ["maps.train=[no/such_map]"]):
+            result = subprocess.run([sys.executable, "-m", "ccrl.cli.train", *bad,
+                                     f"hydra.run.dir={run_dir}"],
+                                    capture_output=True, text=True, timeout=300)
+            assert result.returncode == 2, result.stderr[-2000:]
+            assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+            assert _files(run_dir) == before
+    finally:
+        starting.kill()
+        starting.wait()
+
+
+@pytest.mark.slow
+def test_a_failed_command_keeps_a_directory_that_existed_before_it(tmp_path):
+    # No lock (its run was never started), yet not this command's to remove.
+    run_dir = tmp_path / "run"
+    (run_dir / ".hydra").mkdir(parents=True)
+    (run_dir / "train.log").write_text("notes of an earlier attempt\n")
+    result = subprocess.run(_train_command(run_dir, "maps.train=[no/such_map]"),
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 2 and "no/such_map" in result.stderr, result.stderr[-2000:]
+    assert (run_dir / "train.log").read_text().startswith("notes of an earlier attempt")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("resume", ["auto", "dir"])
+def test_a_run_killed_before_its_first_checkpoint_starts_again_on_resume(tmp_path, resume):
+    run_dir = tmp_path / "run"
+    process = subprocess.Popen(_train_command(run_dir, "train.max_steps=100000",
+                                              "eval.every=100000"),
+                               stderr=subprocess.DEVNULL, cwd=tmp_path)
+    for _ in range(600):  # metrics.csv is written when the loop starts
+        if (run_dir / "metrics.csv").is_file():
+            break
+        time.sleep(0.2)
+    process.kill()
+    process.wait()
+    assert not (run_dir / "checkpoints" / "last.pt").exists()
+
+    again = subprocess.run(
+        _train_command(run_dir, "train.max_steps=16", "eval.every=8",
+                       f"resume={'auto' if resume == 'auto' else run_dir}"),
+        capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "stopped before its first checkpoint" in (run_dir / "train.log").read_text()
+    fresh = tmp_path / "fresh"
+    subprocess.run(_train_command(fresh, "train.max_steps=16", "eval.every=8"),
+                   capture_output=True, timeout=300, cwd=tmp_path, check=True)
+    assert _metrics(run_dir) == _metrics(fresh) and len(_metrics(run_dir)) == 2
+    assert load_checkpoint(run_dir)["counters"]["vector_step"] == 16
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_to_the_process_group_with_env_workers_stops_cleanly(tmp_path, signum, code):
+    # What a terminal's Ctrl-C and SLURM send: the signal reaches every env worker too.
+    run_dir = tmp_path / "run"
+    overrides = ["maps.train=[tiny/box,tiny/corridor]", "algorithm=ppo", "env.num_workers=2"]
+    process = subprocess.Popen(_train_command(run_dir, *overrides, "train.max_steps=100000"),
+                               stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                               start_new_session=True)
+    for _ in range(600):  # wait for its first evaluation: the workers run by then
+        if (run_dir / "metrics.csv").is_file() and len(_metrics(run_dir)) >= 2:
+            break
+        time.sleep(0.2)
+    os.killpg(process.pid, signum)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == code, stderr[-2000:]
+    assert "Traceback" not in stderr and "died" not in stderr, stderr[-2000:]
+    assert f"resume={run_dir}" in stderr
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["stopped_by"] == signal.Signals(signum).name
+    assert load_checkpoint(run_dir)["counters"]["vector_step"] == summary["vector_step"]
+    budget = summary["vector_step"] + 8
+    resumed = subprocess.run(
+        _train_command(run_dir, *overrides, f"train.max_steps={budget}", f"resume={run_dir}"),
+        capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert load_checkpoint(run_dir)["counters"]["vector_step"] == budget
+
+
+@pytest.mark.slow
+def test_a_refused_resume_writes_nothing_into_the_run(tmp_path):
+    command = _train_command(tmp_path, "train.max_steps=8")
+    assert subprocess.run(command, capture_output=True, timeout=300).returncode == 0
+    before = _files(tmp_path)
+    refused = subprocess.run([*command, "seed=2", f"resume={tmp_path}"], capture_output=True,
+                             text=True, timeout=300)
+    assert refused.returncode == 2
+    assert refused.stderr.strip() == ("ccrl-train: error: resume: seed is 1 in the "
+                                      "checkpoint, 2 now")
+    assert _files(tmp_path) == before
+
+
+@pytest.mark.slow
+def test_a_command_on_a_directory_in_use_writes_nothing_there(tmp_path):
+    command = _train_command(tmp_path, "train.max_steps=8")
+    assert subprocess.run(command, capture_output=True, timeout=300).returncode == 0
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    try:
+        (tmp_path / LOCK_NAME).write_text(f"{live.pid}\n")
+        before = _files(tmp_path)
+        again = subprocess.run([*command, "train.max_steps=16", f"resume={tmp_path}"],
+                               capture_output=True, text=True, timeout=300)
+        assert again.returncode == 2 and f"in use by process {live.pid}" in again.stderr
+        assert _files(tmp_path) == before
+    finally:
+        live.kill()
+        live.wait()
+
+
+@pytest.mark.slow
+def test_resume_refuses_another_evaluation_protocol_naming_the_key_and_both_values(tmp_path):
+    _run(tmp_path / "first", "maps.train=[tiny/box]", "train.max_steps=8", "logger=none")
+    changes = {"env.max_episode_steps": (10, 11), "env.num_obstacles": (4, 3),
+               "eval.success_threshold": (1.0, 0.9), "curriculum.threshold": (0.95, 0.5),
+               "algorithm.name": ("ccppo", "renamed")}
+    for key, (then, now) in changes.items():
+        with pytest.raises(ConfigError) as error:
+            _run(tmp_path / "rest", "maps.train=[tiny/box]", "train.max_steps=16",
+                 f"{key}={now}", f"resume={tmp_path / 'first'}")
+        assert str(error.value) == f"resume: {key} is {then!r} in the checkpoint, {now!r} now"
+    assert not (tmp_path / "rest").exists()
+
+
+@pytest.mark.slow
+def test_resume_refuses_an_edited_map_and_warns_for_a_checkpoint_without_map_hashes(
+        tmp_path, caplog):
+    room = tmp_path / "room.txt"
+    room.write_text("\n".join(["#" * 10, *["#........#"] * 8, "#" * 10]) + "\n")
+    common = [f"maps.train=[{room}]", "logger=none", "env.num_obstacles=1"]
+    _run(tmp_path / "run", *common, "train.max_steps=8")
+    room.write_text("\n".join(["#" * 10, "#..#.....#", *["#........#"] * 7, "#" * 10]) + "\n")
+    with pytest.raises(ConfigError, match=f"resume: map {room} of maps.train has changed"):
+        _run(tmp_path / "run", *common, "train.max_steps=16", f"resume={tmp_path / 'run'}")
+    # A checkpoint written before maps were hashed resumes, saying so.
+    path = tmp_path / "run" / "checkpoints" / "last.pt"
+    state = load_checkpoint(path)
+    del state["map_hashes"]
+    save_checkpoint(path, state)
+    with caplog.at_level("WARNING"):
+        assert _run(tmp_path / "run", *common, "train.max_steps=16",
+                    f"resume={tmp_path / 'run'}")["vector_step"] == 16
+    assert "records no map hashes" in caplog.text

@@ -14,6 +14,7 @@ from pathlib import Path
 import hydra
 from hydra import compose, initialize_config_module
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
@@ -28,10 +29,20 @@ from ccrl.training.config import (
     register_configs,
     to_config,
 )
-from ccrl.training.loop import AUTO_RESUME, TrainingError, auto_resume, train
-from ccrl.training.rundir import LOCK_NAME, Interrupted, RunDirError, check_new_run
+from ccrl.training.loop import TrainingError, check_resume, resume_plan, train
+from ccrl.training.rundir import (
+    LOCK_NAME,
+    Interrupted,
+    RunDirError,
+    check_new_run,
+    check_not_in_use,
+)
 
 register_configs()
+
+#: A single run's directory if it did not exist before this command: the only directory a
+#: failed check may remove (a multirun's job directories: none that holds a lock).
+_new_run_dir: Path | None = None
 
 
 @hydra.main(config_path="pkg://ccrl.conf", config_name="config", version_base=None)
@@ -44,7 +55,7 @@ def _hydra_main(cfg: DictConfig) -> float | None:
         return train(config, run_dir)[config.objective.value]
     except (ConfigError, CheckpointError, MapError) as error:
         # A mistake in the command line: one line, no traceback, and no directory left
-        # behind that holds nothing but Hydra's record of the mistake.
+        # behind that this command made for nothing but Hydra's record of the mistake.
         if not isinstance(error, RunDirError):
             _remove_if_only_hydra(run_dir)
         print(f"ccrl-train: error: {error}", file=sys.stderr)
@@ -71,36 +82,51 @@ def resume_command(run_dir: Path) -> str:
 
 
 def _remove_if_only_hydra(run_dir: Path) -> None:
-    """Removes ``run_dir`` if Hydra's ``.hydra/`` and log are all it holds."""
-    if not run_dir.is_dir():
+    """Removes ``run_dir`` if Hydra's ``.hydra/`` and log are all it holds and it is no
+    other command's: it has no lock (a starting run holds one before it writes anything
+    else), and a single run's directory did not exist before this command."""
+    if not run_dir.is_dir() or (run_dir / LOCK_NAME).exists():
         return
-    if {path.name for path in run_dir.iterdir()} <= {".hydra", "train.log", LOCK_NAME}:
+    single = HydraConfig.get().mode is RunMode.RUN
+    if single and (_new_run_dir is None or _new_run_dir.resolve() != run_dir.resolve()):
+        return
+    if {path.name for path in run_dir.iterdir()} <= {".hydra", "train.log"}:
         shutil.rmtree(run_dir, ignore_errors=True)
 
 
-def check_command_line(overrides: list[str]) -> None:
+def check_command_line(overrides: list[str]) -> Path | None:
     """Composes the config once before Hydra does, to refuse a bad command line in one
-    line: an unknown key, a wrong type or choice (:func:`override_error`), and a single run
-    into a directory that holds another run, before Hydra writes its ``.hydra/`` record
-    there. A multirun's jobs are composed by :func:`check_sweep` (each job checks its own
-    directory when it starts)."""
+    line before Hydra writes its ``.hydra/`` record anywhere: an unknown key, a wrong type
+    or choice (:func:`override_error`), a value out of range, and for a single run a
+    directory in use by a live process, one that holds another run, and a ``resume=``
+    whose checkpoint was trained under another protocol. Returns a single run's directory
+    (None for a multirun or a Hydra flag). A multirun's jobs are composed by
+    :func:`check_sweep` (each job checks its own directory when it starts)."""
     flags = {arg for arg in overrides if arg.startswith("-")}
     if flags and flags <= {"-m", "--multirun"}:
         with initialize_config_module("ccrl.conf", version_base=None):
             check_sweep("config", [arg for arg in overrides if arg not in flags], to_config)
-        return
+        return None
     if flags:
-        return  # --help, --cfg, --config-dir ...: Hydra's business
+        return None  # --help, --cfg, --config-dir ...: Hydra's business
     with initialize_config_module("ccrl.conf", version_base=None):
         try:
             cfg = compose("config", overrides=overrides, return_hydra_config=True)
         except (HydraException, OmegaConfBaseException) as error:
             if _is_hydra_override_at_fault(overrides):
-                return  # a key of Hydra's own: Hydra reports it in full below
+                return None  # a key of Hydra's own: Hydra reports it in full below
             raise override_error(error) from None
+        try:
+            config = to_config(compose("config", overrides=overrides))
+        except OmegaConfBaseException:
+            config = None  # an interpolation only the job can resolve: the job checks
     run_dir = Path(str(OmegaConf.select(cfg, "hydra.run.dir")))
-    resume = OmegaConf.select(cfg, "resume")
-    check_new_run(run_dir, auto_resume(run_dir) if resume == AUTO_RESUME else resume)
+    check_not_in_use(run_dir)
+    resume, restart = resume_plan(run_dir, OmegaConf.select(cfg, "resume"))
+    check_new_run(run_dir, resume, restart)
+    if config is not None and resume is not None:
+        check_resume(config, resume)
+    return run_dir
 
 
 def _is_hydra_override_at_fault(overrides: list[str]) -> bool:
@@ -117,11 +143,14 @@ def _is_hydra_override_at_fault(overrides: list[str]) -> bool:
 
 def main() -> None:
     """``ccrl-train [overrides]`` / ``python -m ccrl.cli.train [overrides]``."""
+    global _new_run_dir
     try:
-        check_command_line(sys.argv[1:])
-    except (ConfigError, CheckpointError) as error:
+        run_dir = check_command_line(sys.argv[1:])
+    except (ConfigError, CheckpointError, MapError) as error:
         print(f"ccrl-train: error: {error}", file=sys.stderr)
         sys.exit(2)
+    if run_dir is not None and not run_dir.exists():
+        _new_run_dir = run_dir
     _hydra_main()
 
 

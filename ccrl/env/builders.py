@@ -15,6 +15,8 @@ Example:
 from __future__ import annotations
 
 import dataclasses
+import os
+import signal
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import partial
@@ -174,6 +176,17 @@ def make_env(
     return env
 
 
+def _in_worker_ignoring_stop_signals(maker, parent_pid: int) -> EnvBase:
+    """``maker()``, which in a worker process first ignores SIGINT and SIGTERM: a terminal's
+    Ctrl-C and SLURM's SIGTERM go to the whole process group, and the parent alone handles
+    them (it finishes its update, saves and closes the workers). TorchRL also calls the
+    maker in the parent for the specs, where the signals keep their handlers."""
+    if os.getpid() != parent_pid:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
+    return maker()
+
+
 def make_parallel_env(
     maps: Sequence[MapSpec],
     num_envs_per_map: int,
@@ -206,6 +219,8 @@ def make_parallel_env(
                       native_autoreset=native_autoreset, **env_kwargs) for m in maps]
     if num_workers not in (0, 1):
         batched = ParallelEnv  # its workers run their own step_and_maybe_reset
+        makers = [partial(_in_worker_ignoring_stop_signals, maker, os.getpid())
+                  for maker in makers]
     else:
         batched = NativeAutoResetSerialEnv if native_autoreset else SerialEnv
     env = batched(len(maps), makers)

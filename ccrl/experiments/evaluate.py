@@ -60,10 +60,13 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import fcntl
 import json
 import logging
 import math
+import os
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -112,6 +115,8 @@ log = logging.getLogger(__name__)
 
 RESULTS_CSV, RESULTS_JSON, EPISODES_CSV = (
     "evaluation.csv", "evaluation.json", "evaluation_episodes.csv")
+#: The lock file that evaluations writing into one directory take in turn.
+RESULTS_LOCK = ".ccrl-evaluate.lock"
 #: A small bundled map whose env shows a checkpoint's network the specs it will see.
 SPECIMEN_MAP = "tiny/box"
 #: Columns that name a result row; the metrics follow them.
@@ -402,14 +407,30 @@ def _read_rows(path: Path) -> list[dict]:
 
 
 def write_csv(path: Path, rows: list[dict]) -> None:
-    """``rows`` as a CSV file whose columns are every key of any row, in first-seen order."""
+    """``rows`` as a CSV file whose columns are every key of any row, in first-seen order;
+    written beside ``path`` and renamed into place, so a reader never meets half a file."""
     columns: list[str] = []
     for row in rows:
         columns += [key for key in row if key not in columns]
-    with path.open("w", newline="") as file:
+    partial = path.with_name(f"{path.name}.{os.getpid()}.partial")
+    with partial.open("w", newline="") as file:
         writer = csv.DictWriter(file, columns)
         writer.writeheader()
         writer.writerows(rows)
+    os.replace(partial, path)
+
+
+@contextmanager
+def results_lock(out_dir: Path):
+    """Holds ``out_dir``'s results lock (an exclusive ``flock`` on :data:`RESULTS_LOCK`,
+    released by the kernel if the holder dies), so that evaluations writing into one
+    directory at once merge their rows one after the other."""
+    with open(out_dir / RESULTS_LOCK, "a") as file:
+        fcntl.flock(file, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(file, fcntl.LOCK_UN)
 
 
 def _json_value(key: str, value: str) -> Any:
@@ -433,15 +454,19 @@ def _row_key(row: dict) -> tuple[str, str, str]:
 
 def write_results(out_dir: Path, results: list[dict], episodes: list[dict]) -> None:
     """Merge summary and per-episode rows into ``out_dir``'s three files: rows of the
-    same (policy, checkpoint, map) are replaced, others kept."""
+    same (policy, checkpoint, map) are replaced, others kept. Concurrent calls on one
+    directory (two ``ccrl-evaluate`` runs) keep both's rows (:func:`results_lock`)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     new = {_row_key(row) for row in results}
-    for name, rows in ((RESULTS_CSV, results), (EPISODES_CSV, episodes)):
-        kept = [row for row in _read_rows(out_dir / name) if _row_key(row) not in new]
-        write_csv(out_dir / name, kept + rows)
-    merged = [{key: _json_value(key, value) for key, value in row.items()}
-              for row in _read_rows(out_dir / RESULTS_CSV)]
-    (out_dir / RESULTS_JSON).write_text(json.dumps(merged, indent=2) + "\n")
+    with results_lock(out_dir):  # another evaluation's read-merge-write waits for ours
+        for name, rows in ((RESULTS_CSV, results), (EPISODES_CSV, episodes)):
+            kept = [row for row in _read_rows(out_dir / name) if _row_key(row) not in new]
+            write_csv(out_dir / name, kept + rows)
+        merged = [{key: _json_value(key, value) for key, value in row.items()}
+                  for row in _read_rows(out_dir / RESULTS_CSV)]
+        partial = out_dir / f"{RESULTS_JSON}.{os.getpid()}.partial"
+        partial.write_text(json.dumps(merged, indent=2) + "\n")
+        os.replace(partial, out_dir / RESULTS_JSON)
 
 
 def evaluation_protocol(config: EvaluateConfig) -> str:

@@ -18,7 +18,10 @@ would have met.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
+
+import numpy as np
 
 from ccrl.env.building_stream import FreshBuildings
 from ccrl.env.buildings import (
@@ -64,3 +67,18 @@ def load_levels(specs: Sequence[str], *, num_obstacles: int, max_steps: int,
         else:
             levels.append(load_map(spec, num_obstacles=num_obstacles))
     return levels
+
+
+def level_hash(level: Level) -> str | None:
+    """The SHA-256 of a level's grids (shape and cells, in pool order), which a checkpoint
+    records so that a resume notices an edited map file; None for fresh buildings, which
+    have no fixed grid (their spec and seeds name them)."""
+    if isinstance(level, FreshBuildings):
+        return None
+    grids = [level.grid] if isinstance(level, GridMap) else [m.grid for m in level.grid_maps]
+    digest = hashlib.sha256()
+    for grid in grids:
+        grid = np.ascontiguousarray(grid, dtype=np.uint8)
+        digest.update(repr(grid.shape).encode())
+        digest.update(grid.tobytes())
+    return digest.hexdigest()

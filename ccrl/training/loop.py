@@ -47,7 +47,9 @@ from tqdm import tqdm
 from ccrl.agent.losses import PPODrACLoss, PPOUpdate, make_advantage
 from ccrl.agent.models import ActingPolicy, make_agent, sizes_from_specs
 from ccrl.env.builders import make_env, make_parallel_env
+from ccrl.env.buildings import is_generated_level
 from ccrl.env.episodes import in_first_episode
+from ccrl.env.maps import load_map
 from ccrl.threads import ThreadPlan
 from ccrl.training.checkpoint import (
     CHECKPOINT_NAME,
@@ -72,9 +74,15 @@ from ccrl.training.curriculum import (
     make_schedule,
     make_stages,
 )
-from ccrl.training.levels import Level, load_levels
-from ccrl.training.loggers import make_logger
-from ccrl.training.rundir import Interrupted, StopSignals, check_new_run, owned
+from ccrl.training.levels import Level, level_hash, load_levels
+from ccrl.training.loggers import LOGS_DIR, make_logger, trim_logged_scalars
+from ccrl.training.rundir import (
+    Interrupted,
+    StopSignals,
+    check_new_run,
+    never_checkpointed,
+    owned,
+)
 
 log = logging.getLogger(__name__)
 
@@ -86,10 +94,12 @@ METRIC_COLUMNS = (
 TRAIN_STREAM, EVAL_STREAM = 0, 1
 #: Config keys a resumed run must share with its checkpoint.
 RESUME_KEYS = (
-    "seed", "algorithm.schedule", "maps.train", "maps.pool_size", "maps.generator_seed",
-    "maps.buildings",
-    "env.num_envs_per_map",
-    "train.rollout_steps", "eval.every", "eval.episodes", "env.lidar", "env.agent_mark",
+    "seed", "algorithm.schedule", "algorithm.name", "maps.train", "maps.pool_size",
+    "maps.generator_seed", "maps.buildings",
+    "env.num_envs_per_map", "env.max_episode_steps", "env.num_obstacles",
+    "env.success_threshold",
+    "train.rollout_steps", "eval.every", "eval.episodes", "eval.success_threshold",
+    "curriculum.window", "curriculum.threshold", "env.lidar", "env.agent_mark",
     "env.odometry_slip",
 )
 
@@ -105,17 +115,21 @@ def train(config: Config, run_dir: str | Path) -> dict:
     over the last good checkpoint.
     """
     run_dir = Path(run_dir)
-    if config.resume == AUTO_RESUME:
-        # A re-run sweep: every job continues its own run if it has one.
-        config = dataclasses.replace(config, resume=auto_resume(run_dir))
+    resume, restart = resume_plan(run_dir, config.resume)
+    config = dataclasses.replace(config, resume=resume)
     state = load_checkpoint(config.resume) if config.resume else None
     if state is not None:
         _check_resumable(config, state["config"])
     run_dir.mkdir(parents=True, exist_ok=True)
-    check_new_run(run_dir, config.resume)
+    check_new_run(run_dir, config.resume, restart)
     with owned(run_dir), StopSignals() as signals:
         if discard_partial(run_dir / CHECKPOINT_NAME):
             log.info("removed the half-written checkpoint of a killed run")
+        if restart and never_checkpointed(run_dir):
+            log.warning("%s holds a run stopped before its first checkpoint, with nothing "
+                        "learned to continue: it starts again from the beginning", run_dir)
+            # Its logged scalars would repeat the steps the new start logs (steps are >= 0).
+            trim_logged_scalars(run_dir / LOGS_DIR, -1)
         summary = _run(config, run_dir, state, signals)
     if signals.received is not None:
         raise Interrupted(signals.received, run_dir)
@@ -130,6 +144,9 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
                        pool_size=config.maps.pool_size,
                        generator_seed=config.maps.generator_seed,
                        fresh=config.maps.buildings is Buildings.fresh)
+    map_hashes = [level_hash(level) for level in maps]
+    if state is not None:
+        _check_maps(config, state.get("map_hashes"), map_hashes)
 
     agent = make_agent_for(config, maps[0])
     policy = ActingPolicy(agent)
@@ -141,7 +158,8 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
 
     def checkpoint() -> int:
         save_checkpoint(run_dir / CHECKPOINT_NAME, _checkpoint(
-            config, agent, update.optimizer, curriculum, counters, report.metrics.rows))
+            config, agent, update.optimizer, curriculum, counters, report.metrics.rows,
+            map_hashes))
         return counters["vector_step"]
 
     envs, saved_step = None, counters["vector_step"]
@@ -194,6 +212,19 @@ AUTO_RESUME = "auto"
 def auto_resume(run_dir: Path) -> str | None:
     """What ``resume=auto`` means in ``run_dir``: its checkpoint, or None (a new run)."""
     return str(run_dir) if (run_dir / CHECKPOINT_NAME).is_file() else None
+
+
+def resume_plan(run_dir: Path, resume: str | None) -> tuple[str | None, bool]:
+    """What ``resume=`` means for a run in ``run_dir``: the checkpoint to continue (None
+    for a new run), and whether the run may start again over the results of one that
+    stopped before its first checkpoint. That is the case for ``resume=auto`` and for
+    ``resume=`` of ``run_dir`` itself, since such a run has nothing learned to continue."""
+    if resume is None:
+        return None, False
+    own = resume == AUTO_RESUME or Path(resume).expanduser().resolve() == run_dir.resolve()
+    if own and never_checkpointed(run_dir):
+        return None, True
+    return (auto_resume(run_dir) if resume == AUTO_RESUME else resume), False
 
 
 class TrainingError(RuntimeError):
@@ -572,7 +603,7 @@ class Report:
 
 
 def _checkpoint(config: Config, agent, optimizer, curriculum: Curriculum, counters: dict,
-                rows: list[dict]) -> dict:
+                rows: list[dict], map_hashes: list[str | None]) -> dict:
     """Everything :func:`train` needs to continue from here (``resume=``)."""
     return {
         "agent": agent.state_dict(),
@@ -582,7 +613,39 @@ def _checkpoint(config: Config, agent, optimizer, curriculum: Curriculum, counte
         "metrics": rows,
         "rng": rng_states(),
         "config": plain_config(config),
+        # Per maps.train entry (level_hash): a resume refuses maps edited since.
+        "map_hashes": map_hashes,
     }
+
+
+def _check_maps(config: Config, saved: list[str | None] | None, now: list[str | None]
+                ) -> None:
+    """Refuses a resume whose training maps differ from the checkpoint's (an edited map
+    file); a checkpoint from before maps were hashed resumes with a warning. A level
+    hashed on neither side (fresh buildings) or not on this one (``now`` None) passes."""
+    if saved is None:
+        log.warning("resume: %s records no map hashes (an older checkpoint): the maps of "
+                    "maps.train are taken as they are now", config.resume)
+        return
+    for spec, then, current in zip(config.maps.train, saved, now):
+        if current is not None and then != current:
+            raise ConfigError(f"resume: map {spec} of maps.train has changed since the "
+                              f"checkpoint (grid sha256 {str(then)[:12]} in the checkpoint, "
+                              f"{str(current)[:12]} now)")
+
+
+def check_resume(config: Config, resume: str) -> None:
+    """Refuses in one line (:class:`ConfigError`) a ``resume=`` checkpoint that cannot be
+    continued under ``config``: unreadable, or trained under another protocol
+    (:data:`RESUME_KEYS`), or on map files edited since. Generated levels are checked when
+    the run builds them (:func:`train`), since drawing a pool takes a while."""
+    state = load_checkpoint(resume)
+    _check_resumable(config, state["config"])
+    if state.get("map_hashes") is not None:  # an older one is warned about by the run
+        _check_maps(config, state["map_hashes"], [
+            None if is_generated_level(spec)
+            else level_hash(load_map(spec, num_obstacles=config.env.num_obstacles))
+            for spec in config.maps.train])
 
 
 def _check_resumable(config: Config, saved: dict) -> None:
