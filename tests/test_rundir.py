@@ -26,9 +26,8 @@ def test_a_lock_of_another_host_is_refused_naming_it_and_how_to_release_it(tmp_p
     # As a run on a second node of a shared disk leaves it: its pid means nothing here.
     other = {**lock_owner(), "host": "node-b", "pid": _dead_pid()}
     (tmp_path / LOCK_NAME).write_text(json.dumps(other) + "\n")
-    with pytest.raises(RunDirError) as error:
-        with owned(tmp_path):
-            pass
+    with pytest.raises(RunDirError) as error, owned(tmp_path):
+        pass
     message = str(error.value)
     assert "\n" not in message and "node-b" in message and str(other["pid"]) in message
     assert f"delete {tmp_path / LOCK_NAME}" in message
@@ -58,8 +57,8 @@ def test_a_lock_from_before_the_hosts_last_boot_is_taken_over(tmp_path):
 def _unshare_works() -> bool:
     if shutil.which("unshare") is None:
         return False
-    return subprocess.run(["unshare", "--pid", "--fork", "true"],
-                          capture_output=True).returncode == 0
+    return subprocess.run(["unshare", "--pid", "--fork", "true"], capture_output=True,
+                          check=False).returncode == 0
 
 
 @pytest.mark.skipif(not _unshare_works(), reason="needs unshare --pid (root)")
@@ -75,7 +74,8 @@ def test_a_process_in_another_pid_namespace_never_takes_over_a_live_run(tmp_path
     with owned(tmp_path):
         partial.write_bytes(b"being written")
         other = subprocess.run(["unshare", "--pid", "--fork", sys.executable, "-c", script,
-                                str(tmp_path)], capture_output=True, text=True, timeout=120)
+                                str(tmp_path)], capture_output=True, text=True, timeout=120,
+                               check=False)
         assert other.returncode != 0
         assert "RunDirError" in other.stderr and "cannot be checked from here" in other.stderr
         assert json.loads((tmp_path / LOCK_NAME).read_text())["pid"] == os.getpid()

@@ -508,10 +508,15 @@ def test_a_failed_command_keeps_a_directory_that_existed_before_it(tmp_path):
     run_dir = tmp_path / "run"
     (run_dir / ".hydra").mkdir(parents=True)
     (run_dir / "train.log").write_text("notes of an earlier attempt\n")
-    result = subprocess.run(_train_command(run_dir, "maps.train=[no/such_map]"),
-                            capture_output=True, text=True, timeout=300)
-    assert result.returncode == 2 and "no/such_map" in result.stderr, result.stderr[-2000:]
+    bad_map = tmp_path / "open.txt"
+    bad_map.write_text("##\n#.\n")  # found, so refused only once the run loads it
+    for directory in (run_dir, tmp_path / "new"):
+        result = subprocess.run(_train_command(directory, f"maps.train=[{bad_map}]"),
+                                capture_output=True, text=True, timeout=300)
+        assert result.returncode == 2 and "touches the map edge" in result.stderr, \
+            result.stderr[-2000:]
     assert (run_dir / "train.log").read_text().startswith("notes of an earlier attempt")
+    assert not (tmp_path / "new").exists()  # the one this command made is gone
 
 
 @pytest.mark.slow
@@ -543,9 +548,9 @@ def test_a_run_killed_before_its_first_checkpoint_starts_again_on_resume(tmp_pat
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_signal_to_the_process_group_with_env_workers_stops_cleanly(tmp_path, signum, code):
-    # What a terminal's Ctrl-C and SLURM send: the signal reaches every env worker too.
+def test_ctrl_c_to_the_process_group_with_env_workers_stops_cleanly(tmp_path):
+    # What a terminal's Ctrl-C sends: the signal reaches every env worker too.
+    signum, code = signal.SIGINT, 130
     run_dir = tmp_path / "run"
     overrides = ["maps.train=[tiny/box,tiny/corridor]", "algorithm=ppo", "env.num_workers=2"]
     process = subprocess.Popen(_train_command(run_dir, *overrides, "train.max_steps=100000"),

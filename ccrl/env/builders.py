@@ -177,13 +177,13 @@ def make_env(
 
 
 def _in_worker_ignoring_stop_signals(maker, parent_pid: int) -> EnvBase:
-    """``maker()``, which in a worker process first ignores SIGINT and SIGTERM: a terminal's
-    Ctrl-C and SLURM's SIGTERM go to the whole process group, and the parent alone handles
-    them (it finishes its update, saves and closes the workers). TorchRL also calls the
-    maker in the parent for the specs, where the signals keep their handlers."""
+    """``maker()``, which in a worker process first ignores SIGINT: a terminal's Ctrl-C
+    reaches the whole process group, and the parent alone handles it (it finishes its
+    update, saves and closes the workers). SIGTERM keeps its default, since TorchRL ends a
+    worker that does not close with it. TorchRL also calls the maker in the parent for the
+    specs, where SIGINT keeps its handler."""
     if os.getpid() != parent_pid:
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, signal.SIG_IGN)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     return maker()
 
 
