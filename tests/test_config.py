@@ -183,7 +183,10 @@ def test_the_command_line_check_leaves_good_hydra_overrides_to_hydra(tmp_path):
     check_command_line(["-m", "seed=1,2", "resume=${hydra:runtime.output_dir}"])
 
 
-def test_resuming_a_run_directory_continues_in_it_unless_told_otherwise(tmp_path):
+def test_resuming_a_run_directory_continues_in_it_unless_told_otherwise(tmp_path, monkeypatch):
+    # Only where the run continues is asked here: the checkpoints are empty files, so the
+    # protocol check that reads them is left out.
+    monkeypatch.setattr("ccrl.cli.train.check_resume", lambda config, resume: None)
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
     (run / "checkpoints" / "last.pt").touch()

@@ -15,6 +15,7 @@ import hydra
 from hydra import compose, initialize_config_module
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import HydraException
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -28,16 +29,21 @@ from ccrl.training.config import (
     register_configs,
     to_config,
 )
-from ccrl.training.loop import AUTO_RESUME, TrainingError, auto_resume, train
+from ccrl.training.loop import AUTO_RESUME, TrainingError, check_resume, resume_plan, train
 from ccrl.training.rundir import (
     LOCK_NAME,
     Interrupted,
     RunDirError,
     check_new_run,
+    check_not_in_use,
     run_of,
 )
 
 register_configs()
+
+#: A single run's directory if it did not exist before this command: the only directory a
+#: failed check may remove (a multirun's job directories: none that holds a lock).
+_new_run_dir: Path | None = None
 
 
 @hydra.main(config_path="pkg://ccrl.conf", config_name="config", version_base=None)
@@ -50,7 +56,7 @@ def _hydra_main(cfg: DictConfig) -> float | None:
         return train(config, run_dir)[config.objective.value]
     except (ConfigError, CheckpointError, MapError) as error:
         # A mistake in the command line: one line, no traceback, and no directory left
-        # behind that holds nothing but Hydra's record of the mistake.
+        # behind that this command made for nothing but Hydra's record of the mistake.
         if not isinstance(error, RunDirError):
             _remove_if_only_hydra(run_dir)
         print(f"ccrl-train: error: {error}", file=sys.stderr)
@@ -77,24 +83,33 @@ def resume_command(run_dir: Path) -> str:
 
 
 def _remove_if_only_hydra(run_dir: Path) -> None:
-    """Removes ``run_dir`` if Hydra's ``.hydra/`` and log are all it holds."""
-    if not run_dir.is_dir():
+    """Removes ``run_dir`` if Hydra's ``.hydra/`` and log are all it holds and it is no
+    other command's: it has no lock (a starting run holds one before it writes anything
+    else), and a single run's directory did not exist before this command."""
+    if not run_dir.is_dir() or (run_dir / LOCK_NAME).exists():
         return
-    if {path.name for path in run_dir.iterdir()} <= {".hydra", "train.log", LOCK_NAME}:
+    single = HydraConfig.get().mode is RunMode.RUN
+    if single and (_new_run_dir is None or _new_run_dir.resolve() != run_dir.resolve()):
+        return
+    if {path.name for path in run_dir.iterdir()} <= {".hydra", "train.log"}:
         shutil.rmtree(run_dir, ignore_errors=True)
 
 
 def check_command_line(overrides: list[str]) -> list[str]:
     """Composes the config once before Hydra does, to refuse a bad command line in one
-    line: an unknown key, a wrong type or choice (:func:`override_error`), and a single run
-    into a directory that holds another run, before Hydra writes its ``.hydra/`` record
-    there. A multirun's jobs are composed by :func:`check_sweep`, with their maps (each job
-    checks its own directory when it starts).
+    line before Hydra writes its ``.hydra/`` record anywhere: an unknown key, a wrong type
+    or choice (:func:`override_error`), a value out of range, and for a single run a
+    directory in use by a live process, one that holds another run, and a ``resume=``
+    whose checkpoint was trained under another protocol. A multirun's jobs are composed
+    by :func:`check_sweep`, with their maps (each job checks its own directory when it
+    starts).
 
     Returns the command line Hydra gets: with the override that names each job (its
     directory and log lines) by its swept values (:func:`job_naming_override`), and for a
     single run that resumes a run directory, ``hydra.run.dir=`` there unless it gives
-    one."""
+    one. A single run's directory that does not exist yet is remembered in
+    ``_new_run_dir``: the only one a failed check may remove."""
+    global _new_run_dir
     flags = {arg for arg in overrides if arg.startswith("-")}
     if flags and flags <= {"-m", "--multirun"}:
         job_overrides = [arg for arg in overrides if arg not in flags]
@@ -111,6 +126,10 @@ def check_command_line(overrides: list[str]) -> list[str]:
                 # A key of Hydra's own: Hydra reports it in full below.
                 return _named(overrides, overrides)
             raise override_error(error) from None
+        try:
+            config = to_config(compose("config", overrides=overrides))
+        except OmegaConfBaseException:
+            config = None  # an interpolation only the job can resolve: the job checks
     run_dir = Path(str(OmegaConf.select(cfg, "hydra.run.dir")))
     resume = OmegaConf.select(cfg, "resume")
     if resume not in (None, AUTO_RESUME) and not any(
@@ -120,7 +139,13 @@ def check_command_line(overrides: list[str]) -> list[str]:
             # Resuming a run continues it where it is, not in a new dated directory.
             run_dir = continued
             overrides = [*overrides, f"hydra.run.dir={_quoted(str(continued))}"]
-    check_new_run(run_dir, auto_resume(run_dir) if resume == AUTO_RESUME else resume)
+    check_not_in_use(run_dir)
+    resume, restart = resume_plan(run_dir, resume)
+    check_new_run(run_dir, resume, restart)
+    if config is not None and resume is not None:
+        check_resume(config, resume)
+    if not run_dir.exists():
+        _new_run_dir = run_dir
     return _named(overrides, overrides)
 
 
@@ -172,7 +197,7 @@ def main() -> None:
     """``ccrl-train [overrides]`` / ``python -m ccrl.cli.train [overrides]``."""
     try:
         sys.argv[1:] = check_command_line(sys.argv[1:])
-    except (ConfigError, CheckpointError) as error:
+    except (ConfigError, CheckpointError, MapError) as error:
         print(f"ccrl-train: error: {error}", file=sys.stderr)
         sys.exit(2)
     _hydra_main()

@@ -15,6 +15,8 @@ Example:
 from __future__ import annotations
 
 import dataclasses
+import os
+import signal
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import partial
@@ -174,6 +176,17 @@ def make_env(
     return env
 
 
+def _in_worker_ignoring_stop_signals(maker, parent_pid: int) -> EnvBase:
+    """``maker()``, which in a worker process first ignores SIGINT: a terminal's Ctrl-C
+    reaches the whole process group, and the parent alone handles it (it finishes its
+    update, saves and closes the workers). SIGTERM keeps its default, since TorchRL ends a
+    worker that does not close with it. TorchRL also calls the maker in the parent for the
+    specs, where SIGINT keeps its handler."""
+    if os.getpid() != parent_pid:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return maker()
+
+
 def make_parallel_env(
     maps: Sequence[MapSpec],
     num_envs_per_map: int,
@@ -209,6 +222,8 @@ def make_parallel_env(
         # the process has (importing ccrl leaves it as it was): spawn is what they are
         # tested with, and fork in a process running torch threads can hang.
         batched = partial(ParallelEnv, mp_start_method="spawn")
+        makers = [partial(_in_worker_ignoring_stop_signals, maker, os.getpid())
+                  for maker in makers]
     else:
         batched = NativeAutoResetSerialEnv if native_autoreset else SerialEnv
     env = batched(len(maps), makers)
