@@ -373,3 +373,73 @@ def test_help_lists_every_key_with_its_description_and_only_the_groups_it_takes(
     assert "eval.episodes=20" in text and "one episode each" in text
     assert "env.lidar.model=null" in text and "preset: none, paper" in text
     assert "algorithm" not in text
+
+
+# -- checkpoints are data ------------------------------------------------------------------
+EVILMOD = "import pathlib\npathlib.Path('{marker}').write_text('ran')\nX = object\n"
+
+
+@pytest.mark.slow
+def test_evaluating_a_checkpoint_never_imports_a_module_its_config_names(tmp_path):
+    import subprocess
+
+    marker = tmp_path / "marker"
+    (tmp_path / "evilmod.py").write_text(EVILMOD.format(marker=marker))
+    run_dir = make_run(tmp_path, model={"map_encoder": "evilmod:X"})
+    # python -m puts the working directory, and so evilmod.py, first on sys.path.
+    done = subprocess.run(
+        [sys.executable, "-m", "ccrl.cli.evaluate", f"checkpoint={run_dir}",
+         "maps.test=[tiny/box]", "eval.episodes=1", "eval.max_steps=5",
+         f"out_dir={tmp_path / 'out'}", f"hydra.run.dir={tmp_path / 'hydra'}"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2, done.stderr
+    error = done.stderr.strip().splitlines()
+    assert len(error) == 1 and error[0].startswith("ccrl-evaluate: error: ")
+    assert "model.map_encoder='evilmod:X'" in error[0]
+    assert "trust_checkpoint_code=true" in error[0]
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("key, value", [
+    ("model.map_encoder", "os:system"),
+    ("model.sensor_encoder", "evilmod:X"),
+    ("env.lidar.model", "this:x"),
+])
+def test_a_checkpoint_naming_foreign_code_is_refused_before_any_import(
+        tmp_path, monkeypatch, key, value):
+    marker = tmp_path / "marker"
+    (tmp_path / "evilmod.py").write_text(EVILMOD.format(marker=marker))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    group, _, name = key.rpartition(".")
+    node = {name: value}
+    run_dir = make_run(tmp_path, **({"model": node} if group == "model"
+                                    else {"env": {"lidar": node}}))
+    modules = set(sys.modules)
+    with pytest.raises(CheckpointError) as error:
+        checkpoint_subjects(str(run_dir), "cpu")
+    assert f"{key}={value!r}" in one_line(error)
+    assert "trust_checkpoint_code=true" in one_line(error)
+    assert not marker.exists()
+    assert not {"this", "evilmod"} & (set(sys.modules) - modules)
+
+
+def test_trusted_checkpoint_code_is_imported(tmp_path, monkeypatch):
+    marker = tmp_path / "marker"
+    (tmp_path / "evilmod.py").write_text(EVILMOD.format(marker=marker))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "evilmod", raising=False)
+    run_dir = make_run(tmp_path, model={"map_encoder": "evilmod:X"})
+    with pytest.raises(TypeError):  # X is no encoder: it was imported and called
+        checkpoint_subjects(str(run_dir), "cpu", trust_code=True)
+    assert marker.exists()
+
+
+def test_ccrl_classes_and_a_command_line_lidar_need_no_trust(tmp_path):
+    run_dir = make_run(tmp_path, env={"lidar": {"model": "ccrl.env.lidar:SampledLidar"}},
+                       model={"map_encoder": "ccrl.agent.models:ConvMapEncoder"})
+    [subject] = checkpoint_subjects(str(run_dir), "cpu")
+    assert subject.sensing.lidar.model == "ccrl.env.lidar:SampledLidar"
+    foreign = make_run(tmp_path, "foreign", env={"lidar": {"model": "this:x"}})
+    told = EvalEnvConfig(lidar=SensorOverrides(model="exact"))
+    [subject] = checkpoint_subjects(str(foreign), "cpu", told)
+    assert subject.sensing.lidar.model == "exact"

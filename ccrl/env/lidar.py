@@ -69,6 +69,12 @@ _CORNER_TOLERANCE = 1e-9
 NO_STOP = np.iinfo(np.int32).max
 #: The models :class:`LidarConfig` can name without an import path (:data:`LIDAR_MODELS`).
 MODEL_NAMES = ("exact", "sampled")
+#: Upper bounds of the beam layout (``env.lidar.*`` checks them too). A ray table holds
+#: ``num_beams x 4 headings x ~2 * max_range`` cell offsets and every scan walks all of
+#: them: 360 beams (one a degree) and 1000 cells (15 times the side of the largest bundled
+#: map) already make a 33 MB table and slow steps, and an infinite range never ends.
+MAX_BEAMS = 360
+MAX_RANGE = 1000.0
 
 
 @dataclass(frozen=True)
@@ -102,10 +108,14 @@ class LidarConfig:
     def __post_init__(self):
         if self.model not in MODEL_NAMES:
             lidar_model_class(self.model)  # a one-line ValueError now, not at the first env
-        if self.num_beams < 1:
-            raise ValueError(f"lidar num_beams must be >= 1, got {self.num_beams}")
-        if self.max_range <= 0:
-            raise ValueError(f"lidar max_range must be > 0, got {self.max_range}")
+        if not (isinstance(self.num_beams, (int, np.integer)) and 1 <= self.num_beams <= MAX_BEAMS):
+            raise ValueError(f"lidar num_beams must be an integer in [1, {MAX_BEAMS}], got "
+                             f"{self.num_beams!r}")
+        if not 0 < self.step_deg <= 360:  # NaN fails it too
+            raise ValueError(f"lidar step_deg must be in (0, 360] degrees, got {self.step_deg}")
+        if not 0 < self.max_range <= MAX_RANGE:
+            raise ValueError(f"lidar max_range must be in (0, {MAX_RANGE:g}] cells, got "
+                             f"{self.max_range}")
         if not (math.isfinite(self.range_noise) and self.range_noise >= 0):
             raise ValueError(f"lidar range_noise must be a finite value >= 0, got "
                              f"{self.range_noise}")

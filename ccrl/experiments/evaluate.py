@@ -91,8 +91,11 @@ from ccrl.experiments.metrics import (
     episode_metrics,
     summarise,
 )
+from ccrl.plugins import PLUGIN_GROUP, untrusted_code
 from ccrl.training.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
 from ccrl.training.config import (
+    MAX_ENV_COPIES,
+    SEED_MAX,
     TEST_MAPS,
     AgentMark,
     ConfigError,
@@ -133,8 +136,9 @@ class PolicyKind(Enum):
 
 @dataclass
 class EpisodesConfig:
-    episodes: int = bounded(20, ge=1, help="Copies per map, one episode each (the paper: 20 "
-                                           "per training seed)")
+    episodes: int = bounded(20, ge=1, le=MAX_ENV_COPIES, help="Copies per map, one episode "
+                                                              "each (the paper: 20 per "
+                                                              "training seed)")
     max_steps: int = bounded(300, ge=1, help="Step limit of an episode")
     success_threshold: float = bounded(1.0, gt=0.0, le=1.0, help="Exploration rate that "
                                        "ends an episode with success")
@@ -178,7 +182,7 @@ class EvalMapsConfig:
                                                  "sets of held-out buildings")
     benchmark_size: int = bounded(50, ge=1, help="Buildings in each generated set of "
                                                  "maps.test (eval.episodes each)")
-    benchmark_seed: int = bounded(1, ge=0, help="Generator seed of the generated sets "
+    benchmark_seed: int = bounded(1, ge=0, le=SEED_MAX, help="Generator seed of the generated sets "
                                                 "(training pools use 0; seeds share no "
                                                 "building)")
 
@@ -192,8 +196,8 @@ class EvaluateConfig:
     maps: EvalMapsConfig = field(default_factory=EvalMapsConfig)
     eval: EpisodesConfig = field(default_factory=EpisodesConfig)
     env: EvalEnvConfig = field(default_factory=EvalEnvConfig)
-    seed: int = described(0, "Seed of the episodes (obstacles, start poses) and of sampled "
-                             "actions")
+    seed: int = bounded(0, le=SEED_MAX, help="Seed of the episodes (obstacles, start poses) "
+                                              "and of sampled actions")
     device: str = described("cpu", "Device of the learned network; the simulator runs on "
                                    "the CPU")
     #: Evaluation steps small batches, where more threads mostly wait on each other: on a
@@ -201,6 +205,9 @@ class EvaluateConfig:
     num_threads: int = bounded(1, ge=0, help="torch threads (0: torch's default, all cores)")
     out_dir: str | None = described(None, "Where all results go besides the runs' own "
                                           "directories (null: Hydra's run directory)")
+    trust_checkpoint_code: bool = described(
+        False, "Import the classes a checkpoint's config names even if they are neither "
+               "ccrl's nor an installed ccrl.plugins entry point (ccrl.plugins)")
 
 
 ConfigStore.instance().store(name="evaluate_base", node=EvaluateConfig)
@@ -338,12 +345,14 @@ def find_checkpoints(spec: str | Path) -> list[Path]:
     return found
 
 
-def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None
-               ) -> tuple[torch.nn.Module, dict, EnvSettings]:
+def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None,
+               trust_code: bool = False) -> tuple[torch.nn.Module, dict, EnvSettings]:
     """The acting policy of a training checkpoint, the checkpoint's config dict and the
     sensing it acts with (:func:`sensor_settings` of ``env``). The network is built from
     the checkpoint's own ``model`` config, precision included, and sized from the specs
-    of the env it will see."""
+    of the env it will see. Unless ``trust_code``, a checkpoint whose config names a class
+    that is neither ccrl's nor an installed plugin's (:mod:`ccrl.plugins`) is a one-line
+    :class:`CheckpointError`, raised before anything it names is imported."""
     try:
         state = load_checkpoint(path)
     except CheckpointError as error:
@@ -355,6 +364,8 @@ def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None
         raise CheckpointError(f"{path}: the weights hold NaN or inf ({not_finite[0]}"
                               f"{f' and {len(not_finite) - 1} more' if len(not_finite) > 1 else ''})")
     config = state.get("config") or {}
+    if not trust_code:
+        check_trusted(config, path, env or EvalEnvConfig())
     sensing = sensor_settings(config, env or EvalEnvConfig(), str(path))
     model = {**vars(ModelConfig()), **config.get("model", {})}
     precision = Precision(model["precision"]).value  # an enum default or a saved string
@@ -372,15 +383,31 @@ def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None
     return ActingPolicy(agent.to(device).eval()), config, sensing
 
 
-def checkpoint_subjects(spec: Any, device: str, env: EvalEnvConfig | None = None
-                        ) -> list[Subject]:
+def check_trusted(config: dict, path: Path, env: EvalEnvConfig) -> None:
+    """A one-line :class:`CheckpointError` naming the first key of the checkpoint's
+    ``config`` that names code ccrl does not trust (:func:`ccrl.plugins.untrusted_code`)
+    and the overrides that accept it; a sensing key set in ``env`` replaces the
+    checkpoint's and is not checked."""
+    given = ("env.lidar.model",) if env.lidar.model is not None else ()
+    untrusted = untrusted_code(config, ignore=given)
+    if untrusted:
+        key, value = untrusted[0]
+        instead = f" or {key}=NAME on the command line" if key.startswith("env.") else ""
+        raise CheckpointError(
+            f"{path}: {key}={value!r} names code that is neither ccrl's nor an installed "
+            f"{PLUGIN_GROUP} entry point; a checkpoint is data, so it is not imported "
+            f"(trust_checkpoint_code=true imports it{instead})")
+
+
+def checkpoint_subjects(spec: Any, device: str, env: EvalEnvConfig | None = None,
+                        trust_code: bool = False) -> list[Subject]:
     """One :class:`Subject` per checkpoint named by ``spec`` (see ``checkpoint``), sensing
-    as it was trained unless ``env`` sets a key."""
+    as it was trained unless ``env`` sets a key; ``trust_code`` as in :func:`load_actor`."""
     specs = [spec] if isinstance(spec, (str, Path)) else list(spec)
     paths = [path for item in specs for path in find_checkpoints(item)]
     subjects, names = [], set()
     for path in paths:
-        actor, config, sensing = load_actor(path, device, env)
+        actor, config, sensing = load_actor(path, device, env, trust_code)
         algorithm = (config.get("algorithm") or {}).get("name", "checkpoint")
         seed = config.get("seed", "")
         name = f"{algorithm} seed={seed}" if seed != "" else algorithm
@@ -632,7 +659,8 @@ def run(config: EvaluateConfig, default_out: str | Path) -> list[dict]:
     # map fails at once.
     test_maps = load_test_maps(config)
     if config.policy is PolicyKind.checkpoint:
-        subjects = checkpoint_subjects(config.checkpoint, config.device, config.env)
+        subjects = checkpoint_subjects(config.checkpoint, config.device, config.env,
+                                       config.trust_checkpoint_code)
     else:
         subjects = [baseline(config.policy, config.env)]
     # Nothing already written is lost: rows of another test (another episode seed, episode

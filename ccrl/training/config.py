@@ -29,6 +29,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import importlib.util
+import math
 import typing
 from dataclasses import dataclass, field
 from enum import Enum
@@ -42,7 +43,7 @@ from omegaconf import DictConfig, OmegaConf
 from ccrl.agent.models import MAP_ENCODERS, SENSOR_ENCODERS, resolve
 from ccrl.env.builders import EnvSettings
 from ccrl.env.buildings import is_generated_level, parse_level
-from ccrl.env.lidar import LidarConfig, lidar_model_class
+from ccrl.env.lidar import MAX_BEAMS, MAX_RANGE, LidarConfig, lidar_model_class
 from ccrl.training.curriculum import SCHEDULE_NAMES, make_schedule, make_stages
 
 TRAIN_MAPS = [
@@ -57,6 +58,15 @@ TEST_MAPS = [
 
 class ConfigError(ValueError):
     """A configuration value out of range; the message is one line naming the key."""
+
+
+#: The largest seed of every ``*seed`` key: torch's generators take 64-bit seeds, and a
+#: signed one keeps every seed a valid int64 tensor value.
+SEED_MAX = 2**63 - 1
+#: The most env copies of one level (``env.num_envs_per_map``): CPPO's last stage runs this
+#: many times the number of levels, and a rollout holds ``train.rollout_steps`` states of
+#: each (about 1.2 kB of maps apiece), so 1024 copies of five levels already need gigabytes.
+MAX_ENV_COPIES = 1024
 
 
 def override_error(error: Exception) -> ConfigError:
@@ -164,8 +174,9 @@ class MapsConfig:
     pool_size: int = bounded(16, ge=1, help="Buildings in each generated level's pool")
     buildings: Buildings = described(Buildings.pool, "Generated levels: a fixed pool "
                                      "(pool) or a new building every episode (fresh)")
-    generator_seed: int = described(0, "Seed of the generated levels' buildings (the same "
-                                       "for every run seed; test sets take another)")
+    generator_seed: int = bounded(0, ge=0, le=SEED_MAX, help="Seed of the generated levels' "
+                                  "buildings (the same for every run seed; test sets take "
+                                  "another)")
 
 
 @dataclass
@@ -175,10 +186,11 @@ class LidarSettings:
     model: str = described(
         "exact", "Lidar model: exact (cell-exact traversal), sampled (the authors' beams) "
                  "or package.module:Class of a LidarModel of your own")
-    num_beams: int = bounded(31, ge=1, help="Beams, centred on the heading")
-    step_deg: float = described(9.0, "Degrees between neighbouring beams")
-    max_range: float = bounded(50.0, gt=0.0, help="Range in cells; readings are "
-                                                  "distances divided by it")
+    num_beams: int = bounded(31, ge=1, le=MAX_BEAMS, help="Beams, centred on the heading")
+    step_deg: float = bounded(9.0, gt=0.0, le=360.0, help="Degrees between neighbouring "
+                                                          "beams")
+    max_range: float = bounded(50.0, gt=0.0, le=MAX_RANGE, help="Range in cells; readings "
+                                                                "are distances divided by it")
     range_noise: float = bounded(0.0, ge=0.0, help="Std of Gaussian noise on each reading, "
                                                    "as a fraction of max_range (0: none)")
     dropout: float = bounded(0.0, ge=0.0, le=1.0, help="Probability a beam returns no "
@@ -190,8 +202,8 @@ class LidarSettings:
 
 @dataclass
 class EnvConfig:
-    num_envs_per_map: int = bounded(4, ge=1, help="Env copies per trained level (N; "
-                                                  "CPPO's stage i has N*i of its level)")
+    num_envs_per_map: int = bounded(4, ge=1, le=MAX_ENV_COPIES, help="Env copies per "
+                                    "trained level (N; CPPO's stage i has N*i of its level)")
     num_workers: int = bounded(0, ge=0, help="0 or 1: all maps stepped in this process "
                                              "(SerialEnv); more: one process per map")
     max_episode_steps: int = bounded(300, ge=1, help="Step limit of an episode (it "
@@ -275,7 +287,9 @@ class ModelConfig:
                                            "SENSOR_ENCODERS or package.module:Class")
     channels: list[int] = described([8, 16], "Output channels of the map encoder's two "
                                              "convolutions")
-    hidden_size: int = bounded(32, ge=1, help="Features of each encoder (map, sensors)")
+    # 4096 features are a 400x4096 layer already, over a hundred times the paper's network.
+    hidden_size: int = bounded(32, ge=1, le=4096, help="Features of each encoder (map, "
+                                                       "sensors)")
     # bfloat16 updates are about 1.2x faster on CPUs with bf16 units (AMX, AVX512-BF16).
     precision: Precision = described(Precision.float32, "Map encoder compute precision: "
                                      "float32, or bfloat16 (autocast; float32 weights)")
@@ -285,7 +299,8 @@ class ModelConfig:
 class EvalConfig:
     every: int = bounded(1000, ge=1, help="Evaluate after the rollout that reaches or "
                                           "crosses each multiple of this many vectorised steps")
-    episodes: int = bounded(3, ge=1, help="Episodes per evaluated level (one per env copy)")
+    episodes: int = bounded(3, ge=1, le=MAX_ENV_COPIES, help="Episodes per evaluated level "
+                                                             "(one per env copy)")
     success_threshold: float = bounded(1.0, gt=0.0, le=1.0, help="Exploration rate that "
                                        "ends an evaluation episode")
 
@@ -307,8 +322,8 @@ class CurriculumConfig:
 @dataclass
 class Config:
     algorithm: AlgorithmConfig = field(default_factory=AlgorithmConfig)
-    seed: int = bounded(1, ge=0, help="Seed of the network, the env streams and the "
-                                      "sampled actions")
+    seed: int = bounded(1, ge=0, le=SEED_MAX, help="Seed of the network, the env streams "
+                                                   "and the sampled actions")
     device: str = described("cpu", "Device of the network and the learner; the simulator "
                                    "runs on the CPU")
     maps: MapsConfig = field(default_factory=MapsConfig)
@@ -399,13 +414,17 @@ def _override_syntax(value: Any) -> str:
 
 def check_bounds(node: Any, prefix: str = "") -> None:
     """Raises :class:`ConfigError` naming the first field of the dataclass ``node`` (or of
-    a dataclass inside it) whose value lies outside its :func:`bounded` range."""
+    a dataclass inside it) whose value lies outside its :func:`bounded` range; a bounded
+    float must be finite too (NaN and inf fail)."""
     for spec in dataclasses.fields(node):
         value, key = getattr(node, spec.name), f"{prefix}{spec.name}"
         if dataclasses.is_dataclass(value):
             check_bounds(value, f"{key}.")
             continue
         ge, gt, le = (spec.metadata.get(bound) for bound in ("ge", "gt", "le"))
+        if (ge, gt, le) != (None, None, None) and isinstance(value, float) \
+                and not math.isfinite(value):
+            raise ConfigError(f"{key} must be a finite number, got {value}")
         if ge is not None and not value >= ge:
             raise ConfigError(f"{key} must be >= {ge}, got {value}")
         if gt is not None and not value > gt:
