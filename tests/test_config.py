@@ -140,6 +140,27 @@ def test_out_of_range_values_fail_naming_the_key(override, message):
 
 
 @pytest.mark.parametrize("override, message", [
+    ("env.lidar.step_deg=0", "env.lidar.step_deg must be > 0.0, got 0.0"),
+    ("env.lidar.step_deg=nan", "env.lidar.step_deg must be a finite number, got nan"),
+    ("env.lidar.step_deg=400", "env.lidar.step_deg must be <= 360.0"),
+    ("env.lidar.max_range=inf", "env.lidar.max_range must be a finite number, got inf"),
+    ("env.lidar.max_range=1e6", "env.lidar.max_range must be <= 1000.0"),
+    ("env.lidar.num_beams=1000000", "env.lidar.num_beams must be <= 360"),
+    ("env.num_envs_per_map=100000", "env.num_envs_per_map must be <= 1024"),
+    ("model.hidden_size=1000000000", "model.hidden_size must be <= 4096"),
+    ("eval.episodes=1000000", "eval.episodes must be <= 1024"),
+    ("seed=99999999999999999999", "seed must be <= 9223372036854775807"),
+    ("maps.generator_seed=-1", "maps.generator_seed must be >= 0, got -1"),
+    ("optim.lr=inf", "optim.lr must be a finite number, got inf"),
+    ("loss.max_grad_norm=nan", "loss.max_grad_norm must be a finite number"),
+])
+def test_values_that_cannot_run_here_fail_naming_the_key(override, message):
+    with pytest.raises(ConfigError) as error:
+        load_config([override])
+    assert str(error.value).startswith(message) and "\n" not in str(error.value)
+
+
+@pytest.mark.parametrize("override, message", [
     ("foo=1", "foo: Key 'foo' not in 'Config'"),
     ("train.max_stepz=5", "train.max_stepz: Key 'max_stepz' not in 'TrainConfig'"),
     ("train.max_steps=abc", "train.max_steps: Value 'abc' of type 'str' could not be converted"),

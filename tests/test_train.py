@@ -279,6 +279,20 @@ def test_a_nan_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, m
 
 
 @pytest.mark.slow
+def test_nan_inside_an_update_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):
+    _run(tmp_path / "a", "train.max_steps=8")
+    good = (tmp_path / "a" / "checkpoints" / "last.pt").read_bytes()
+    # A finite but absurd rate: the first minibatch's step makes the logits NaN, and the
+    # next minibatch's entropy samples from them inside the update.
+    with pytest.raises(loop.TrainingError, match="vector step 16: NaN or infinite values "
+                                                 "inside the update") as error:
+        _run(tmp_path / "a", "train.max_steps=24", f"resume={tmp_path / 'a'}",
+             "optim.lr=1e30", "loss.epochs=4")
+    assert "\n" not in str(error.value) and "last checkpoint is the last good" in str(error.value)
+    assert (tmp_path / "a" / "checkpoints" / "last.pt").read_bytes() == good
+
+
+@pytest.mark.slow
 def test_resume_of_a_checkpoint_of_another_model_is_a_config_error(tmp_path):
     _run(tmp_path / "a", "train.max_steps=8")
     with pytest.raises(ConfigError, match="another model") as error:

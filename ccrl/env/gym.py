@@ -80,6 +80,8 @@ class ExplorationGymEnv(gym.Env):
         return self._observation(self._td), self._info(self._td)
 
     def step(self, action):
+        if self._env.base_env._closed:
+            raise RuntimeError("step() after close(): make a new env")
         if self._td is None:
             raise RuntimeError("call reset() before step()")
         self._td["action"] = torch.tensor([self._checked(action)])
@@ -102,6 +104,10 @@ class ExplorationGymEnv(gym.Env):
             raise ValueError(f"action must be an integer in 0..{NUM_ACTIONS - 1} "
                              f"(0 left, 1 forward, 2 right), got {action!r}")
         return int(action)
+
+    def close(self):
+        self._env.close()
+        super().close()
 
     def render(self):
         if self.render_mode == "rgb_array":

@@ -44,9 +44,15 @@ from ccrl.env.rendering import render_exploration
 from ccrl.env.rewards import PaperReward, Reward
 
 
-def _checked_actions(action: torch.Tensor) -> torch.Tensor:
-    """``action`` if it holds integers in 0..2, else a one-line ValueError: both backends
-    would otherwise act on garbage, each in its own way."""
+def _checked_actions(action: torch.Tensor, num_envs: int) -> torch.Tensor:
+    """``action`` as ``[num_envs]`` if it holds one integer in 0..2 per copy, else a
+    one-line ValueError: both backends would otherwise act on garbage, each in its own way."""
+    if action.numel() != num_envs:
+        raise ValueError(f"action must hold one index in 0..{NUM_ACTIONS - 1} per env copy "
+                         f"(shape [{num_envs}]), got shape {list(action.shape)}"
+                         + (" (one-hot? pass its argmax)" if action.shape[-1:] == (NUM_ACTIONS,)
+                            else ""))
+    action = action.reshape(num_envs)
     if action.is_floating_point() or action.is_complex() or action.dtype == torch.bool:
         raise ValueError(f"action must hold integers in 0..{NUM_ACTIONS - 1} "
                          f"(0 left, 1 forward, 2 right), got dtype {action.dtype}")
@@ -61,6 +67,28 @@ def _checked_actions(action: torch.Tensor) -> torch.Tensor:
 def restarted_copies(tensordict: TensorDictBase) -> torch.Tensor:
     """Indices of the copies TorchRL flags in ``"_reset"``, in copy order."""
     return tensordict.get("_reset").reshape(-1).nonzero().squeeze(-1)
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+
+
+def check_device(device: torch.device | str) -> torch.device:
+    """``device`` as a :class:`torch.device` if this machine has it, else a one-line
+    ValueError saying what it has (a torch without CUDA fails later, deep in a kernel)."""
+    try:
+        device = torch.device(device)
+    except (RuntimeError, TypeError) as error:
+        raise ValueError(f"device: {str(error).splitlines()[0]}") from None
+    if device.type == "cpu":
+        return device
+    backend = getattr(torch, device.type, None)
+    available = backend is not None and hasattr(backend, "is_available") and backend.is_available()
+    count = backend.device_count() if available and hasattr(backend, "device_count") else 0
+    if not available or (device.index is not None and device.index >= count):
+        have = f"{count} {device.type} device(s)" if available else f"no {device.type}"
+        raise ValueError(f"device={device}: this machine has {have}")
+    return device
 
 
 def replace_rows(
@@ -161,13 +189,16 @@ class ExplorationEnv(EnvBase):
         reward: Reward | None = None,
         odometry_slip: float = 0.0,
     ):
-        if num_envs < 1:
-            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
-        if max_steps < 1:
-            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        if not _is_int(num_envs) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if not _is_int(max_steps) or max_steps < 1:
+            raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+        device = check_device(device)
         if backend not in ("auto", *DYNAMICS):
             raise ValueError(f"backend must be 'auto', 'numba' or 'torch', got {backend!r}")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        # EnvBase's own is_closed starts True and is TorchRL's to manage; this one is ours.
+        self._closed = False
         if isinstance(map, MapSource):
             self.maps = map.pool(num_envs, self.device)
         else:
@@ -201,6 +232,11 @@ class ExplorationEnv(EnvBase):
         if native_autoreset:
             # The flag TorchRL reads (from the instance dict, and copies into wrappers).
             self._torchrl_native_autoreset = True
+
+    def close(self, *, raise_if_closed: bool = True):
+        """Ends the env: a later ``reset`` or ``step`` is a one-line RuntimeError."""
+        self._closed = True
+        super().close(raise_if_closed=raise_if_closed)
 
     # -- set-up -----------------------------------------------------------------------
     def _init_one_map_tensors(self):
@@ -288,10 +324,15 @@ class ExplorationEnv(EnvBase):
 
     # -- reset and step ---------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        if self._closed:
+            raise RuntimeError("reset() on a closed ExplorationEnv: make a new env")
         reset = None if tensordict is None else tensordict.get("_reset", None)
         if reset is None:
             copies = torch.arange(self.num_envs, device=self.device)
         else:
+            if reset.numel() != self.num_envs:
+                raise ValueError(f"_reset must hold one flag per env copy (shape "
+                                 f"[{self.num_envs}, 1]), got shape {list(reset.shape)}")
             copies = reset.reshape(self.num_envs).nonzero().squeeze(-1)
         if copies.numel():
             self._start_episodes(copies)
@@ -302,7 +343,9 @@ class ExplorationEnv(EnvBase):
         )
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = _checked_actions(tensordict.get("action").reshape(self.num_envs))
+        if self._closed:
+            raise RuntimeError("step() on a closed ExplorationEnv: make a new env")
+        action = _checked_actions(tensordict.get("action"), self.num_envs)
         previous_rate = self._explore_rate()
         known_before = self.known.clone() if self.odometry is not None else None
 

@@ -19,6 +19,8 @@ Example:
 
 from __future__ import annotations
 
+import numbers
+
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
@@ -157,8 +159,14 @@ def rotate_state(
     readings are relative to the heading and stay.
 
     ``k`` is an int (whole batch) or a long tensor of the batch shape (per sample).
-    ``map_obs`` [..., C, H, W] with H == W when k is odd; ``aux_obs`` [..., A].
+    ``map_obs`` [..., C, H, W] with H == W (any shape for an even int k); ``aux_obs``
+    [..., A]. Other shapes are a one-line ValueError.
     """
+    square = map_obs.ndim >= 2 and map_obs.shape[-1] == map_obs.shape[-2]
+    if not square and (torch.is_tensor(k) or k % 2):
+        raise ValueError(f"rotate_state: map_obs must be square maps [..., C, H, H] to turn "
+                         f"by {'k' if torch.is_tensor(k) else k} quarter turns, got shape "
+                         f"{list(map_obs.shape)}")
     if not torch.is_tensor(k):
         rotated = torch.rot90(map_obs, k=-k, dims=(-2, -1))
         quarter = k / 4
@@ -191,6 +199,35 @@ def _size_adaptive_state_numba(known, position, box, size, mark, resize, agent_m
 # -- transforms ------------------------------------------------------------------------
 #: The simulator's keys the state is built from (``explored_box`` is optional).
 RAW_KEYS = ("known_map", "position", "orientation", "lidar")
+
+
+def _check_raw(known: torch.Tensor, position: torch.Tensor, orientation: torch.Tensor,
+               lidar: torch.Tensor) -> None:
+    """A one-line ValueError naming the first of the simulator's keys that does not fit
+    the others: ``known_map`` uint8 [*B, Hm, Wm], ``position`` long [*B, 2] inside it,
+    ``orientation`` long [*B] in 0..3, ``lidar`` [*B, beams]. The map builders would
+    otherwise read past the map, or mark the agent somewhere, without a word."""
+    if known.ndim < 2 or known.dtype != torch.uint8:
+        raise ValueError(f"known_map must be uint8 [..., rows, cols], got {known.dtype} "
+                         f"of shape {list(known.shape)}")
+    batch, (rows, cols) = known.shape[:-2], known.shape[-2:]
+    expected = {"position": (position, (*batch, 2)), "orientation": (orientation, batch),
+                "lidar": (lidar, (*batch, lidar.shape[-1] if lidar.ndim else 0))}
+    for key, (value, shape) in expected.items():
+        if value.shape != shape:
+            raise ValueError(f"{key} must have shape {list(shape)} to fit known_map of shape "
+                             f"{list(known.shape)}, got {list(value.shape)}")
+    if position.is_floating_point() or orientation.is_floating_point():
+        raise ValueError(f"position and orientation must be integers, got {position.dtype} "
+                         f"and {orientation.dtype}")
+    off = (position < 0).any(-1) | (position[..., 0] >= rows) | (position[..., 1] >= cols)
+    if off.any():
+        raise ValueError(f"position {position[off][0].tolist()} lies off the known_map of "
+                         f"{rows} x {cols} cells")
+    turned = (orientation < 0) | (orientation > 3)
+    if turned.any():
+        raise ValueError(f"orientation must be in 0..3 (quarter turns from +column), got "
+                         f"{orientation[turned][0].item()}")
 
 
 class SizeAdaptiveState(Transform):
@@ -227,8 +264,12 @@ class SizeAdaptiveState(Transform):
         _check_choices(resize, agent_mark)
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-        if min(size) < 1 or mark < 1:
-            raise ValueError(f"state size and mark must be >= 1, got size={size}, mark={mark}")
+        if not (isinstance(size, (tuple, list)) and len(size) == 2
+                and all(isinstance(side, numbers.Integral) and side >= 1 for side in size)):
+            raise ValueError(f"SizeAdaptiveState size must be (height, width), two integers "
+                             f">= 1, got size={size!r}")
+        if not isinstance(mark, numbers.Integral) or mark < 1:
+            raise ValueError(f"SizeAdaptiveState mark must be an integer >= 1, got mark={mark!r}")
         super().__init__(
             in_keys=list(RAW_KEYS),
             out_keys=[map_key, aux_key],
@@ -253,6 +294,7 @@ class SizeAdaptiveState(Transform):
                            f"(it reads {', '.join(RAW_KEYS)}); the env gives "
                            f"{sorted(map(str, tensordict.keys()))}")
         known, position = tensordict.get("known_map"), tensordict.get("position")
+        _check_raw(known, position, tensordict.get("orientation"), tensordict.get("lidar"))
         box = tensordict.get("explored_box", None)
         if self._chosen_backend(known, box) == "numba":
             if known.device.type != "cpu":

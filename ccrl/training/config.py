@@ -35,12 +35,12 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
 
-import torch
 from hydra.core.config_store import ConfigStore
 from hydra.errors import MissingConfigException
 from omegaconf import DictConfig, OmegaConf
 
 from ccrl.agent.models import MAP_ENCODERS, SENSOR_ENCODERS, resolve
+from ccrl.env import simulator
 from ccrl.env.builders import EnvSettings
 from ccrl.env.buildings import is_generated_level, parse_level
 from ccrl.env.lidar import MAX_BEAMS, MAX_RANGE, LidarConfig, lidar_model_class
@@ -469,19 +469,11 @@ def _check_rules(config: Config) -> None:
 
 
 def check_device(name: str, key: str = "device") -> None:
-    """A :class:`ConfigError` unless ``name`` is a device this machine has."""
+    """A :class:`ConfigError` naming ``key`` unless ``name`` is a device this machine has."""
     try:
-        device = torch.device(name)
-    except RuntimeError as error:
-        raise ConfigError(f"{key}: {error}") from None
-    if device.type == "cpu":
-        return
-    backend = getattr(torch, device.type, None)
-    available = backend is not None and hasattr(backend, "is_available") and backend.is_available()
-    count = backend.device_count() if available and hasattr(backend, "device_count") else 0
-    if not available or (device.index is not None and device.index >= count):
-        have = f"{count} {device.type} device(s)" if available else f"no {device.type}"
-        raise ConfigError(f"{key}={name}: this machine has {have}")
+        simulator.check_device(name)
+    except ValueError as error:
+        raise ConfigError(f"{key}{str(error).removeprefix('device')}") from None
 
 
 def to_config(cfg: DictConfig) -> Config:

@@ -155,7 +155,8 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
         with report.timed("collect"):
             data = envs.collect()
         threads.learn()
-        stats = _learn(update, data, config, report)
+        stats = _learn(update, data, config, report,
+                       counters["vector_step"] + config.train.rollout_steps)
         _count(config, counters, curriculum, data)
         _check_finite(stats, agent, counters["vector_step"])
         report.trained(stats, config.train.rollout_steps, counters["vector_step"])
@@ -422,22 +423,39 @@ def make_eval_env(config: Config, maps: list[Level], stage: Stage) -> EnvBase:
 
 
 # -- update and evaluation ---------------------------------------------------------------
-def _learn(update: PPOUpdate, data: TensorDictBase, config: Config, report: Report) -> dict:
+def _learn(update: PPOUpdate, data: TensorDictBase, config: Config, report: Report,
+           vector_step: int) -> dict:
     """One PPO+DrAC update on ``data``, timed. The first update of a process also compiles
-    the loss: it is announced (or it would look hung) and its time reported apart."""
+    the loss: it is announced (or it would look hung) and its time reported apart. A NaN
+    or inf that breaks a minibatch inside the update (sampling from NaN logits fails) is a
+    :class:`TrainingError` like one found after it (:func:`_check_finite`)."""
     started = time.perf_counter()
     compiling = config.loss.compile and "first_update" not in report.seconds
     if compiling:
         message = "compiling the loss for the first update (once per process)"
         log.info(message)
         report.bar.set_postfix_str(message)
-    stats = update(data)
+    try:
+        stats = update(data)
+    except (RuntimeError, ValueError) as error:
+        if not (_NOT_FINITE.search(str(error))
+                or not all(torch.isfinite(value).all() for value in update.parameters)):
+            raise
+        first_line = str(error).strip().splitlines()[0]
+        raise TrainingError(f"vector step {vector_step}: NaN or infinite values inside the "
+                            f"update ({first_line}); the last checkpoint is the last good "
+                            "one") from None
     if compiling:
         report.bar.set_postfix_str(report.postfix)
     elapsed = time.perf_counter() - started
     report.seconds["update"] += elapsed
     report.seconds.setdefault("first_update", elapsed)
     return stats
+
+
+# What torch says where NaN or inf logits meet a distribution: sampling (multinomial) or
+# argument validation (Categorical's constraint check).
+_NOT_FINITE = re.compile(r"\b(nan|inf)\b|invalid values", re.IGNORECASE)
 
 
 def _count(config: Config, counters: dict, curriculum: Curriculum, data: TensorDictBase
