@@ -91,3 +91,12 @@ def test_no_obstacles_need_no_room_for_them(tmp_path):
     env = gym.make(ENV_ID, map=str(corridor), num_obstacles=0)
     obs, info = env.reset(seed=0)
     assert 0 < info["explore_rate"] <= 1
+
+
+def test_a_closed_env_does_not_step():
+    env = gym.make(ENV_ID, map="tiny/box")
+    env.reset(seed=0)
+    env.step(Action.FORWARD)
+    env.close()
+    with pytest.raises(RuntimeError, match="step\\(\\) after close\\(\\)"):
+        env.step(Action.FORWARD)

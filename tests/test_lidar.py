@@ -230,3 +230,17 @@ def test_invalid_lidar_config_is_rejected():
         LidarConfig(max_range=0)
     with pytest.raises(ValueError, match="lidar model must be one of"):
         LidarConfig(model="laser")
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"step_deg": 0.0}, "lidar step_deg must be in (0, 360] degrees, got 0.0"),
+    ({"step_deg": math.nan}, "lidar step_deg must be in (0, 360] degrees, got nan"),
+    ({"max_range": math.inf}, "lidar max_range must be in (0, 1000] cells, got inf"),
+    ({"max_range": 1e6}, "lidar max_range must be in (0, 1000] cells"),
+    ({"num_beams": 1_000_000}, "lidar num_beams must be an integer in [1, 360]"),
+    ({"num_beams": 2.5}, "lidar num_beams must be an integer in [1, 360], got 2.5"),
+])
+def test_beam_layouts_that_cannot_work_are_one_line_errors(kwargs, message):
+    with pytest.raises(ValueError) as error:
+        LidarConfig(**kwargs)
+    assert str(error.value).startswith(message) and "\n" not in str(error.value)

@@ -262,3 +262,51 @@ def test_no_obstacles_need_no_room_for_them(backend, tmp_path):
     assert env.rollout(5, break_when_any_done=False)["next", "explore_rate"].shape == (2, 5)
     with pytest.raises(Exception, match="room"):
         ExplorationEnv(str(room), 2, num_obstacles=1, backend=backend)
+
+
+# -- bad arguments -------------------------------------------------------------------------
+@pytest.mark.parametrize("kwargs, message", [
+    ({"num_envs": 2.5}, "num_envs must be an integer >= 1, got 2.5"),
+    ({"num_envs": 0}, "num_envs must be an integer >= 1, got 0"),
+    ({"max_steps": 1.5}, "max_steps must be an integer >= 1, got 1.5"),
+    ({"device": "banana"}, "device: "),
+])
+def test_bad_constructor_arguments_are_one_line_errors_naming_them(kwargs, message):
+    with pytest.raises(ValueError) as error:
+        ExplorationEnv("tiny/box", **kwargs)
+    assert str(error.value).startswith(message) and "\n" not in str(error.value)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
+def test_a_cuda_device_on_a_machine_without_one_is_a_one_line_error():
+    with pytest.raises(ValueError, match="^device=cuda: this machine has no cuda$"):
+        ExplorationEnv("tiny/box", device="cuda")
+
+
+def test_a_one_hot_action_is_a_one_line_error_naming_the_shape():
+    env = ExplorationEnv("tiny/box", num_envs=2)
+    td = env.reset()
+    td["action"] = torch.nn.functional.one_hot(torch.tensor([0, 1]), 3)
+    with pytest.raises(ValueError, match=r"shape \[2\]\), got shape \[2, 3\] \(one-hot\?"):
+        env.step(td)
+
+
+def test_a_reset_mask_of_the_wrong_shape_is_a_one_line_error():
+    env = ExplorationEnv("tiny/box", num_envs=2)
+    td = env.reset()
+    td["_reset"] = torch.ones(2, 2, dtype=torch.bool)
+    with pytest.raises(ValueError, match=r"_reset must hold one flag per env copy .* got "
+                                         r"shape \[2, 2\]"):
+        env.reset(td)
+
+
+def test_a_closed_env_neither_steps_nor_resets():
+    env = ExplorationEnv("tiny/box", num_envs=2)
+    td = env.reset()
+    td["action"] = torch.tensor([FORWARD, FORWARD])
+    env.step(td)
+    env.close()
+    with pytest.raises(RuntimeError, match="step\\(\\) on a closed ExplorationEnv"):
+        env.step(td)
+    with pytest.raises(RuntimeError, match="reset\\(\\) on a closed ExplorationEnv"):
+        env.reset()

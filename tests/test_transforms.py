@@ -261,3 +261,41 @@ def test_the_state_names_a_missing_simulator_key():
                      "lidar": torch.zeros(1, 31)}, batch_size=[1])
     with pytest.raises(KeyError, match="needs the simulator's 'orientation'"):
         SizeAdaptiveState().build(td)
+
+
+# -- bad inputs ----------------------------------------------------------------------------
+def _raw(**changes) -> TensorDict:
+    raw = {"known_map": torch.zeros(2, 30, 30, dtype=torch.uint8),
+           "position": torch.tensor([[5, 5], [6, 6]]), "orientation": torch.tensor([0, 1]),
+           "lidar": torch.zeros(2, 31)}
+    return TensorDict({**raw, **changes}, batch_size=[])
+
+
+@pytest.mark.parametrize("size", [0, (24, 0), (24,), (24.5, 24)])
+def test_a_state_size_that_is_not_two_positive_ints_is_a_one_line_error(size):
+    with pytest.raises(ValueError, match=r"SizeAdaptiveState size must be \(height, width\)"):
+        SizeAdaptiveState(size=size)
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"known_map": torch.zeros(3, 30, 30, dtype=torch.uint8)},
+     r"position must have shape \[3, 2\] to fit known_map of shape \[3, 30, 30\]"),
+    ({"known_map": torch.zeros(2, 30, 30)}, "known_map must be uint8"),
+    ({"position": torch.tensor([[5, 5], [40, 6]])},
+     r"position \[40, 6\] lies off the known_map of 30 x 30 cells"),
+    ({"position": torch.tensor([[5, -1], [6, 6]])}, r"position \[5, -1\] lies off"),
+    ({"orientation": torch.tensor([0, 7])}, "orientation must be in 0..3 .*, got 7"),
+    ({"lidar": torch.zeros(3, 31)}, r"lidar must have shape \[2, 31\]"),
+])
+@pytest.mark.parametrize("backend", ["torch", "numba"])
+def test_simulator_keys_that_do_not_fit_are_one_line_errors(changes, message, backend):
+    with pytest.raises(ValueError, match=message):
+        SizeAdaptiveState(backend=backend).build(_raw(**changes))
+
+
+def test_rotate_state_refuses_non_square_maps_it_would_turn():
+    maps, aux = torch.zeros(2, 2, 24, 20, dtype=torch.uint8), torch.zeros(2, 32)
+    for k in (1, torch.tensor([0, 2])):
+        with pytest.raises(ValueError, match=r"map_obs must be square .* got shape \[2, 2, 24, 20\]"):
+            rotate_state(maps, aux, k)
+    assert rotate_state(maps, aux, 2)[0].shape == maps.shape  # a half turn keeps the shape
