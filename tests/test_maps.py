@@ -393,3 +393,39 @@ def test_a_large_map_with_a_cut_off_room_is_refused_naming_a_cell_of_it(tmp_path
     np.save(tmp_path / "floor.npy", cells)
     # Filled in, it loads; the block's inner walls, seen from nowhere, do not count.
     assert load_map(tmp_path / "floor.npy").num_cells == 600 * 600 - 18 * 18
+
+
+def test_a_huge_npy_is_refused_from_its_header(tmp_path):
+    path = tmp_path / "huge.npy"
+    with path.open("wb") as file:  # the header of a 5.96 GiB array, none of its data
+        np.lib.format.write_array_header_1_0(
+            file, {"descr": "|u1", "fortran_order": False, "shape": (80_000, 80_000)})
+    message = assert_one_line_error(path, "an array of 80000 x 80000 is larger than a map may be")
+    assert "huge.npy" in message
+
+
+def test_a_huge_png_is_refused_before_it_is_decoded(tmp_path):
+    import struct
+    import zlib
+
+    side = 8193  # one past 8192 x 8192: the smallest image refused
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data)))
+
+    packer = zlib.compressobj()
+    row = bytes(side + 1)  # filter byte, then black (free) pixels
+    data = b"".join(packer.compress(row) for _ in range(side)) + packer.flush()
+    path = tmp_path / "huge.png"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", side, side, 8, 0, 0, 0, 0))
+                     + chunk(b"IDAT", data) + chunk(b"IEND", b""))
+    assert_one_line_error(path, f"an image of {side} x {side} is larger than a map may be")
+
+
+def test_a_decompression_bomb_is_a_one_line_error(tmp_path, monkeypatch):
+    from PIL import Image
+
+    Image.fromarray(room(8, 8)).save(tmp_path / "room.png")
+    monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 10)  # PIL's own limit, as a 20000 x 20000 image meets it
+    assert_one_line_error(tmp_path / "room.png", "cannot read image: .*decompression bomb")

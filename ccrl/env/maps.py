@@ -74,6 +74,12 @@ _MAP_SUFFIXES = (".txt", *_IMAGE_SUFFIXES, ".npy")
 _SUPPORTED_SUFFIXES = (*_MAP_SUFFIXES, *_YAML_SUFFIXES)
 
 
+#: The most cells (pixels) a map file may hold, 8192 x 8192: a thousand times the largest
+#: bundled map, and every env copy keeps a map of it, so a larger one fills the memory
+#: long before it trains. Checked from the file's header, before its cells are read.
+MAX_MAP_CELLS = 8192 * 8192
+
+
 class MapError(ValueError):
     """A map file or array that cannot be used; the message is one line naming the file."""
 
@@ -598,7 +604,25 @@ def _check_ragged_rows(
     )
 
 
+def _check_cells(path: Path, shape: Sequence[int], what: str) -> None:
+    if math.prod(shape) > MAX_MAP_CELLS:
+        raise MapError(f"{path}: {what} of {' x '.join(map(str, shape))} is larger than a map "
+                       f"may be ({MAX_MAP_CELLS} cells, 8192 x 8192)")
+
+
 def _read_npy(path: Path) -> np.ndarray:
+    headers = {(1, 0): np.lib.format.read_array_header_1_0,
+               (2, 0): np.lib.format.read_array_header_2_0}
+    try:
+        with path.open("rb") as file:
+            version = np.lib.format.read_magic(file)
+            shape = headers[version](file)[0] if version in headers else None
+    except (OSError, ValueError) as error:
+        raise MapError(f"{path}: cannot read as .npy: {_one_line(error)}") from None
+    if shape is None:
+        raise MapError(f"{path}: .npy format version {version} is not supported (save the "
+                       "array with numpy.save)")
+    _check_cells(path, shape, "an array")
     try:
         return np.load(path, allow_pickle=False)
     except (OSError, ValueError) as error:
@@ -607,11 +631,12 @@ def _read_npy(path: Path) -> np.ndarray:
 
 def _read_gray_image(path: Path) -> np.ndarray:
     try:
-        with Image.open(path) as image:
+        with Image.open(path) as image:  # reads the header only; convert() decodes
+            _check_cells(path, image.size[::-1], "an image")
             if image.mode.startswith(("I", "F")):
                 raise MapError(f"{path}: {image.mode} images are not supported; save it as 8-bit grayscale")
             return np.asarray(image.convert("L"))
-    except (OSError, UnidentifiedImageError) as error:
+    except (OSError, UnidentifiedImageError, Image.DecompressionBombError) as error:
         raise MapError(f"{path}: cannot read image: {_one_line(error)}") from None
 
 
