@@ -2,6 +2,7 @@
 configuration, need no network, and a resumed run continues the same tracked run."""
 
 import csv
+import io
 
 import numpy as np
 import pytest
@@ -86,3 +87,21 @@ def test_a_lab_logger_without_its_package_is_a_one_line_error(monkeypatch):
     with pytest.raises(ConfigError, match=r"logger=wandb needs the wandb package: "
                                           r"pip install 'ccrl\[wandb\]'"):
         load_config(["logger=wandb"])
+
+
+@pytest.mark.slow  # W&B may start its service process
+def test_wandb_without_an_api_key_is_a_one_line_error(tmp_path, monkeypatch):
+    pytest.importorskip("wandb")
+    from ccrl.training.config import Logger
+    from ccrl.training.loggers import make_logger
+
+    for name in ("WANDB_API_KEY", "WANDB_MODE"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))  # no ~/.netrc, no wandb settings
+    monkeypatch.setenv("WANDB_CONFIG_DIR", str(tmp_path / "wandb_config"))
+    monkeypatch.setattr("sys.stdin", io.StringIO())  # no terminal to prompt on
+    with pytest.raises(ConfigError) as error:
+        make_logger(Logger.wandb, tmp_path / "run", {}, None)
+    message = str(error.value)
+    assert "\n" not in message and message.startswith("logger=wandb: ")
+    assert "WANDB_MODE=offline" in message

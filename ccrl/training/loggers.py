@@ -28,7 +28,7 @@ from typing import Any
 from torchrl.record.loggers import Logger as TorchRLLogger
 from torchrl.record.loggers import MLFlowLogger, get_logger
 
-from ccrl.training.config import Logger
+from ccrl.training.config import ConfigError, Logger
 
 #: The TorchRL logger's directory inside a run directory.
 LOGS_DIR = "logs"
@@ -85,10 +85,17 @@ def flat_config(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def _wandb_logger(run_dir: Path, logs: Path) -> TorchRLLogger:
     # W&B ids are short lowercase alphanumerics; a random one, then kept for a resume.
+    from wandb.errors import UsageError  # installed: the config checked it
+
     run_id = _kept_run_id(logs / "wandb_run_id", lambda: secrets.token_hex(4))
-    return get_logger("wandb", logger_name=str(logs), experiment_name=run_dir.name,
-                      wandb_kwargs={"project": os.environ.get("WANDB_PROJECT", DEFAULT_PROJECT),
-                                    "id": run_id, "log_env_packages": False})
+    try:
+        return get_logger("wandb", logger_name=str(logs), experiment_name=run_dir.name,
+                          wandb_kwargs={"project": os.environ.get("WANDB_PROJECT", DEFAULT_PROJECT),
+                                        "id": run_id, "log_env_packages": False})
+    except UsageError as error:  # no API key, above all
+        reason = str(error).strip().splitlines()[0].rstrip(".") if str(error).strip() else "UsageError"
+        raise ConfigError(f"logger=wandb: {reason} (or WANDB_MODE=offline, or "
+                          "logger=csv)") from None
 
 
 def _mlflow_logger(run_dir: Path, logs: Path) -> TorchRLLogger:
