@@ -64,3 +64,24 @@ def test_a_partial_file_left_by_a_kill_is_discarded(tmp_path):
     partial_path(path).write_bytes(b"half a checkpoint")
     assert discard_partial(path) and not partial_path(path).exists()
     assert not discard_partial(path)
+
+
+def test_a_full_disk_is_a_one_line_error_that_keeps_the_previous_checkpoint(tmp_path):
+    path = tmp_path / "checkpoints" / "last.pt"
+    save_checkpoint(path, STATE)
+    before = path.read_bytes()
+    # Writes through the partial file land on /dev/full, which answers ENOSPC as a full disk does.
+    partial_path(path).symlink_to("/dev/full")
+    with pytest.raises(CheckpointError) as error:
+        save_checkpoint(path, {**STATE, "agent": {"weight": torch.zeros(100_000)}})
+    message = str(error.value)
+    assert "\n" not in message and str(path) in message
+    assert "the previous checkpoint is kept" in message
+    assert path.read_bytes() == before and not partial_path(path).is_symlink()
+
+
+def test_a_checkpoint_directory_that_cannot_be_made_is_a_one_line_error(tmp_path):
+    (tmp_path / "checkpoints").write_text("a file where the directory belongs\n")
+    with pytest.raises(CheckpointError, match="cannot write .*nothing was saved$") as error:
+        save_checkpoint(tmp_path / "checkpoints" / "last.pt", STATE)
+    assert "\n" not in str(error.value)

@@ -7,6 +7,7 @@ into place, so an interrupted write never leaves a broken ``last.pt``.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
 import random
@@ -23,15 +24,23 @@ class CheckpointError(RuntimeError):
 
 
 def save_checkpoint(path: str | Path, state: dict) -> None:
+    """Writes ``state`` to ``path`` through :func:`partial_path`. A write that fails (a full
+    disk: torch's ``unexpected pos``; a directory one may not write in) is a one-line
+    :class:`CheckpointError`, and the checkpoint already at ``path`` is kept."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     partial = partial_path(path)
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         torch.save(state, partial)
-    except BaseException:
-        partial.unlink(missing_ok=True)
-        raise
-    os.replace(partial, path)
+        os.replace(partial, path)
+    except BaseException as error:
+        with contextlib.suppress(OSError):  # no directory to hold it: nothing to remove
+            partial.unlink(missing_ok=True)
+        if not isinstance(error, (OSError, RuntimeError)):
+            raise
+        reason = str(error).strip().splitlines()[0] if str(error).strip() else repr(error)
+        kept = "the previous checkpoint is kept" if path.is_file() else "nothing was saved"
+        raise CheckpointError(f"cannot write {path} ({reason}); {kept}") from None
 
 
 def partial_path(path: Path) -> Path:
