@@ -185,6 +185,13 @@ def test_a_run_keeps_its_evaluation_when_another_test_is_run_on_it(tmp_path, cap
         assert len(list(csv.DictReader(file))) == TINY.episodes
 
 
+def test_an_out_dir_that_cannot_be_written_is_a_one_line_error_before_any_episode(tmp_path):
+    (tmp_path / "taken").write_text("a file where the directory belongs\n")
+    with pytest.raises(ConfigError) as error:
+        run(config(policy=PolicyKind.frontier), tmp_path / "taken" / "out")
+    assert one_line(error).startswith(f"out_dir: cannot write in {tmp_path / 'taken' / 'out'}")
+
+
 def test_an_out_dir_holding_another_test_is_a_one_line_error_before_any_episode(tmp_path):
     out = tmp_path / "out"
     run(config(policy=PolicyKind.frontier), out)

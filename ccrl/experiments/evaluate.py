@@ -63,6 +63,7 @@ import dataclasses
 import json
 import logging
 import math
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
@@ -650,6 +651,17 @@ def check_config(config: EvaluateConfig) -> None:
     check_device(config.device)
 
 
+def check_writable(out_dir: Path) -> None:
+    """A one-line :class:`ConfigError` naming ``out_dir`` unless files can be made in it
+    (made if missing): found before any episode runs rather than after the last."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=out_dir).close()
+    except OSError as error:
+        raise ConfigError(f"out_dir: cannot write in {out_dir} "
+                          f"({error.strerror or type(error).__name__})") from None
+
+
 def run(config: EvaluateConfig, default_out: str | Path) -> list[dict]:
     """Evaluate as configured, write the files, print the table; returns the summary rows."""
     check_config(config)
@@ -667,6 +679,7 @@ def run(config: EvaluateConfig, default_out: str | Path) -> list[dict]:
     # settings or sensing) are never replaced. For out_dir that is an error before any
     # episode runs; a run's own directory is left as it was, with a warning.
     out_dir = Path(config.out_dir) if config.out_dir else Path(default_out)
+    check_writable(out_dir)
     protocol = evaluation_protocol(config)
     names = [test.name if isinstance(test, MapPool) else test for test in test_maps]
 
