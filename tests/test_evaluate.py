@@ -2,6 +2,7 @@
 
 import csv
 import json
+import subprocess
 import sys
 
 import pytest
@@ -388,8 +389,6 @@ EVILMOD = "import pathlib\npathlib.Path('{marker}').write_text('ran')\nX = objec
 
 @pytest.mark.slow
 def test_evaluating_a_checkpoint_never_imports_a_module_its_config_names(tmp_path):
-    import subprocess
-
     marker = tmp_path / "marker"
     (tmp_path / "evilmod.py").write_text(EVILMOD.format(marker=marker))
     run_dir = make_run(tmp_path, model={"map_encoder": "evilmod:X"})
@@ -398,7 +397,7 @@ def test_evaluating_a_checkpoint_never_imports_a_module_its_config_names(tmp_pat
         [sys.executable, "-m", "ccrl.cli.evaluate", f"checkpoint={run_dir}",
          "maps.test=[tiny/box]", "eval.episodes=1", "eval.max_steps=5",
          f"out_dir={tmp_path / 'out'}", f"hydra.run.dir={tmp_path / 'hydra'}"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        cwd=tmp_path, capture_output=True, text=True, timeout=300, check=False)
     assert done.returncode == 2, done.stderr
     error = done.stderr.strip().splitlines()
     assert len(error) == 1 and error[0].startswith("ccrl-evaluate: error: ")

@@ -2,7 +2,7 @@
 
 import sys
 
-from ccrl.plugins import is_ccrl_class, untrusted_code
+from ccrl.training.plugins import is_ccrl_class, untrusted_code
 
 
 def test_ccrl_registry_names_and_classes_are_trusted():

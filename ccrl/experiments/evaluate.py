@@ -92,7 +92,7 @@ from ccrl.experiments.metrics import (
     episode_metrics,
     summarise,
 )
-from ccrl.plugins import PLUGIN_GROUP, untrusted_code
+from ccrl.training.plugins import PLUGIN_GROUP, untrusted_code
 from ccrl.training.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
 from ccrl.training.config import (
     MAX_ENV_COPIES,
@@ -352,7 +352,7 @@ def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None
     sensing it acts with (:func:`sensor_settings` of ``env``). The network is built from
     the checkpoint's own ``model`` config, precision included, and sized from the specs
     of the env it will see. Unless ``trust_code``, a checkpoint whose config names a class
-    that is neither ccrl's nor an installed plugin's (:mod:`ccrl.plugins`) is a one-line
+    that is neither ccrl's nor an installed plugin's (:mod:`ccrl.training.plugins`) is a one-line
     :class:`CheckpointError`, raised before anything it names is imported."""
     try:
         state = load_checkpoint(path)
@@ -386,7 +386,7 @@ def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None
 
 def check_trusted(config: dict, path: Path, env: EvalEnvConfig) -> None:
     """A one-line :class:`CheckpointError` naming the first key of the checkpoint's
-    ``config`` that names code ccrl does not trust (:func:`ccrl.plugins.untrusted_code`)
+    ``config`` that names code ccrl does not trust (:func:`ccrl.training.plugins.untrusted_code`)
     and the overrides that accept it; a sensing key set in ``env`` replaces the
     checkpoint's and is not checked."""
     given = ("env.lidar.model",) if env.lidar.model is not None else ()
