@@ -27,6 +27,7 @@ from torchrl.data import Bounded, Composite
 from torchrl.envs.transforms import Transform
 
 from ccrl.env.maps import UNKNOWN, explored_box
+from ccrl.env.simulator import ExplorationEnv
 
 EXPLORED, UNEXPLORED, AGENT_MARK = 255, 0, 128
 RESIZE_MODES = ("floor", "centred")
@@ -220,14 +221,16 @@ def _check_raw(known: torch.Tensor, position: torch.Tensor, orientation: torch.T
     if position.is_floating_point() or orientation.is_floating_point():
         raise ValueError(f"position and orientation must be integers, got {position.dtype} "
                          f"and {orientation.dtype}")
-    off = (position < 0).any(-1) | (position[..., 0] >= rows) | (position[..., 1] >= cols)
+    # One reduction and one sync in the common case: this runs at every step.
+    off = ((position < 0) | (position >= position.new_tensor((rows, cols)))).any(-1)
+    turned = (orientation & ~3) != 0  # outside 0..3, negatives included
+    if not (off.any() | turned.any()):
+        return
     if off.any():
         raise ValueError(f"position {position[off][0].tolist()} lies off the known_map of "
                          f"{rows} x {cols} cells")
-    turned = (orientation < 0) | (orientation > 3)
-    if turned.any():
-        raise ValueError(f"orientation must be in 0..3 (quarter turns from +column), got "
-                         f"{orientation[turned][0].item()}")
+    raise ValueError(f"orientation must be in 0..3 (quarter turns from +column), got "
+                     f"{orientation[turned][0].item()}")
 
 
 class SizeAdaptiveState(Transform):
@@ -294,7 +297,9 @@ class SizeAdaptiveState(Transform):
                            f"(it reads {', '.join(RAW_KEYS)}); the env gives "
                            f"{sorted(map(str, tensordict.keys()))}")
         known, position = tensordict.get("known_map"), tensordict.get("position")
-        _check_raw(known, position, tensordict.get("orientation"), tensordict.get("lidar"))
+        # The simulator's own state fits by construction; checking it cost ~2% of a step.
+        if not isinstance(getattr(self.container, "base_env", None), ExplorationEnv):
+            _check_raw(known, position, tensordict.get("orientation"), tensordict.get("lidar"))
         box = tensordict.get("explored_box", None)
         if self._chosen_backend(known, box) == "numba":
             if known.device.type != "cpu":
