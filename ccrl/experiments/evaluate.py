@@ -92,7 +92,6 @@ from ccrl.experiments.metrics import (
     episode_metrics,
     summarise,
 )
-from ccrl.training.plugins import PLUGIN_GROUP, untrusted_code
 from ccrl.training.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
 from ccrl.training.config import (
     MAX_ENV_COPIES,
@@ -111,6 +110,7 @@ from ccrl.training.config import (
     described,
 )
 from ccrl.training.levels import generated_pool
+from ccrl.training.plugins import PLUGIN_GROUP, untrusted_code
 
 log = logging.getLogger(__name__)
 
@@ -183,9 +183,9 @@ class EvalMapsConfig:
                                                  "sets of held-out buildings")
     benchmark_size: int = bounded(50, ge=1, help="Buildings in each generated set of "
                                                  "maps.test (eval.episodes each)")
-    benchmark_seed: int = bounded(1, ge=0, le=SEED_MAX, help="Generator seed of the generated sets "
-                                                "(training pools use 0; seeds share no "
-                                                "building)")
+    benchmark_seed: int = bounded(1, ge=0, le=SEED_MAX, help="Generator seed of the "
+                                  "generated sets (training pools use 0; seeds share no "
+                                  "building)")
 
 
 @dataclass
@@ -208,7 +208,7 @@ class EvaluateConfig:
                                           "directories (null: Hydra's run directory)")
     trust_checkpoint_code: bool = described(
         False, "Import the classes a checkpoint's config names even if they are neither "
-               "ccrl's nor an installed ccrl.plugins entry point (ccrl.plugins)")
+               "ccrl's nor an installed ccrl.plugins entry point (ccrl.training.plugins)")
 
 
 ConfigStore.instance().store(name="evaluate_base", node=EvaluateConfig)
@@ -352,8 +352,8 @@ def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None
     sensing it acts with (:func:`sensor_settings` of ``env``). The network is built from
     the checkpoint's own ``model`` config, precision included, and sized from the specs
     of the env it will see. Unless ``trust_code``, a checkpoint whose config names a class
-    that is neither ccrl's nor an installed plugin's (:mod:`ccrl.training.plugins`) is a one-line
-    :class:`CheckpointError`, raised before anything it names is imported."""
+    that is neither ccrl's nor an installed plugin's (:mod:`ccrl.training.plugins`) is a
+    one-line :class:`CheckpointError`, raised before anything it names is imported."""
     try:
         state = load_checkpoint(path)
     except CheckpointError as error:
@@ -386,9 +386,9 @@ def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None
 
 def check_trusted(config: dict, path: Path, env: EvalEnvConfig) -> None:
     """A one-line :class:`CheckpointError` naming the first key of the checkpoint's
-    ``config`` that names code ccrl does not trust (:func:`ccrl.training.plugins.untrusted_code`)
-    and the overrides that accept it; a sensing key set in ``env`` replaces the
-    checkpoint's and is not checked."""
+    ``config`` that names code ccrl does not trust
+    (:func:`ccrl.training.plugins.untrusted_code`) and the overrides that accept it; a
+    sensing key set in ``env`` replaces the checkpoint's and is not checked."""
     given = ("env.lidar.model",) if env.lidar.model is not None else ()
     untrusted = untrusted_code(config, ignore=given)
     if untrusted:
