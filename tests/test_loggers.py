@@ -91,12 +91,13 @@ def test_a_lab_logger_without_its_package_is_a_one_line_error(monkeypatch):
 
 @pytest.mark.slow  # W&B may start its service process
 def test_wandb_without_an_api_key_is_a_one_line_error(tmp_path, monkeypatch):
-    pytest.importorskip("wandb")
+    wandb = pytest.importorskip("wandb")
     from ccrl.training.config import Logger
     from ccrl.training.loggers import make_logger
 
-    for name in ("WANDB_API_KEY", "WANDB_MODE"):
-        monkeypatch.delenv(name, raising=False)
+    wandb.teardown()  # forget the settings an earlier run of this process set up (offline)
+    monkeypatch.delenv("WANDB_API_KEY", raising=False)
+    monkeypatch.setenv("WANDB_MODE", "online")
     monkeypatch.setenv("HOME", str(tmp_path))  # no ~/.netrc, no wandb settings
     monkeypatch.setenv("WANDB_CONFIG_DIR", str(tmp_path / "wandb_config"))
     monkeypatch.setattr("sys.stdin", io.StringIO())  # no terminal to prompt on
