@@ -135,3 +135,12 @@ def test_an_async_vector_env_runs_in_a_script_without_a_main_guard():
         """)
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.splitlines()[-1:] == ["(2, 2, 24, 24)"]
+
+
+def test_a_closed_env_does_not_step():
+    env = gym.make(ENV_ID, map="tiny/box")
+    env.reset(seed=0)
+    env.step(Action.FORWARD)
+    env.close()
+    with pytest.raises(RuntimeError, match="step\\(\\) after close\\(\\)"):
+        env.step(Action.FORWARD)

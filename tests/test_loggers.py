@@ -2,6 +2,7 @@
 configuration, need no network, and a resumed run continues the same tracked run."""
 
 import csv
+import io
 from pathlib import Path
 
 import numpy as np
@@ -134,3 +135,22 @@ def test_eval_video_goes_to_wandb_as_videos(tmp_path, monkeypatch):
     _train(run_dir, "logger=wandb", "train.max_steps=16", "eval.video=true")
     segment, = (run_dir / "logs" / "wandb").glob("offline-run-*")
     assert len(list((segment / "files" / "media" / "videos").glob("**/*.gif"))) == 2
+
+
+@pytest.mark.slow  # W&B may start its service process
+def test_wandb_without_an_api_key_is_a_one_line_error(tmp_path, monkeypatch):
+    wandb = pytest.importorskip("wandb")
+    from ccrl.training.config import Logger
+    from ccrl.training.loggers import make_logger
+
+    wandb.teardown()  # forget the settings an earlier run of this process set up (offline)
+    monkeypatch.delenv("WANDB_API_KEY", raising=False)
+    monkeypatch.setenv("WANDB_MODE", "online")
+    monkeypatch.setenv("HOME", str(tmp_path))  # no ~/.netrc, no wandb settings
+    monkeypatch.setenv("WANDB_CONFIG_DIR", str(tmp_path / "wandb_config"))
+    monkeypatch.setattr("sys.stdin", io.StringIO())  # no terminal to prompt on
+    with pytest.raises(ConfigError) as error:
+        make_logger(Logger.wandb, tmp_path / "run", {}, None)
+    message = str(error.value)
+    assert "\n" not in message and message.startswith("logger=wandb: ")
+    assert "WANDB_MODE=offline" in message

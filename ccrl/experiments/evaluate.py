@@ -77,6 +77,7 @@ import json
 import logging
 import math
 import os
+import tempfile
 from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -118,6 +119,8 @@ from ccrl.experiments.metrics import (
 )
 from ccrl.training.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
 from ccrl.training.config import (
+    MAX_ENV_COPIES,
+    SEED_MAX,
     TEST_MAPS,
     AgentMark,
     ConfigError,
@@ -132,6 +135,7 @@ from ccrl.training.config import (
     described,
 )
 from ccrl.training.levels import generated_pool
+from ccrl.training.plugins import PLUGIN_GROUP, untrusted_code
 
 log = logging.getLogger(__name__)
 
@@ -160,8 +164,9 @@ class PolicyKind(Enum):
 
 @dataclass
 class EpisodesConfig:
-    episodes: int = bounded(20, ge=1, help="Copies per map, one episode each (the paper: 20 "
-                                           "per training seed)")
+    episodes: int = bounded(20, ge=1, le=MAX_ENV_COPIES, help="Copies per map, one episode "
+                                                              "each (the paper: 20 per "
+                                                              "training seed)")
     max_steps: int = bounded(300, ge=1, help="Step limit of an episode")
     success_threshold: float = bounded(1.0, gt=0.0, le=1.0, help="Exploration rate that "
                                        "ends an episode with success")
@@ -205,9 +210,9 @@ class EvalMapsConfig:
                                                  "sets of held-out buildings")
     benchmark_size: int = bounded(50, ge=1, help="Buildings in each generated set of "
                                                  "maps.test (eval.episodes each)")
-    benchmark_seed: int = bounded(1, ge=0, help="Generator seed of the generated sets "
-                                                "(training pools use 0; seeds share no "
-                                                "building)")
+    benchmark_seed: int = bounded(1, ge=0, le=SEED_MAX, help="Generator seed of the "
+                                  "generated sets (training pools use 0; seeds share no "
+                                  "building)")
 
 
 @dataclass
@@ -221,8 +226,8 @@ class EvaluateConfig:
     maps: EvalMapsConfig = field(default_factory=EvalMapsConfig)
     eval: EpisodesConfig = field(default_factory=EpisodesConfig)
     env: EvalEnvConfig = field(default_factory=EvalEnvConfig)
-    seed: int = described(0, "Seed of the episodes (obstacles, start poses) and of sampled "
-                             "actions")
+    seed: int = bounded(0, le=SEED_MAX, help="Seed of the episodes (obstacles, start poses) "
+                                              "and of sampled actions")
     device: str = described("cpu", "Device of the learned network; the simulator runs on "
                                    "the CPU")
     #: Evaluation steps small batches, where more threads mostly wait on each other: on a
@@ -232,6 +237,9 @@ class EvaluateConfig:
                                           "directories (null: Hydra's run directory)")
     video: int = bounded(0, ge=0, help="Episodes per policy and map written as GIFs to "
                                        "out_dir/videos (the first of eval.episodes; 0: none)")
+    trust_checkpoint_code: bool = described(
+        False, "Import the classes a checkpoint's config names even if they are neither "
+               "ccrl's nor an installed ccrl.plugins entry point (ccrl.training.plugins)")
 
 
 ConfigStore.instance().store(name="evaluate_base", node=EvaluateConfig)
@@ -377,12 +385,14 @@ def find_checkpoints(spec: str | Path) -> list[Path]:
     return found
 
 
-def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None
-               ) -> tuple[torch.nn.Module, dict, EnvSettings]:
+def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None,
+               trust_code: bool = False) -> tuple[torch.nn.Module, dict, EnvSettings]:
     """The acting policy of a training checkpoint, the checkpoint's config dict and the
     sensing it acts with (:func:`sensor_settings` of ``env``). The network is built from
     the checkpoint's own ``model`` config, precision included, and sized from the specs
-    of the env it will see."""
+    of the env it will see. Unless ``trust_code``, a checkpoint whose config names a class
+    that is neither ccrl's nor an installed plugin's (:mod:`ccrl.training.plugins`) is a
+    one-line :class:`CheckpointError`, raised before anything it names is imported."""
     try:
         state = load_checkpoint(path)
     except CheckpointError as error:
@@ -394,6 +404,8 @@ def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None
         raise CheckpointError(f"{path}: the weights hold NaN or inf ({not_finite[0]}"
                               f"{f' and {len(not_finite) - 1} more' if len(not_finite) > 1 else ''})")
     config = state.get("config") or {}
+    if not trust_code:
+        check_trusted(config, path, env or EvalEnvConfig())
     sensing = sensor_settings(config, env or EvalEnvConfig(), str(path))
     model = {**vars(ModelConfig()), **config.get("model", {})}
     precision = Precision(model["precision"]).value  # an enum default or a saved string
@@ -438,11 +450,27 @@ def _published_networks(spec: str) -> list[tuple[str, int]]:
         raise ConfigError(str(error)) from None
 
 
-def checkpoint_subjects(spec: Any, device: str, env: EvalEnvConfig | None = None
-                        ) -> list[Subject]:
+def check_trusted(config: dict, path: Path, env: EvalEnvConfig) -> None:
+    """A one-line :class:`CheckpointError` naming the first key of the checkpoint's
+    ``config`` that names code ccrl does not trust
+    (:func:`ccrl.training.plugins.untrusted_code`) and the overrides that accept it; a
+    sensing key set in ``env`` replaces the checkpoint's and is not checked."""
+    given = ("env.lidar.model",) if env.lidar.model is not None else ()
+    untrusted = untrusted_code(config, ignore=given)
+    if untrusted:
+        key, value = untrusted[0]
+        instead = f" or {key}=NAME on the command line" if key.startswith("env.") else ""
+        raise CheckpointError(
+            f"{path}: {key}={value!r} names code that is neither ccrl's nor an installed "
+            f"{PLUGIN_GROUP} entry point; a checkpoint is data, so it is not imported "
+            f"(trust_checkpoint_code=true imports it{instead})")
+
+
+def checkpoint_subjects(spec: Any, device: str, env: EvalEnvConfig | None = None,
+                        trust_code: bool = False) -> list[Subject]:
     """One :class:`Subject` per checkpoint named by ``spec`` (see ``checkpoint``), sensing
     as it was trained unless ``env`` sets a key; ``paper:...`` entries give the authors'
-    networks (:func:`published_subjects`)."""
+    networks (:func:`published_subjects`); ``trust_code`` as in :func:`load_actor`."""
     specs = [spec] if isinstance(spec, (str, Path)) else list(spec)
     # A released network named twice (paper:ccppo and paper:ccppo:11) is evaluated once.
     subjects = list({subject.name: subject for item in specs if is_published_spec(item)
@@ -451,7 +479,7 @@ def checkpoint_subjects(spec: Any, device: str, env: EvalEnvConfig | None = None
              for path in find_checkpoints(item)]
     names = {subject.name for subject in subjects}
     for path in paths:
-        actor, config, sensing = load_actor(path, device, env)
+        actor, config, sensing = load_actor(path, device, env, trust_code)
         algorithm = (config.get("algorithm") or {}).get("name", "checkpoint")
         seed = config.get("seed", "")
         name = f"{algorithm} seed={seed}" if seed != "" else algorithm
@@ -729,6 +757,17 @@ def check_config(config: EvaluateConfig) -> None:
                           f"a video is one of the evaluation's episodes")
 
 
+def check_writable(out_dir: Path) -> None:
+    """A one-line :class:`ConfigError` naming ``out_dir`` unless files can be made in it
+    (made if missing): found before any episode runs rather than after the last."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=out_dir).close()
+    except OSError as error:
+        raise ConfigError(f"out_dir: cannot write in {out_dir} "
+                          f"({error.strerror or type(error).__name__})") from None
+
+
 def run(config: EvaluateConfig, default_out: str | Path) -> list[dict]:
     """Evaluate as configured, write the files, print the table; returns the summary rows."""
     check_config(config)
@@ -738,13 +777,15 @@ def run(config: EvaluateConfig, default_out: str | Path) -> list[dict]:
     # map fails at once.
     test_maps = load_test_maps(config)
     if config.policy is PolicyKind.checkpoint:
-        subjects = checkpoint_subjects(config.checkpoint, config.device, config.env)
+        subjects = checkpoint_subjects(config.checkpoint, config.device, config.env,
+                                       config.trust_checkpoint_code)
     else:
         subjects = [baseline(config.policy, config.env)]
     # Nothing already written is lost: rows of another test (another episode seed, episode
     # settings or sensing) are never replaced. For out_dir that is an error before any
     # episode runs; a run's own directory is left as it was, with a warning.
     out_dir = Path(config.out_dir) if config.out_dir else Path(default_out)
+    check_writable(out_dir)
     protocol = evaluation_protocol(config)
     names = [test.name if isinstance(test, MapPool) else test for test in test_maps]
 
