@@ -636,9 +636,9 @@ def test_a_run_killed_before_its_first_checkpoint_starts_again_on_resume(tmp_pat
 
 
 @pytest.mark.slow
-def test_ctrl_c_to_the_process_group_with_env_workers_stops_cleanly(tmp_path):
-    # What a terminal's Ctrl-C sends: the signal reaches every env worker too.
-    signum, code = signal.SIGINT, 130
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_to_the_process_group_with_env_workers_stops_cleanly(tmp_path, signum, code):
+    # What a terminal's Ctrl-C and a scheduler's SIGTERM send: every env worker gets it too.
     run_dir = tmp_path / "run"
     overrides = ["maps.train=[tiny/box,tiny/corridor]", "algorithm=ppo", "env.num_workers=2"]
     process = subprocess.Popen(_train_command(run_dir, *overrides, "train.max_steps=100000"),

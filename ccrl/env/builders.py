@@ -177,13 +177,15 @@ def make_env(
 
 
 def _in_worker_ignoring_stop_signals(maker, parent_pid: int) -> EnvBase:
-    """``maker()``, which in a worker process first ignores SIGINT: a terminal's Ctrl-C
-    reaches the whole process group, and the parent alone handles it (it finishes its
-    update, saves and closes the workers). SIGTERM keeps its default, since TorchRL ends a
-    worker that does not close with it. TorchRL also calls the maker in the parent for the
-    specs, where SIGINT keeps its handler."""
+    """``maker()``, which in a worker process first ignores SIGINT and SIGTERM: a
+    terminal's Ctrl-C and a scheduler's SIGTERM reach the whole process group (or every
+    process of the job), and the parent alone handles them (it finishes its update,
+    saves and closes the workers with TorchRL's ``close`` message). A worker that does not
+    close is still ended: TorchRL follows its SIGTERM with SIGKILL. TorchRL also calls the
+    maker in the parent for the specs, where the handlers stay as they are."""
     if os.getpid() != parent_pid:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
     return maker()
 
 

@@ -413,6 +413,7 @@ class StageEnvs:
             if dead is None:
                 raise
             index, exit_code = dead
+            self._end_workers()
             raise TrainingError(
                 f"env worker {index} (map {self.map_names[index]}) died with exit code "
                 f"{exit_code}; resume= continues from the last checkpoint") from error
@@ -431,6 +432,19 @@ class StageEnvs:
             except ValueError:  # closed by TorchRL after a fault it did not name
                 return index, None
         return None
+
+    def _end_workers(self) -> None:
+        """Ends the workers that are still alive, now: the run stops on the dead one, and
+        the others ignore SIGTERM (:func:`ccrl.env.builders.make_parallel_env`), so
+        TorchRL's shutdown would first close their pipes and leave each to print an
+        EOFError before its SIGKILL."""
+        for process in getattr(self.collector.env, "_workers", []):
+            try:
+                if process.is_alive():
+                    process.kill()
+                    process.join(timeout=5)
+            except ValueError:  # closed by TorchRL already
+                pass
 
     def restart(self, seed: int) -> None:
         """Fresh training episodes, seeded with ``seed``, from the next rollout on (none
