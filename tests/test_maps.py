@@ -344,6 +344,12 @@ def test_unknown_name_lists_the_bundled_maps():
     assert_one_line_error("train/l9_nowhere", "no such map file or bundled map.*train/l1_loop")
 
 
+def test_an_unknown_name_with_a_dot_in_it_is_no_such_map_not_a_file_suffix():
+    message = assert_one_line_error("heldout/corridors-d0.8-s7-9999",
+                                    "no such map file or bundled map.*heldout/corridors-d0.8")
+    assert "suffix" not in message
+
+
 def test_unknown_character_names_the_file_line_and_column(tmp_path):
     text = "; comment\n#####\n#...#\n#.x.#\n#...#\n#####\n"
     message = assert_one_line_error(write(tmp_path, "typo.txt", text), "unknown character 'x'")

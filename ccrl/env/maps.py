@@ -492,7 +492,9 @@ def _resolve(spec: str | os.PathLike[str]) -> tuple[Path, str]:
         path = Path(spec)
     except TypeError:
         raise TypeError(f"a map spec is a bundled name, a path or a GridMap, got {spec!r}") from None
-    if isinstance(spec, str) and not path.suffix and not path.exists():
+    # A name such as heldout/corridors-d0.8-s7-0000 has no file suffix, only a dot in it.
+    if isinstance(spec, str) and path.suffix.lower() not in _SUPPORTED_SUFFIXES \
+            and not path.exists():
         raise MapError(f"{spec}: no such map file or bundled map (bundled: {', '.join(bundled_map_names())})")
     return path, path.stem
 
