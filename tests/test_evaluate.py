@@ -428,14 +428,19 @@ def test_the_readme_snippet_loads_a_checkpoint_acts_and_renders(tmp_path, monkey
         assert picture.mode == "RGB" and min(picture.size) > 0
 
 
-def test_the_command_reports_a_missing_checkpoint_in_one_line(tmp_path, monkeypatch, capsys):
+def _refused_command(tmp_path, monkeypatch, capsys, checkpoint) -> str:
+    """The error text of ``ccrl-evaluate checkpoint=...``, which must exit 2."""
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(sys, "argv", ["ccrl-evaluate", f"checkpoint={tmp_path / 'x.pt'}",
+    monkeypatch.setattr(sys, "argv", ["ccrl-evaluate", f"checkpoint={checkpoint}",
                                       f"hydra.run.dir={tmp_path / 'run'}"])
     with pytest.raises(SystemExit) as exit_:
         main()
     assert exit_.value.code == 2
-    error = capsys.readouterr().err
+    return capsys.readouterr().err
+
+
+def test_the_command_reports_a_missing_checkpoint_in_one_line(tmp_path, monkeypatch, capsys):
+    error = _refused_command(tmp_path, monkeypatch, capsys, tmp_path / "x.pt")
     assert error.count("\n") == 1 and str(tmp_path / "x.pt") in error
 
 
@@ -523,13 +528,7 @@ def test_a_released_network_writes_rows_labelled_published_beside_a_run_of_the_s
 ])
 def test_a_spec_naming_no_released_network_is_a_one_line_error_before_any_episode(
         spec, choices, tmp_path, monkeypatch, capsys):
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(sys, "argv", ["ccrl-evaluate", f"checkpoint={spec}",
-                                      f"hydra.run.dir={tmp_path / 'run'}"])
-    with pytest.raises(SystemExit) as exit_:
-        main()
-    assert exit_.value.code == 2
-    error = capsys.readouterr().err
+    error = _refused_command(tmp_path, monkeypatch, capsys, spec)
     assert error.startswith("ccrl-evaluate: error: checkpoint=paper:") and error.count("\n") == 1
     assert choices in error
     assert not (tmp_path / "run").exists()
