@@ -24,7 +24,7 @@ hydra:
   sweep:
     dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
     # ALGO_seedS, then the job's other swept values (ccrl-train puts only those in
-    # override_dirname), e.g. ccppo_seed1_optim.lr=0.001; a search's trials
+    # override_dirname), e.g. ccppo_seed1_optim.lr@0.001; a search's trials
     # (hydra/sweeper=tune) get _trial<N> instead: they share the seed.
     subdir: ${algorithm.name}_seed${seed}${ccrl.job:${hydra.job.override_dirname},${hydra.sweeper._target_}}${ccrl.trial:${hydra.sweeper._target_},${hydra.job.num}}
   job_logging:

@@ -4,6 +4,7 @@ import sys
 
 import pytest
 from hydra import compose, initialize_config_module
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
@@ -224,8 +225,11 @@ def test_resuming_a_run_directory_continues_in_it_unless_told_otherwise(tmp_path
 def test_a_sweep_job_directory_names_its_swept_values_safely_and_briefly():
     basic = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
     assert job_suffix("", basic) == ""  # a seed x algorithm sweep: ALGO_seedS
-    assert job_suffix("maps.train=[tiny/box],optim.lr=0.001", basic) == (
-        "_maps.train=tiny-box,optim.lr=0.001")
+    suffix = job_suffix("maps.train=[tiny/box,tiny/corridor],optim.lr=0.001", basic)
+    assert suffix == "_maps.train@tiny-box+tiny-corridor+optim.lr@0.001"
+    # the directory is a value Hydra reads unquoted: checkpoint=SWEEP/JOB, resume=SWEEP/JOB
+    parsed = OverridesParser.create().parse_override(f"checkpoint=SWEEP/ccppo_seed1{suffix}")
+    assert parsed.value() == f"SWEEP/ccppo_seed1{suffix}"
     assert job_suffix("optim.lr=0.001", "hydra_plugins.hydra_optuna_sweeper.OptunaSweeper") == ""
     long_a, long_b = ("maps.train=[" + ",".join(["train/l1_loop"] * 9) + f"],seed={s}"
                       for s in "ab")

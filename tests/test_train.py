@@ -421,7 +421,7 @@ def test_a_multirun_over_another_key_stopped_in_its_second_job_resumes_each_in_i
     command = [sys.executable, "-m", "ccrl.cli.train", "-m", "optim.lr=0.001,0.0003", *TINY,
                "logger=none", "maps.train=[tiny/box]", "train.max_steps=64",
                f"hydra.sweep.dir={sweep}"]
-    runs = {lr: sweep / f"ccppo_seed1_optim.lr={lr}" for lr in ("0.001", "0.0003")}
+    runs = {lr: sweep / f"ccppo_seed1_optim.lr@{lr}" for lr in ("0.001", "0.0003")}
     process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     for _ in range(1500):  # job 0 done, job 1 saved its first evaluation
         if (runs["0.0003"] / "checkpoints" / "last.pt").is_file() or process.poll() is not None:

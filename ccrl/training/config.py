@@ -379,13 +379,17 @@ def job_suffix(override_dirname: str, sweeper_target: str) -> str:
     """``${ccrl.job:${hydra.job.override_dirname},${hydra.sweeper._target_}}`` in a sweep
     job's directory name: ``_`` and the job's swept values other than seed and algorithm
     (``ccrl-train`` leaves the rest out of ``override_dirname``), made a safe directory
-    name: ``/`` becomes ``-``, brackets, quotes and spaces go, and past
+    name: ``key@value`` joined by ``+``, ``/`` becomes ``-``, brackets, quotes and spaces
+    go, and past
     :data:`MAX_JOB_SUFFIX` characters the rest becomes a hash. Nothing for a seed x
     algorithm sweep, so its jobs keep ``ALGO_seedS``, and nothing under a search sweeper,
     whose trials are told apart by :func:`trial_suffix`."""
     if not override_dirname or "optuna" in sweeper_target.lower():
         return ""
     name = re.sub(r"[^\w.=,+-]", "", override_dirname.replace("/", "-"))
+    # A directory name is given back as a value (checkpoint=, resume=), where Hydra's
+    # grammar would read "=" and "," as its own: "@" and "+" need no quotes.
+    name = name.replace("=", "@").replace(",", "+")
     if len(name) > MAX_JOB_SUFFIX:
         digest = hashlib.sha1(override_dirname.encode()).hexdigest()[:8]
         name = f"{name[:MAX_JOB_SUFFIX - 9]}-{digest}"

@@ -6,7 +6,8 @@
 #   phase 1 (docs/results/paper_sweep):        every run until it converges on its last stage
 #                                               or reaches 300,000 vectorised steps; nice 10
 #   phase 2 (docs/results/paper_sweep_budget): a copy of each finished phase-1 run, continued
-#                                               to 300,000 vectorised steps; nice 19
+#                                               to 300,000 vectorised steps; CCPPO and PPO
+#                                               (Table I) at nice 10, CPPO at nice 19
 #
 # A run is done when its summary.json exists (9e118df writes it only when the training loop
 # ends). A run stopped by a signal resumes from the checkpoint of its last evaluation. A done
@@ -47,7 +48,9 @@ for algorithm in ccppo cppo ppo; do
                 cp -r "$SWEEP/$run" "$BUDGET/$run"
                 rm -f "$BUDGET/$run"/evaluation* "$BUDGET/$run/summary.json" "$BUDGET/$run/train.log"
             fi
-            start "$BUDGET/$run" "$algorithm" "$seed" false 19
+            niceness=10
+            [ "$algorithm" = cppo ] && niceness=19  # Table I's two rows first
+            start "$BUDGET/$run" "$algorithm" "$seed" false "$niceness"
         fi
     done
 done
