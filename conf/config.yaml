@@ -19,6 +19,9 @@ defaults:
   - _self_
 
 hydra:
+  # ccrl-train writes .hydra/ itself once the run has passed its checks (ccrl/cli/train.py,
+  # _record_config): Hydra would write it first, and a refused command would rewrite it.
+  output_subdir: null
   run:
     dir: outputs/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}_seed${seed}
   sweep:

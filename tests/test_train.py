@@ -9,6 +9,7 @@ import time
 
 import pytest
 import torch
+import yaml
 
 from ccrl.agent.models import make_agent
 from ccrl.env.builders import make_parallel_env
@@ -675,6 +676,24 @@ def test_a_refused_resume_writes_nothing_into_the_run(tmp_path):
     assert refused.stderr.strip() == ("ccrl-train: error: resume: seed is 1 in the "
                                       "checkpoint, 2 now")
     assert _files(tmp_path) == before
+
+
+@pytest.mark.slow
+def test_a_refused_job_of_a_sweep_writes_nothing_into_its_run(tmp_path):
+    sweep = tmp_path / "sweep"
+    command = [sys.executable, "-m", "ccrl.cli.train", "-m", *TINY, "logger=none",
+               "maps.train=[tiny/box]", "seed=1", f"hydra.sweep.dir={sweep}"]
+    assert subprocess.run([*command, "train.max_steps=8"], capture_output=True,
+                          timeout=300).returncode == 0
+    run = sweep / "ccppo_seed1"
+    assert yaml.safe_load((run / ".hydra" / "config.yaml").read_text())["seed"] == 1
+    before = {name: data for name, data in _files(run).items() if name.name != "train.log"}
+    # resume=auto of the same job under another protocol: the job refuses it
+    refused = subprocess.run([*command, "train.max_steps=16", "env.num_obstacles=2",
+                              "resume=auto"], capture_output=True, text=True, timeout=300)
+    assert "env.num_obstacles" in refused.stderr, refused.stderr[-2000:]
+    after = {name: data for name, data in _files(run).items() if name.name != "train.log"}
+    assert after == before
 
 
 @pytest.mark.slow

@@ -39,6 +39,9 @@ from ccrl.training.rundir import (
     run_of,
 )
 
+#: Where a run keeps Hydra's record of its command, as Hydra itself would.
+RECORD_DIR = ".hydra"
+
 register_configs()
 
 #: A single run's directory if it did not exist before this command: the only directory a
@@ -53,7 +56,8 @@ def _hydra_main(cfg: DictConfig) -> float | None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
         config = to_config(cfg)
-        return train(config, run_dir)[config.objective.value]
+        return train(config, run_dir, lambda: _record_config(cfg, run_dir))[
+            config.objective.value]
     except (ConfigError, CheckpointError, MapError) as error:
         # A mistake in the command line: one line, no traceback, and no directory left
         # behind that this command made for nothing but Hydra's record of the mistake.
@@ -72,6 +76,20 @@ def _hydra_main(cfg: DictConfig) -> float | None:
         print(f"ccrl-train: {stop}; continue with:\n  {resume_command(stop.run_dir)}",
               file=sys.stderr)
         sys.exit(stop.exit_code)
+
+
+def _record_config(cfg: DictConfig, run_dir: Path) -> None:
+    """Hydra's record of the command (``.hydra/config.yaml``, ``hydra.yaml``,
+    ``overrides.yaml``), written by the run once it owns ``run_dir`` and has passed its
+    checks. ``conf/config.yaml`` turns Hydra's own writing off (``hydra.output_subdir``),
+    which comes before any check: a refused command, a sweep's job among them, would
+    rewrite the record of the run it was refused for."""
+    hydra_config = HydraConfig.get()
+    record = run_dir / RECORD_DIR
+    record.mkdir(parents=True, exist_ok=True)
+    OmegaConf.save(cfg, record / "config.yaml")
+    OmegaConf.save(OmegaConf.create({"hydra": hydra_config}), record / "hydra.yaml")
+    OmegaConf.save(hydra_config.overrides.task, record / "overrides.yaml")
 
 
 def resume_command(run_dir: Path) -> str:

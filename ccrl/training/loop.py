@@ -33,6 +33,7 @@ import logging
 import re
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -106,9 +107,12 @@ RESUME_KEYS = (
 )
 
 
-def train(config: Config, run_dir: str | Path) -> dict:
+def train(config: Config, run_dir: str | Path,
+          on_start: Callable[[], None] | None = None) -> dict:
     """Runs (or resumes) one training run, writing its outputs into ``run_dir``; returns
-    the summary (counters, timings) also written to ``summary.json``.
+    the summary (counters, timings) also written to ``summary.json``. ``on_start`` is
+    called once the run owns ``run_dir`` and has passed every check, before it trains
+    (``ccrl-train`` writes its ``.hydra/`` record there, so a refused command writes none).
 
     The run owns ``run_dir`` while it runs (:mod:`ccrl.training.rundir`) and always ends
     with a checkpoint of its last update and a summary: at the budget, at convergence, or
@@ -133,13 +137,14 @@ def train(config: Config, run_dir: str | Path) -> dict:
                         "learned to continue: it starts again from the beginning", run_dir)
             # Its logged scalars would repeat the steps the new start logs (steps are >= 0).
             trim_logged_scalars(run_dir / LOGS_DIR, -1)
-        summary = _run(config, run_dir, state, signals)
+        summary = _run(config, run_dir, state, signals, on_start)
     if signals.received is not None:
         raise Interrupted(signals.received, run_dir)
     return summary
 
 
-def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals) -> dict:
+def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals,
+         on_start: Callable[[], None] | None = None) -> dict:
     started = time.perf_counter()
     threads = ThreadPlan.from_setting(config.train.num_threads)
     torch.manual_seed(config.seed)
@@ -159,6 +164,8 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
     counters, rows, saved_rng = _restore(config, state, agent, update.optimizer, curriculum)
     if state is not None and should_stop(config, counters, curriculum):
         return _finished_already(config, run_dir, counters, curriculum, rows)
+    if on_start is not None:
+        on_start()
     if state is not None:
         log.info("resumed %s at vector step %d", config.resume, counters["vector_step"])
     resumed_at = counters["transitions"]
