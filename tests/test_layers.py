@@ -13,7 +13,8 @@ import pytest
 import ccrl
 
 PACKAGE = Path(ccrl.__file__).parent
-#: Lowest first. ``ccrl`` itself (the id registration) and ``ccrl.threads`` are the base.
+#: Lowest first. ``ccrl`` itself (the id registration), ``ccrl.threads`` and ``ccrl.settings``
+#: (the config fields and their checks) are the base.
 LAYERS = ("env", "agent", "training", "experiments", "cli")
 #: Inside ccrl.env, lowest first.
 ENV_ORDER = ("maps", "map_pool", "actions", "lidar", "kernels", "rendering", "episodes", "rewards",

@@ -21,18 +21,15 @@ Example:
     >>> to_config(bad)
     Traceback (most recent call last):
     ...
-    ccrl.training.config.ConfigError: train.max_steps must be >= 1, got 0
+    ccrl.settings.ConfigError: train.max_steps must be >= 1, got 0
 """
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import hashlib
 import importlib.util
-import math
 import re
-import typing
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
@@ -46,6 +43,7 @@ from ccrl.env import simulator
 from ccrl.env.builders import EnvSettings
 from ccrl.env.buildings import is_generated_level, parse_level
 from ccrl.env.lidar import MAX_BEAMS, MAX_RANGE, LidarConfig, lidar_model_class
+from ccrl.settings import ConfigError, bounded, check_bounds, describe_keys, described
 from ccrl.training.curriculum import SCHEDULE_NAMES, make_schedule, make_stages
 
 TRAIN_MAPS = [
@@ -56,10 +54,6 @@ TEST_MAPS = [
     "test/t1_small_office", "test/t2_warehouse", "test/t3_maze", "test/t4_large_hall",
     "test/t5_irregular",
 ]
-
-
-class ConfigError(ValueError):
-    """A configuration value out of range; the message is one line naming the key."""
 
 
 #: The largest seed of every ``*seed`` key: torch's generators take 64-bit seeds, and a
@@ -133,25 +127,6 @@ class Objective(Enum):
 #: The package each logger needs beyond ccrl's own, and the extra that installs it.
 LOGGER_PACKAGES = {Logger.tensorboard: "tensorboard", Logger.wandb: "wandb",
                    Logger.mlflow: "mlflow"}
-
-
-def bounded(default: Any, *, ge: float | None = None, gt: float | None = None,
-            le: float | None = None, help: str = "") -> Any:
-    """A dataclass field whose value :func:`check_bounds` keeps within the given bounds,
-    with its one-line ``help`` (other commands' configs, such as ``ccrl-evaluate``'s,
-    declare their fields with it too)."""
-    return _field(default, help=help, ge=ge, gt=gt, le=le)
-
-
-def described(default: Any, help: str) -> Any:
-    """A dataclass field with a one-line ``help``, which ``--help`` lists."""
-    return _field(default, help=help)
-
-
-def _field(default: Any, **metadata: Any) -> Any:
-    if isinstance(default, (list, dict)):  # every instance gets its own copy
-        return field(default_factory=lambda: copy.deepcopy(default), metadata=metadata)
-    return field(default=default, metadata=metadata)
 
 
 @dataclass
@@ -402,23 +377,6 @@ def register_help_resolver() -> None:
     OmegaConf.register_new_resolver("ccrl.keys", _keys_help, replace=True)
 
 
-def describe_keys(schema: type, values: Any = None, prefix: str = ""
-                  ) -> list[tuple[str, str, Any]]:
-    """``(key, description, value)`` of every leaf key of the dataclass ``schema``, in
-    declaration order; the values are those of ``values`` (a config or an instance of the
-    schema), else the defaults."""
-    values = schema() if values is None else values
-    hints = typing.get_type_hints(schema)
-    keys = []
-    for spec in dataclasses.fields(schema):
-        key, value = f"{prefix}{spec.name}", getattr(values, spec.name)
-        if dataclasses.is_dataclass(hints[spec.name]):
-            keys += describe_keys(hints[spec.name], value, f"{key}.")
-        else:
-            keys.append((key, spec.metadata.get("help", ""), value))
-    return keys
-
-
 def _keys_help(*, _root_: DictConfig) -> str:
     schema = OmegaConf.get_type(_root_)
     lines = [f"  {key + '=' + _override_syntax(value):<36} {text}".rstrip()
@@ -441,27 +399,6 @@ def _override_syntax(value: Any) -> str:
     if isinstance(value, dict):
         return "{" + ",".join(f"{k}:{_override_syntax(v)}" for k, v in value.items()) + "}"
     return str(value)
-
-
-def check_bounds(node: Any, prefix: str = "") -> None:
-    """Raises :class:`ConfigError` naming the first field of the dataclass ``node`` (or of
-    a dataclass inside it) whose value lies outside its :func:`bounded` range; a bounded
-    float must be finite too (NaN and inf fail)."""
-    for spec in dataclasses.fields(node):
-        value, key = getattr(node, spec.name), f"{prefix}{spec.name}"
-        if dataclasses.is_dataclass(value):
-            check_bounds(value, f"{key}.")
-            continue
-        ge, gt, le = (spec.metadata.get(bound) for bound in ("ge", "gt", "le"))
-        if (ge, gt, le) != (None, None, None) and isinstance(value, float) \
-                and not math.isfinite(value):
-            raise ConfigError(f"{key} must be a finite number, got {value}")
-        if ge is not None and not value >= ge:
-            raise ConfigError(f"{key} must be >= {ge}, got {value}")
-        if gt is not None and not value > gt:
-            raise ConfigError(f"{key} must be > {gt}, got {value}")
-        if le is not None and not value <= le:
-            raise ConfigError(f"{key} must be <= {le}, got {value}")
 
 
 def _check_rules(config: Config) -> None:

@@ -32,7 +32,7 @@ from ccrl.env.buildings import (
 )
 from ccrl.env.map_pool import MapPool
 from ccrl.env.maps import GridMap, load_map
-from ccrl.training.config import ConfigError
+from ccrl.settings import ConfigError
 
 #: One curriculum level: a map, or a generated level (a pool of buildings, or a new one
 #: every episode).

@@ -36,7 +36,8 @@ from torchrl.record.loggers import Logger as TorchRLLogger
 from torchrl.record.loggers import MLFlowLogger, WandbLogger, get_logger
 
 from ccrl.env.video import VIDEOS_DIR, write_gif
-from ccrl.training.config import ConfigError, Logger
+from ccrl.settings import ConfigError
+from ccrl.training.config import Logger
 
 #: The TorchRL logger's directory inside a run directory.
 LOGS_DIR = "logs"

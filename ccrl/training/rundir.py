@@ -30,7 +30,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from ccrl.training.checkpoint import CHECKPOINT_NAME, resolve_checkpoint
-from ccrl.training.config import ConfigError
+from ccrl.settings import ConfigError
 
 LOCK_NAME = ".ccrl.lock"
 #: What a run writes that a new run would overwrite.
