@@ -10,9 +10,11 @@
 #       algorithm=ccppo,cppo,ppo                                          # one job per core
 #   ccrl-train preset=paper                # the paper's maps, lidar and agent mark
 #   ccrl-train algorithm.schedule._target_=my_module.MySchedule  # a schedule of your own
+#   ccrl-train algorithm/learner=ppo algorithm.learner.epochs=4  # the update rule and its keys
 defaults:
   - base_config
   - algorithm: ccppo
+  - algorithm/learner: ppo
   - preset: none
   - optional preset_train@_global_: ${preset}
   - ccrl_help

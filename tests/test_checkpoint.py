@@ -12,8 +12,10 @@ from ccrl.training.checkpoint import (
     partial_path,
     save_checkpoint,
 )
+from ccrl.training.formats import CHECKPOINT_FORMAT
 
-STATE = {"agent": {"weight": torch.ones(2)}, "config": {"seed": 1}}
+STATE = {"format": CHECKPOINT_FORMAT, "agent": {"weight": torch.ones(2)},
+         "config": {"seed": 1}}
 
 
 def test_a_saved_checkpoint_loads_back_from_the_file_or_the_run_directory(tmp_path):
@@ -85,3 +87,29 @@ def test_a_checkpoint_directory_that_cannot_be_made_is_a_one_line_error(tmp_path
     with pytest.raises(CheckpointError, match="cannot write .*nothing was saved$") as error:
         save_checkpoint(tmp_path / "checkpoints" / "last.pt", STATE)
     assert "\n" not in str(error.value)
+
+
+def test_a_checkpoint_of_the_first_format_reads_as_todays(tmp_path):
+    # Format 1 (no "format" key): the loss keys and the optimiser's state where the
+    # learner's are now, the schedule by name.
+    path = tmp_path / "old.pt"
+    save_checkpoint(path, {"agent": {}, "optimizer": {"state": {}, "param_groups": []},
+                           "config": {"algorithm": {"name": "cppo", "schedule": "sequential"},
+                                      "loss": {"epochs": 3, "drac_coeff": 0.0}}})
+    state = load_checkpoint(path)
+    assert state["format"] == CHECKPOINT_FORMAT and "optimizer" not in state
+    assert state["learner"] == {"optimizer": {"state": {}, "param_groups": []}}
+    algorithm = state["config"]["algorithm"]
+    assert algorithm["schedule"] == {"_target_": "ccrl.training.curriculum.Sequential"}
+    assert algorithm["learner"]["_target_"] == "ccrl.agent.ppo.PPODrAC"
+    assert (algorithm["learner"]["epochs"], algorithm["learner"]["drac_coeff"]) == (3, 0.0)
+    assert algorithm["learner"]["gamma"] == 0.995  # a key it lacked: the default
+    assert "loss" not in state["config"]
+
+
+def test_a_checkpoint_of_a_newer_format_is_a_one_line_error(tmp_path):
+    path = tmp_path / "new.pt"
+    save_checkpoint(path, {**STATE, "format": CHECKPOINT_FORMAT + 1})
+    with pytest.raises(CheckpointError, match=f"{path}: checkpoint format "
+                                              f"{CHECKPOINT_FORMAT + 1} is newer"):
+        load_checkpoint(path)

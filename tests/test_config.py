@@ -13,10 +13,10 @@ from ccrl.training.config import (
     MAX_JOB_SUFFIX,
     TRAIN_MAPS,
     AgentMark,
-    Config,
+
     ConfigError,
     Logger,
-    describe_keys,
+    config_keys,
     job_suffix,
     load_config,
     register_configs,
@@ -34,11 +34,12 @@ def test_defaults_are_the_papers():
     assert (config.eval.every, config.eval.episodes) == (1000, 3)
     assert config.eval.success_threshold == 1.0
     assert (config.curriculum.window, config.curriculum.threshold) == (10, 0.95)
-    loss = config.loss
-    assert (loss.epochs, loss.minibatches, loss.gamma, loss.lmbda, loss.clip_epsilon) == (
-        10, 8, 0.995, 0.95, 0.2)
-    assert (loss.entropy_coeff, loss.critic_coeff, loss.max_grad_norm, loss.drac_coeff) == (
-        0.01, 1.0, 0.5, 0.1)
+    learner = config.algorithm.learner
+    assert learner["_target_"] == "ccrl.agent.ppo.PPODrAC"
+    assert [learner[key] for key in ("epochs", "minibatches", "gamma", "lmbda", "clip_epsilon")
+            ] == [10, 8, 0.995, 0.95, 0.2]
+    assert [learner[key] for key in ("entropy_coeff", "critic_coeff", "max_grad_norm",
+                                     "drac_coeff")] == [0.01, 1.0, 0.5, 0.1]
     assert (config.optim.lr, config.optim.eps, config.optim.weight_decay) == (3e-4, 1e-5, 1e-3)
     assert config.logger is Logger.csv
     assert config.model.channels == [8, 16] and config.model.hidden_size == 32
@@ -53,7 +54,8 @@ def test_paper_preset_selects_the_papers_maps_lidar_and_agent_mark():
     assert paper.maps.train == [f"paper/{name}" for name in (
         "l1_loop", "l2_corridor", "l3_rooms", "l4_corner", "l5_combination")]
     # Everything else stays at the (paper's) defaults; the command line still wins.
-    assert paper.loss == default.loss and paper.train == default.train
+    assert paper.algorithm.learner == default.algorithm.learner
+    assert paper.train == default.train
     assert load_config(["preset=paper", "env.lidar.model=exact"]).env.lidar.model == "exact"
     assert paper.env.settings().lidar.model == "sampled"
 
@@ -65,7 +67,8 @@ def test_each_algorithm_file_selects_its_schedule(name, schedule):
     config = load_config([f"algorithm={name}"])
     assert config.algorithm.name == name and make_schedule(config.algorithm.schedule) == schedule
     # It sets nothing else: the variants differ by their schedule alone.
-    assert config.loss == load_config().loss and config.train == load_config().train
+    assert config.algorithm.learner == load_config().algorithm.learner
+    assert config.train == load_config().train
 
 
 def test_a_schedule_is_chosen_by_its_target_on_the_command_line():
@@ -125,13 +128,13 @@ def test_unknown_keys_and_wrong_types_fail_naming_the_key(override, key):
     ("eval.episodes=0", "eval.episodes must be >= 1"),
     ("curriculum.threshold=1.5", "curriculum.threshold must be <= 1.0"),
     ("curriculum.window=0", "curriculum.window must be >= 1"),
-    ("loss.clip_epsilon=0", "loss.clip_epsilon must be > 0.0"),
-    ("loss.gamma=1.1", "loss.gamma must be <= 1.0"),
+    ("algorithm.learner.clip_epsilon=0", "algorithm.learner.clip_epsilon must be > 0.0"),
+    ("algorithm.learner.gamma=1.1", "algorithm.learner.gamma must be <= 1.0"),
     ("optim.lr=-1", "optim.lr must be > 0.0"),
     ("seed=-3", "seed must be >= 0"),
     ("maps.train=[]", "maps.train must name at least one map"),
     ("model.channels=[8]", "model.channels must be two positive widths"),
-    ("loss.minibatches=7", r"loss.minibatches \(7\) must divide"),
+    ("algorithm.learner.minibatches=7", r"algorithm.learner.minibatches \(7\) must divide"),
     ("device=quantum", "device: "),
     ("algorithm.schedule=reverse", "algorithm.schedule: must be {_target_"),
     ("algorithm.schedule._target_=nowhere.Schedule",
@@ -155,7 +158,8 @@ def test_out_of_range_values_fail_naming_the_key(override, message):
     ("seed=99999999999999999999", "seed must be <= 9223372036854775807"),
     ("maps.generator_seed=-1", "maps.generator_seed must be >= 0, got -1"),
     ("optim.lr=inf", "optim.lr must be a finite number, got inf"),
-    ("loss.max_grad_norm=nan", "loss.max_grad_norm must be a finite number"),
+    ("algorithm.learner.max_grad_norm=nan",
+     "algorithm.learner.max_grad_norm must be a finite number"),
 ])
 def test_values_that_cannot_run_here_fail_naming_the_key(override, message):
     with pytest.raises(ConfigError) as error:
@@ -266,11 +270,11 @@ def test_command_line_reports_a_missing_checkpoint_naming_its_path(tmp_path):
 
 
 def test_every_key_has_a_one_line_description():
-    keys = describe_keys(Config)
+    keys = config_keys()
     assert len(keys) > 40 and len({key for key, _, _ in keys}) == len(keys)
     for key, text, _ in keys:
         assert text.strip() and "\n" not in text, f"{key} has no one-line description"
-    assert ("loss.gamma", "Discount factor", 0.995) in keys
+    assert ("algorithm.learner.gamma", "Discount factor", 0.995) in keys
 
 
 def _help_keys(*overrides):
@@ -282,12 +286,13 @@ def _help_keys(*overrides):
 
 
 def test_help_lists_every_key_with_its_description_and_value():
-    lines = _help_keys("algorithm=ppo", "loss.gamma=0.9")
-    assert len(lines) == len(describe_keys(Config))
-    for line, (key, text, _) in zip(lines, describe_keys(Config)):
+    lines = _help_keys("algorithm=ppo", "algorithm.learner.gamma=0.9")
+    keys = config_keys()
+    assert len(lines) == len(keys)
+    for line, (key, text, _) in zip(lines, keys):
         assert line.split()[0].startswith(f"{key}=") and line.endswith(text)
-    assert "loss.gamma=0.9" in lines[[key for key, _, _ in describe_keys(Config)].index(
-        "loss.gamma")]
+    assert "algorithm.learner.gamma=0.9" in lines[[key for key, _, _ in keys].index(
+        "algorithm.learner.gamma")]
     assert any("algorithm.schedule={_target_:ccrl.training.curriculum.NoCurriculum}" in line
                for line in lines)
 
@@ -298,7 +303,8 @@ def test_ccrl_train_help_shows_the_groups_and_the_keys(tmp_path):
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
     assert "algorithm: ccppo, cppo, ppo" in lines
-    assert any(line.split() == ["loss.gamma=0.995", "Discount", "factor"] for line in lines)
+    assert any(line.split() == ["algorithm.learner.gamma=0.995", "Discount", "factor"]
+               for line in lines)
     assert any(line.startswith("  progress=false ") for line in lines)
 
 

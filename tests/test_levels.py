@@ -18,7 +18,8 @@ from ccrl.training.loop import train
 
 TINY = [
     "env.num_envs_per_map=2", "train.rollout_steps=8", "eval.every=8", "eval.episodes=2",
-    "env.max_episode_steps=60", "loss.epochs=1", "loss.minibatches=1", "loss.compile=false",
+    "env.max_episode_steps=60", "algorithm.learner.epochs=1",
+    "algorithm.learner.minibatches=1", "algorithm.learner.compile=false",
     "progress=false", "logger=none",
 ]
 

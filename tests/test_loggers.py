@@ -17,7 +17,8 @@ from ccrl.training.loop import train
 
 TINY = [
     "env.num_envs_per_map=1", "train.rollout_steps=8", "eval.every=8", "eval.episodes=1",
-    "env.max_episode_steps=10", "loss.epochs=1", "loss.minibatches=1", "loss.compile=false",
+    "env.max_episode_steps=10", "algorithm.learner.epochs=1",
+    "algorithm.learner.minibatches=1", "algorithm.learner.compile=false",
     "progress=false", "maps.train=[tiny/box]",
 ]
 

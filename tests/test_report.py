@@ -257,11 +257,11 @@ def test_runs_that_differ_in_more_than_the_seed_are_groups_named_by_the_differen
     make_run(tmp_path, "ppo", 1, loss={"drac_coeff": 0.1})
     runs = find_runs(tmp_path)
     assert [(run.group, run.seed) for run in runs] == [
-        ("ccppo loss.drac_coeff=0.0", 1), ("ccppo loss.drac_coeff=0.0", 11),
-        ("ccppo loss.drac_coeff=0.1", 1), ("ccppo loss.drac_coeff=0.1", 11), ("ppo", 1)]
+        ("ccppo algorithm.learner.drac_coeff=0.0", 1), ("ccppo algorithm.learner.drac_coeff=0.0", 11),
+        ("ccppo algorithm.learner.drac_coeff=0.1", 1), ("ccppo algorithm.learner.drac_coeff=0.1", 11), ("ppo", 1)]
     assert main([str(tmp_path), "--no-mapping"]) == 0
     table = (tmp_path / "report" / "sample_efficiency.md").read_text()
-    assert "| CCPPO loss.drac_coeff=0.0 | " in table and "| CCPPO loss.drac_coeff=0.1 | " in table
+    assert "| CCPPO algorithm.learner.drac_coeff=0.0 | " in table and "| CCPPO algorithm.learner.drac_coeff=0.1 | " in table
     assert "| PPO | " in table
     with (tmp_path / "report" / "sample_efficiency.csv").open(newline="") as file:
         assert {row["runs"] for row in csv.DictReader(file) if row["algorithm"] != "ppo"} == {"2"}

@@ -17,14 +17,15 @@ from ccrl.training import loop
 from ccrl.training.checkpoint import load_checkpoint, save_checkpoint
 from ccrl.training.config import ConfigError, load_config
 from ccrl.training.loop import evaluate, train
+from ccrl.training.formats import CHECKPOINT_FORMAT
 from ccrl.training.rundir import LOCK_NAME, RunDirError
 
 #: A few seconds per run: one copy per level, 8-step rollouts, an evaluation after each,
 #: 10-step episodes, one minibatch step per update.
 TINY = [
     "env.num_envs_per_map=1", "train.rollout_steps=8", "eval.every=8", "eval.episodes=1",
-    "env.max_episode_steps=10", "loss.epochs=1", "loss.minibatches=1", "loss.compile=false",
-    "progress=false",
+    "env.max_episode_steps=10", "algorithm.learner.epochs=1",
+    "algorithm.learner.minibatches=1", "algorithm.learner.compile=false", "progress=false",
 ]
 
 
@@ -44,8 +45,9 @@ def test_ppo_learns_to_explore_the_tiny_box(tmp_path):
     summary = train(load_config([
         "algorithm=ppo", "maps.train=[tiny/box]", "seed=1", "logger=none", "progress=false",
         "env.num_envs_per_map=8", "env.max_episode_steps=60", "train.rollout_steps=32",
-        "train.max_steps=2048", "eval.every=64", "eval.episodes=8", "loss.minibatches=4",
-        "loss.drac_coeff=0", "loss.compile=false", "optim.lr=1e-3", "curriculum.window=2",
+        "train.max_steps=2048", "eval.every=64", "eval.episodes=8",
+        "algorithm.learner.minibatches=4", "algorithm.learner.drac_coeff=0",
+        "algorithm.learner.compile=false", "optim.lr=1e-3", "curriculum.window=2",
         "curriculum.threshold=0.9", "curriculum.stop_when_converged=true",
     ]), tmp_path)
     rates = [float(row["explore_rate"]) for row in _metrics(tmp_path)]
@@ -102,7 +104,8 @@ def test_outputs_metrics_checkpoint_summary_and_logger_files(tmp_path):
     assert {"vector_step", "stage", "level", "level_transitions", "explore_rate", "return"} <= set(
         header)
     state = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
-    assert {"agent", "optimizer", "curriculum", "counters", "rng", "metrics"} <= set(state)
+    assert {"agent", "learner", "curriculum", "counters", "rng", "metrics"} <= set(state)
+    assert state["format"] == CHECKPOINT_FORMAT
     assert state["counters"]["vector_step"] == 16 and state["counters"]["evaluations"] == 2
     assert (tmp_path / "summary.json").is_file()
     assert (tmp_path / "logs" / "scalars" / "train" / "loss_objective.csv").is_file()
@@ -261,7 +264,7 @@ def test_resume_applies_the_optimiser_settings_of_the_command_line(tmp_path):
     _run(tmp_path / "a", "train.max_steps=8")
     _run(tmp_path / "b", "train.max_steps=16", f"resume={tmp_path / 'a'}", "optim.lr=0.01",
          "optim.eps=1e-6", "optim.weight_decay=0.0")
-    group = load_checkpoint(tmp_path / "b")["optimizer"]["param_groups"][0]
+    group = load_checkpoint(tmp_path / "b")["learner"]["optimizer"]["param_groups"][0]
     assert (group["lr"], group["eps"], group["weight_decay"]) == (0.01, 1e-6, 0.0)
 
 
@@ -290,7 +293,7 @@ def test_nan_inside_an_update_stops_the_run_and_keeps_the_last_good_checkpoint(t
     with pytest.raises(loop.TrainingError, match="vector step 16: NaN or infinite values "
                                                  "inside the update") as error:
         _run(tmp_path / "a", "train.max_steps=24", f"resume={tmp_path / 'a'}",
-             "optim.lr=1e30", "loss.epochs=4")
+             "optim.lr=1e30", "algorithm.learner.epochs=4")
     assert "\n" not in str(error.value) and "last checkpoint is the last good" in str(error.value)
     assert (tmp_path / "a" / "checkpoints" / "last.pt").read_bytes() == good
 
@@ -519,7 +522,8 @@ def test_an_optuna_search_runs_its_trials_and_reports_the_best_summary(tmp_path)
     best_trial = max(trials, key=lambda trial: objective[trial])
     ran_with = dict(arg.split("=", 1) for arg in
                     yaml.safe_load((best_trial / ".hydra" / "overrides.yaml").read_text()))
-    assert set(best["best_params"]) == {"optim.lr", "loss.clip_epsilon", "loss.entropy_coeff"}
+    assert set(best["best_params"]) == {"optim.lr", "algorithm.learner.clip_epsilon",
+                                        "algorithm.learner.entropy_coeff"}
     for key, value in best["best_params"].items():
         assert float(ran_with[key]) == pytest.approx(value)
     # Each trial drew its own parameters from the search space.

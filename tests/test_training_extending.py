@@ -38,8 +38,8 @@ algorithm:
   name: ppo_no_drac
   schedule:
     _target_: ccrl.training.curriculum.NoCurriculum
-loss:
-  drac_coeff: 0.0
+  learner:
+    drac_coeff: 0.0
 optim:
   lr: 0.001
 '''
@@ -48,7 +48,8 @@ optim:
 TINY = [
     "maps.train=[tiny/box,tiny/corridor,tiny/box]", "env.num_envs_per_map=1",
     "train.rollout_steps=8", "eval.every=8", "eval.episodes=1", "env.max_episode_steps=10",
-    "loss.epochs=1", "loss.minibatches=1", "loss.compile=false", "progress=false",
+    "algorithm.learner.epochs=1", "algorithm.learner.minibatches=1",
+    "algorithm.learner.compile=false", "progress=false",
     "logger=none", "train.max_steps=24", "curriculum.threshold=0",
 ]
 
@@ -109,11 +110,13 @@ def test_an_algorithm_file_may_set_any_key_and_the_command_line_wins(conf_dir):
     searchpath = f"hydra.searchpath=[file://{conf_dir}]"
     config = load_config([searchpath, "algorithm=ppo_no_drac"])
     assert config.algorithm.name == "ppo_no_drac"
-    assert (config.loss.drac_coeff, config.optim.lr) == (0.0, 0.001)
-    assert config.loss.gamma == load_config().loss.gamma  # the rest as before
-    config = load_config([searchpath, "algorithm=ppo_no_drac", "loss.drac_coeff=0.2",
+    assert (config.algorithm.learner["drac_coeff"], config.optim.lr) == (0.0, 0.001)
+    # the rest as before
+    assert config.algorithm.learner["gamma"] == load_config().algorithm.learner["gamma"]
+    config = load_config([searchpath, "algorithm=ppo_no_drac", "algorithm.learner.drac_coeff=0.2",
                           "preset=paper"])
-    assert config.loss.drac_coeff == 0.2 and config.env.agent_mark.name == "paper"
+    assert config.algorithm.learner["drac_coeff"] == 0.2
+    assert config.env.agent_mark.name == "paper"
     assert make_schedule(load_config([searchpath]).algorithm.schedule) == Cumulative()
 
 

@@ -4,9 +4,9 @@ Both learners get the same rollout (``--envs`` copies of ``--map`` for ``--steps
 collected with the initial policy) and run the full update at the paper's defaults: GAE,
 then ``--epochs`` x ``--minibatches`` optimiser steps with the DrAC term.
 
-* ``ccrl``: the project's update (:class:`ccrl.agent.losses.PPOUpdate` on ``ClipPPOLoss``, GAE,
-  a replay buffer), built by :func:`ccrl.training.loop.make_update` from the default config:
-  exactly what ``ccrl-train`` runs.
+* ``ccrl``: the project's update (:class:`ccrl.agent.ppo.PPODrAC`: ``ClipPPOLoss``, GAE,
+  a replay buffer), built by :func:`ccrl.training.loop.make_learner_for` from the default
+  config: exactly what ``ccrl-train`` runs.
 * ``plain``: the same network and update written in plain PyTorch the usual way (NCHW
   convolutions, separate forward passes for the clean and the rotated minibatch, a Python
   GAE loop), standing in for the authors' learner.
@@ -41,7 +41,7 @@ def add_learner_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser
     parser.add_argument("--epochs", type=int, default=10)
     parser.add_argument("--minibatches", type=int, default=8)
     parser.add_argument("--no-drac", action="store_true", help="leave the DrAC term out")
-    parser.add_argument("--no-compile", action="store_true", help="eager loss (loss.compile=false)")
+    parser.add_argument("--no-compile", action="store_true", help="eager loss (algorithm.learner.compile=false)")
     parser.add_argument("--precision", default="float32", choices=["float32", "bfloat16"],
                         help="map encoder precision (model.precision)")
     parser.add_argument("--rounds", type=int, default=7, help="timed updates per learner")
@@ -140,23 +140,23 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
     """Times both learners on one rollout; returns the figures (the CLI prints them as
     one JSON line)."""
     from ccrl.training.config import load_config
-    from ccrl.training.loop import make_agent_for, make_update
+    from ccrl.training.loop import make_learner_for
 
     torch.set_num_threads(args.threads or ThreadPlan.automatic().learning)
     torch.manual_seed(args.seed)
     config = load_config([
-        f"loss.epochs={args.epochs}", f"loss.minibatches={args.minibatches}",
-        f"loss.compile={not args.no_compile}", f"model.precision={args.precision}",
-        *(["loss.drac_coeff=0"] if args.no_drac else []),
+        f"algorithm.learner.epochs={args.epochs}",
+        f"algorithm.learner.minibatches={args.minibatches}",
+        f"algorithm.learner.compile={not args.no_compile}", f"model.precision={args.precision}",
+        *(["algorithm.learner.drac_coeff=0"] if args.no_drac else []),
     ])
-    agent = make_agent_for(config)
-    data = _rollout(args, agent)
+    learner = make_learner_for(config)
+    data = _rollout(args, learner.agent)
     frames = data.numel()
-    update = make_update(agent, config)
     net = PlainActorCritic()
     optimizer = torch.optim.AdamW(net.parameters(), lr=3e-4, eps=1e-5, weight_decay=1e-3)
     learners = {
-        "ccrl": lambda: update(data.clone()),
+        "ccrl": lambda: learner.update(data.clone()),
         "plain": lambda: plain_update(net, optimizer, data, epochs=args.epochs,
                                       minibatches=args.minibatches, drac=not args.no_drac),
     }

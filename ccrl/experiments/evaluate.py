@@ -93,7 +93,8 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.envs.utils import RandomPolicy
 
-from ccrl.agent.models import ActingPolicy, make_agent, sizes_from_specs
+from ccrl.agent.learner import Acting, make_acting, with_transforms
+from ccrl.agent.models import ActingPolicy, sizes_from_specs
 from ccrl.agent.published import (
     ALGORITHMS,
     SPEC_PREFIX,
@@ -127,7 +128,6 @@ from ccrl.training.config import (
     EnvConfig,
     MapsConfig,
     ModelConfig,
-    Precision,
     bounded,
     check_bounds,
     check_generated_levels,
@@ -294,7 +294,8 @@ def evaluate_on_map(subject: Subject, map_spec: str | MapPool, config: EpisodesC
     """Per-episode metrics of one policy on one map or one pool, with the rollout and its
     env; the rollout's ``map_index`` says which map of a pool each copy played. A
     ``recorder`` takes the frames of its first copies' episodes."""
-    env = make_eval_env(map_spec, config, seed, subject.sensing)
+    env = with_transforms(make_eval_env(map_spec, config, seed, subject.sensing),
+                          subject.env_transforms())
     torch.manual_seed(seed)  # sampled and random actions: the same whatever ran before
     exploration = ExplorationType.DETERMINISTIC if config.greedy else ExplorationType.RANDOM
     with set_exploration_type(exploration):
@@ -318,6 +319,9 @@ class Subject:
     #: The sensor model and GEM agent mark it acts with (the episodes come from the
     #: evaluation config).
     sensing: EnvSettings = EnvSettings()
+    #: Fresh transforms each env it acts in needs (its learner's, e.g. a recurrent
+    #: state's primer).
+    env_transforms: Callable[[], list] = list
 
 
 def sensor_settings(trained: dict, overrides: EvalEnvConfig, source: str) -> EnvSettings:
@@ -386,11 +390,12 @@ def find_checkpoints(spec: str | Path) -> list[Path]:
 
 
 def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None,
-               trust_code: bool = False) -> tuple[torch.nn.Module, dict, EnvSettings]:
-    """The acting policy of a training checkpoint, the checkpoint's config dict and the
-    sensing it acts with (:func:`sensor_settings` of ``env``). The network is built from
-    the checkpoint's own ``model`` config, precision included, and sized from the specs
-    of the env it will see. Unless ``trust_code``, a checkpoint whose config names a class
+               trust_code: bool = False) -> tuple[Acting, dict, EnvSettings]:
+    """The trained network of a checkpoint ready to act (its policy and the env transforms
+    its learner needs), the checkpoint's config dict and the sensing it acts with
+    (:func:`sensor_settings` of ``env``). The network is built by the checkpoint's learner
+    (``algorithm.learner``) from its own ``model`` config, precision included, and sized
+    from the specs of the env it will see. Unless ``trust_code``, a checkpoint whose config names a class
     that is neither ccrl's nor an installed plugin's (:mod:`ccrl.training.plugins`) is a
     one-line :class:`CheckpointError`, raised before anything it names is imported."""
     try:
@@ -408,19 +413,21 @@ def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None
         check_trusted(config, path, env or EvalEnvConfig())
     sensing = sensor_settings(config, env or EvalEnvConfig(), str(path))
     model = {**vars(ModelConfig()), **config.get("model", {})}
-    precision = Precision(model["precision"]).value  # an enum default or a saved string
     specimen = make_env(SPECIMEN_MAP, 1, sensing)
-    agent = make_agent(map_encoder=model["map_encoder"], sensor_encoder=model["sensor_encoder"],
-                       channels=model["channels"], hidden_size=model["hidden_size"],
-                       precision=precision,
-                       **sizes_from_specs(specimen.observation_spec, specimen.action_spec))
     try:
-        agent.load_state_dict(state["agent"])
+        acting = make_acting(
+            config["algorithm"]["learner"], model=model,
+            sizes=sizes_from_specs(specimen.observation_spec, specimen.action_spec),
+            device=device)
+    except ConfigError as error:
+        raise CheckpointError(f"{path}: {error}") from None
+    try:
+        acting.agent.load_state_dict(state["agent"])
     except (RuntimeError, KeyError, TypeError) as error:
         detail = " ".join(str(error).split("\n\t")[1:2] or [str(error)]).strip()
         raise CheckpointError(f"{path}: the weights do not fit the model of its config "
                               f"({detail})") from None
-    return ActingPolicy(agent.to(device).eval()), config, sensing
+    return acting, config, sensing
 
 
 def published_subjects(spec: str, device: str, env: EvalEnvConfig | None = None
@@ -479,7 +486,7 @@ def checkpoint_subjects(spec: Any, device: str, env: EvalEnvConfig | None = None
              for path in find_checkpoints(item)]
     names = {subject.name for subject in subjects}
     for path in paths:
-        actor, config, sensing = load_actor(path, device, env, trust_code)
+        acting, config, sensing = load_actor(path, device, env, trust_code)
         algorithm = (config.get("algorithm") or {}).get("name", "checkpoint")
         seed = config.get("seed", "")
         name = f"{algorithm} seed={seed}" if seed != "" else algorithm
@@ -487,8 +494,9 @@ def checkpoint_subjects(spec: Any, device: str, env: EvalEnvConfig | None = None
             name = f"{name} ({path})"
         names.add(name)
         run_dir = path.parent.parent if path.parent.name == "checkpoints" else None
-        subjects.append(Subject(lambda env, actor=actor: actor, name, algorithm, seed,
-                                str(path.resolve()), run_dir, sensing))
+        subjects.append(Subject(lambda env, policy=acting.policy: policy, name, algorithm,
+                                seed, str(path.resolve()), run_dir, sensing,
+                                acting.env_transforms))
     return subjects
 
 

@@ -97,6 +97,7 @@ from ccrl.experiments.metrics import (
     transitions_to_reach,
 )
 from ccrl.training.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
+from ccrl.training.formats import upgrade_config
 from ccrl.training.config import TEST_MAPS, Config, plain_config
 
 log = logging.getLogger(__name__)
@@ -168,7 +169,7 @@ class Runs:
 #: that differ only in these (and the seed) are seeds of one experiment. ``maps.test``:
 #: evaluation maps, in the training config of older versions.
 RUN_ONLY_KEYS = ("seed", "resume", "progress", "logger", "objective", "device",
-                 "train.num_threads", "env.num_workers", "loss.compile", "maps.test")
+                 "train.num_threads", "env.num_workers", "algorithm.learner.compile", "maps.test")
 
 
 # -- reading -------------------------------------------------------------------------------
@@ -254,7 +255,7 @@ def read_config(path: Path) -> tuple[dict, str]:
         raise ReportError(f"{config_file}: not a readable config ({first_line})") from None
     if not isinstance(config, dict):
         raise ReportError(f"{config_file}: not a readable config (not a mapping)")
-    return flatten(config), str(config_file)
+    return flatten(upgrade_config(config)), str(config_file)
 
 
 def read_metrics(path: Path) -> list[dict]:
@@ -325,7 +326,7 @@ def group_runs(runs: list[Run]) -> tuple[list[Run], list[LeftOut]]:
     each (experiment, seed): the one with the most transitions (then the first by path).
 
     A group is named by its algorithm, followed by the keys in which it differs from the
-    other groups of that algorithm (``ccppo loss.drac_coeff=0.0``); an algorithm with one
+    other groups of that algorithm (``ccppo algorithm.learner.drac_coeff=0.0``); an algorithm with one
     group keeps its plain name."""
     experiments: dict[tuple, list[Run]] = defaultdict(list)
     for run in runs:

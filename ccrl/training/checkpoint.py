@@ -1,7 +1,8 @@
 """Training checkpoints: one ``torch.save`` file, written atomically, and the RNG states.
 
-A checkpoint is a dict (model, optimizer, curriculum state, counters, metrics rows, RNG
-states, config); :func:`save_checkpoint` writes it beside its destination and renames it
+A checkpoint is a dict (its ``format``, the network's weights, the learner's state,
+curriculum state, counters, metrics rows, RNG states, config; older formats are read
+through :mod:`ccrl.training.formats`); :func:`save_checkpoint` writes it beside its destination and renames it
 into place, so an interrupted write never leaves a broken ``last.pt``.
 """
 
@@ -15,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+from ccrl.training.formats import FormatError, upgrade_checkpoint
 
 CHECKPOINT_NAME = "checkpoints/last.pt"
 
@@ -88,7 +91,10 @@ def load_checkpoint(path: str | Path) -> dict:
                               f"torch file ({first_line})") from None
     if not isinstance(state, dict) or not {"agent", "config"} <= state.keys():
         raise CheckpointError(f"{path}: not a ccrl training checkpoint (no 'agent' weights)")
-    return state
+    try:
+        return upgrade_checkpoint(state, str(path))
+    except FormatError as error:
+        raise CheckpointError(str(error)) from None
 
 
 def rng_states() -> dict:

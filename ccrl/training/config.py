@@ -15,7 +15,7 @@ steps*: one step of every env copy of the current stage at once.
 Example:
     >>> from omegaconf import OmegaConf
     >>> config = to_config(OmegaConf.structured(Config))
-    >>> config.loss.gamma, config.curriculum.threshold
+    >>> config.algorithm.learner["gamma"], config.curriculum.threshold
     (0.995, 0.95)
     >>> bad = OmegaConf.structured(Config); bad.train.max_steps = 0
     >>> to_config(bad)
@@ -38,6 +38,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.errors import MissingConfigException
 from omegaconf import DictConfig, OmegaConf
 
+from ccrl.agent.learner import DEFAULT_TARGET, learner_node, learner_settings
 from ccrl.agent.models import MAP_ENCODERS, SENSOR_ENCODERS, resolve
 from ccrl.env import simulator
 from ccrl.env.builders import EnvSettings
@@ -75,6 +76,11 @@ def override_error(error: Exception) -> ConfigError:
     key = getattr(cause, "full_key", None)
     lines = str(cause).strip().splitlines()
     message = lines[0] if lines else repr(cause)
+    moved = re.match(r"Could not override 'loss\.([\w.]+)'", str(error))
+    if moved or (key or "").split(".")[0] == "loss":
+        name = moved[1] if moved else (key or "loss").partition(".")[2] or "KEY"
+        return ConfigError(f"loss.{name}: the loss keys belong to the learner now; use "
+                           f"algorithm.learner.{name}")
     if isinstance(error, MissingConfigException) and error.options and error.missing_cfg_file:
         group, _, option = error.missing_cfg_file.rpartition("/")
         key, message = group.replace("/", "."), f"no option {option!r}; choose from {', '.join(error.options)}"
@@ -139,6 +145,10 @@ class AlgorithmConfig:
         SCHEDULE_NAMES["cumulative"],
         "Curriculum schedule: {_target_: a class whose instances build the stages from "
         "(num_levels, copies), and its arguments}")
+    learner: Any = described(
+        {"_target_": DEFAULT_TARGET},
+        "Update rule: {_target_: a learner class (ccrl.agent.learner), and its keys}; "
+        "algorithm/learner=NAME picks a file of conf/algorithm/learner/")
 
 
 @dataclass
@@ -225,31 +235,6 @@ class TrainConfig:
 
 
 @dataclass
-class LossConfig:
-    epochs: int = bounded(10, ge=1, help="PPO epochs over each rollout")
-    minibatches: int = bounded(8, ge=1, help="Minibatches per epoch; must divide "
-                                             "train.rollout_steps x env.num_envs_per_map")
-    gamma: float = bounded(0.995, ge=0.0, le=1.0, help="Discount factor")
-    lmbda: float = bounded(0.95, ge=0.0, le=1.0, help="GAE lambda")
-    clip_epsilon: float = bounded(0.2, gt=0.0, help="PPO clip range of the probability "
-                                                    "ratio")
-    entropy_coeff: float = bounded(0.01, ge=0.0, help="Weight of the entropy bonus")
-    critic_coeff: float = bounded(1.0, ge=0.0, help="Weight of 0.5 * MSE(value, target)")
-    normalize_advantage: bool = described(True, "Normalise the advantages of each "
-                                                "minibatch")
-    max_grad_norm: float = bounded(0.5, gt=0.0, help="Gradient norm clip")
-    bootstrap_truncation: bool = described(
-        True, "Bootstrap the value at the step limit; false treats it as terminal, as "
-              "the authors' code does")
-    drac_coeff: float = bounded(0.1, ge=0.0, help="Weight of the DrAC rotation term; 0 "
-                                                  "turns it off")
-    # Faster updates after a compile of some seconds (again when a stage changes the
-    # minibatch size); without a C++ compiler the loss runs eagerly.
-    compile: bool = described(True, "torch.compile the loss after the encoder (heads, "
-                                    "ClipPPOLoss, DrAC)")
-
-
-@dataclass
 class OptimConfig:
     lr: float = bounded(3e-4, gt=0.0, help="AdamW learning rate")
     eps: float = bounded(1e-5, gt=0.0, help="AdamW epsilon")
@@ -309,7 +294,6 @@ class Config:
     maps: MapsConfig = field(default_factory=MapsConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
-    loss: LossConfig = field(default_factory=LossConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
@@ -332,7 +316,11 @@ class Config:
 def register_configs() -> None:
     """Registers the schema as ``base_config`` (``conf/config.yaml`` builds on it), the
     ``--help`` resolver and the sweep-directory one."""
-    ConfigStore.instance().store(name="base_config", node=Config)
+    schema = OmegaConf.structured(Config)
+    # A learner's keys are its class's (checked by to_config), so the node takes any key
+    # on the command line: algorithm.learner.epochs=4, without Hydra's "+".
+    OmegaConf.set_struct(schema.algorithm.learner, False)
+    ConfigStore.instance().store(name="base_config", node=schema)
     register_help_resolver()
     OmegaConf.register_new_resolver("ccrl.trial", trial_suffix, replace=True)
     OmegaConf.register_new_resolver("ccrl.job", job_suffix, replace=True)
@@ -377,11 +365,33 @@ def register_help_resolver() -> None:
     OmegaConf.register_new_resolver("ccrl.keys", _keys_help, replace=True)
 
 
+def config_keys(values: Any = None) -> list[tuple[str, str, Any]]:
+    """``(key, description, value)`` of every key of ``ccrl-train`` (:func:`describe_keys`
+    of :class:`Config`, ``values`` a config or None for the defaults), the learner's
+    keys those of the class its ``_target_`` names."""
+    return _with_learner_keys(describe_keys(Config, values))
+
+
 def _keys_help(*, _root_: DictConfig) -> str:
     schema = OmegaConf.get_type(_root_)
     lines = [f"  {key + '=' + _override_syntax(value):<36} {text}".rstrip()
-             for key, text, value in describe_keys(schema, _root_)]
+             for key, text, value in _with_learner_keys(describe_keys(schema, _root_))]
     return "\n".join(lines).replace("$", "$$")  # Hydra fills the template with string.Template
+
+
+def _with_learner_keys(keys: list[tuple[str, str, Any]]) -> list[tuple[str, str, Any]]:
+    """``keys`` with ``algorithm.learner`` given as its ``_target_`` and the keys of the
+    learner it names (:class:`~ccrl.agent.learner.Learner` ``Settings``)."""
+    expanded = []
+    for key, text, value in keys:
+        if key != "algorithm.learner":
+            expanded.append((key, text, value))
+            continue
+        node = OmegaConf.to_container(value) if OmegaConf.is_config(value) else value
+        expanded.append((f"{key}._target_", text, node["_target_"]))
+        cls, settings = learner_settings(node)
+        expanded += describe_keys(cls.Settings, settings, f"{key}.")
+    return expanded
 
 
 def _override_syntax(value: Any) -> str:
@@ -427,12 +437,12 @@ def _check_rules(config: Config) -> None:
         raise ConfigError(
             f"model.channels must be two positive widths, got {list(config.model.channels)}"
         )
-    frames = config.train.rollout_steps * config.env.num_envs_per_map
-    if frames % config.loss.minibatches:
-        raise ConfigError(
-            f"loss.minibatches ({config.loss.minibatches}) must divide the transitions of a "
-            f"rollout per map (train.rollout_steps x env.num_envs_per_map = {frames})"
-        )
+    cls, settings = learner_settings(config.algorithm.learner)
+    try:
+        cls.check(settings, rollout_steps=config.train.rollout_steps,
+                  copies=config.env.num_envs_per_map)
+    except ValueError as error:
+        raise ConfigError(f"algorithm.learner.{error}") from None
     check_device(config.device)
 
 
@@ -448,6 +458,8 @@ def to_config(cfg: DictConfig) -> Config:
     """The composed Hydra config as a checked :class:`Config`."""
     config = OmegaConf.to_object(cfg)
     check_bounds(config)
+    # Every key of the learner, its defaults filled in: what the checkpoint records.
+    config.algorithm.learner = learner_node(config.algorithm.learner)
     _check_rules(config)
     return config
 

@@ -46,8 +46,8 @@ from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from tqdm import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
-from ccrl.agent.losses import PPODrACLoss, PPOUpdate, make_advantage
-from ccrl.agent.models import ActingPolicy, make_agent, sizes_from_specs
+from ccrl.agent.learner import Learner, make_learner, with_transforms
+from ccrl.agent.models import sizes_from_specs
 from ccrl.env.builders import make_env, make_parallel_env
 from ccrl.env.buildings import is_generated_level
 from ccrl.env.episodes import in_first_episode
@@ -71,12 +71,12 @@ from ccrl.training.config import (
     plain_config,
 )
 from ccrl.training.curriculum import (
-    SCHEDULE_NAMES,
     Curriculum,
     Stage,
     make_schedule,
     make_stages,
 )
+from ccrl.training.formats import CHECKPOINT_FORMAT
 from ccrl.training.levels import Level, level_hash, load_levels
 from ccrl.training.loggers import LOGS_DIR, log_videos, make_logger, trim_logged_scalars
 from ccrl.training.rundir import (
@@ -97,7 +97,7 @@ METRIC_COLUMNS = (
 TRAIN_STREAM, EVAL_STREAM = 0, 1
 #: Config keys a resumed run must share with its checkpoint.
 RESUME_KEYS = (
-    "seed", "algorithm.schedule", "algorithm.name", "maps.train", "maps.pool_size",
+    "seed", "algorithm.schedule", "algorithm.name", "algorithm.learner._target_", "maps.train", "maps.pool_size",
     "maps.generator_seed", "maps.buildings",
     "env.num_envs_per_map", "env.max_episode_steps", "env.num_obstacles",
     "env.success_threshold",
@@ -157,11 +157,10 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
     if state is not None:
         _check_maps(config, state.get("map_hashes"), map_hashes)
 
-    agent = make_agent_for(config, maps[0])
-    policy = ActingPolicy(agent)
-    update = make_update(agent, config)
+    learner = make_learner_for(config, maps[0])
+    policy = learner.acting_policy(learner.agent)
     curriculum = make_curriculum(config, len(maps))
-    counters, rows, saved_rng = _restore(config, state, agent, update.optimizer, curriculum)
+    counters, rows, saved_rng = _restore(config, state, learner, curriculum)
     if state is not None and should_stop(config, counters, curriculum):
         return _finished_already(config, run_dir, counters, curriculum, rows)
     if on_start is not None:
@@ -173,14 +172,13 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
 
     def checkpoint() -> int:
         save_checkpoint(run_dir / CHECKPOINT_NAME, _checkpoint(
-            config, agent, update.optimizer, curriculum, counters, report.metrics.rows,
-            map_hashes))
+            config, learner, curriculum, counters, report.metrics.rows, map_hashes))
         return counters["vector_step"]
 
     envs, saved_step = None, counters["vector_step"]
     while not should_stop(config, counters, curriculum, signals):
         if envs is None:
-            envs = _open_stage(config, maps, curriculum, policy, counters, report)
+            envs = _open_stage(config, maps, curriculum, learner, policy, counters, report)
             if saved_rng is not None:  # resumed: every generator as the checkpoint left it
                 set_rng_states(saved_rng)
                 saved_rng = None
@@ -188,10 +186,10 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
         with report.timed("collect"):
             data = envs.collect()
         threads.learn()
-        stats = _learn(update, data, config, report,
+        stats = _learn(learner, data, report,
                        counters["vector_step"] + config.train.rollout_steps)
         _count(config, counters, curriculum, data)
-        _check_finite(stats, agent, counters["vector_step"])
+        _check_finite(stats, learner.agent, counters["vector_step"])
         report.trained(stats, config.train.rollout_steps, counters["vector_step"])
         if counters["vector_step"] // config.eval.every == counters["eval_mark"]:
             continue  # no evaluation due
@@ -302,51 +300,21 @@ def derive_seed(seed: int, *stream: int) -> int:
 
 
 # -- agent, loss and optimiser, curriculum -----------------------------------------------
-def make_agent_for(config: Config, first_level: Level | None = None):
-    """The actor-critic of ``config.model``, on ``config.device``, sized from the specs of
-    the env it will see (one copy of the first level, ``first_level`` if loaded already,
-    as ``env.*`` configure it)."""
+def make_learner_for(config: Config, first_level: Level | None = None) -> Learner:
+    """The learner of ``config.algorithm.learner`` with a new network on ``config.device``,
+    sized from the specs of the env it will see (one copy of the first level,
+    ``first_level`` if loaded already, as ``env.*`` configure it)."""
+    return make_learner(config.algorithm.learner, model=vars(config.model),
+                        sizes=env_sizes(config, first_level), optim=vars(config.optim),
+                        device=config.device)
+
+
+def env_sizes(config: Config, first_level: Level | None = None) -> dict:
+    """The network's input and output sizes (:func:`~ccrl.agent.models.sizes_from_specs`)
+    for the envs of ``config``: one copy of the first level (``first_level`` if loaded)."""
     specimen = make_env(config.maps.train[0] if first_level is None else first_level, 1,
                         config.env.settings())
-    return make_agent(
-        map_encoder=config.model.map_encoder,
-        sensor_encoder=config.model.sensor_encoder,
-        channels=config.model.channels,
-        hidden_size=config.model.hidden_size,
-        precision=config.model.precision.value,
-        **sizes_from_specs(specimen.observation_spec, specimen.action_spec),
-    ).to(config.device)
-
-
-def make_update(agent, config: Config) -> PPOUpdate:
-    """The PPO+DrAC update of ``config.loss`` / ``config.optim`` for ``agent``."""
-    loss_module = PPODrACLoss(
-        agent,
-        clip_epsilon=config.loss.clip_epsilon,
-        entropy_coeff=config.loss.entropy_coeff,
-        critic_coeff=config.loss.critic_coeff,
-        normalize_advantage=config.loss.normalize_advantage,
-        drac_coeff=config.loss.drac_coeff,
-    )
-    if config.loss.compile:
-        # Where compiling fails (no C++ compiler, say) run eagerly rather than stop.
-        torch._dynamo.config.suppress_errors = True
-        loss_module.heads_loss = torch.compile(loss_module.heads_loss)
-    optimizer = torch.optim.AdamW(
-        agent.parameters(), lr=config.optim.lr, eps=config.optim.eps,
-        weight_decay=config.optim.weight_decay,
-        # One kernel for all parameters instead of one small op per tensor.
-        fused=torch.device(config.device).type in ("cpu", "cuda"),
-    )
-    return PPOUpdate(
-        loss_module,
-        make_advantage(agent, gamma=config.loss.gamma, lmbda=config.loss.lmbda,
-                       bootstrap_truncation=config.loss.bootstrap_truncation),
-        optimizer,
-        epochs=config.loss.epochs,
-        minibatches=config.loss.minibatches,
-        max_grad_norm=config.loss.max_grad_norm,
-    )
+    return sizes_from_specs(specimen.observation_spec, specimen.action_spec)
 
 
 def make_curriculum(config: Config, num_levels: int) -> Curriculum:
@@ -357,29 +325,22 @@ def make_curriculum(config: Config, num_levels: int) -> Curriculum:
                       threshold=config.curriculum.threshold)
 
 
-def _restore(config: Config, state: dict | None, agent, optimizer, curriculum: Curriculum
+def _restore(config: Config, state: dict | None, learner: Learner, curriculum: Curriculum
              ) -> tuple[dict, list[dict], dict | None]:
     """The counters, metrics rows and RNG states to start from: a fresh run's, or those of
-    the checkpoint ``state`` after loading its agent, optimiser and curriculum."""
+    the checkpoint ``state`` after loading its agent, learner state and curriculum."""
     # vector_step: vectorised steps so far; eval_mark: vector_step // eval.every at the
     # last evaluation; evaluations: how many so far (it indexes the env seeds).
     counters = {"vector_step": 0, "transitions": 0, "eval_mark": 0, "evaluations": 0}
     if state is None:
         return counters, [], None
     try:
-        agent.load_state_dict(state["agent"])
+        learner.agent.load_state_dict(state["agent"])
     except (RuntimeError, KeyError) as error:
         detail = str(error).strip().splitlines()[-1].strip()
         raise ConfigError(f"resume: {config.resume} holds weights of another model than "
                           f"model.* and env.* give ({detail})") from None
-    optimizer.load_state_dict(state["optimizer"])
-    # The saved state brings back the old hyperparameters: the command line's win.
-    for group in optimizer.param_groups:
-        for key in ("lr", "eps", "weight_decay"):
-            if group[key] != getattr(config.optim, key):
-                log.info("resume: optim.%s is %s now (%s in the checkpoint)", key,
-                         getattr(config.optim, key), group[key])
-                group[key] = getattr(config.optim, key)
+    learner.load_state_dict(state["learner"])
     curriculum.load_state_dict(state["curriculum"])
     counters.update(state["counters"])
     return counters, state["metrics"], state["rng"]
@@ -389,11 +350,12 @@ def _restore(config: Config, state: dict | None, agent, optimizer, curriculum: C
 class StageEnvs:
     """The training collector and the evaluation env of one stage."""
 
-    def __init__(self, config: Config, maps: list[Level], stage: Stage, policy, seed: int):
+    def __init__(self, config: Config, maps: list[Level], stage: Stage, learner: Learner,
+                 policy, seed: int):
         # Building envs must not move the global generator, or a resumed run would drift.
         with torch.random.fork_rng(devices=[]):
-            self.collector = make_collector(config, maps, stage, policy, seed)
-            self.eval_env = make_eval_env(config, maps, stage)
+            self.collector = make_collector(config, maps, stage, learner, policy, seed)
+            self.eval_env = make_eval_env(config, maps, stage, learner)
         self.rollouts = iter(self.collector)
         self.restart_seed: int | None = None
         self.map_names = [maps[level].name for level in stage.levels]
@@ -465,13 +427,13 @@ class StageEnvs:
         self.eval_env.close(raise_if_closed=False)
 
 
-def _open_stage(config: Config, maps: list[Level], curriculum: Curriculum, policy,
-                counters: dict, report: Report) -> StageEnvs:
+def _open_stage(config: Config, maps: list[Level], curriculum: Curriculum, learner: Learner,
+                policy, counters: dict, report: Report) -> StageEnvs:
     """The current stage's envs, seeded by the evaluations so far; logged with the time
     building them took."""
     stage = curriculum.stage
     started = time.perf_counter()
-    envs = StageEnvs(config, maps, stage, policy,
+    envs = StageEnvs(config, maps, stage, learner, policy,
                      derive_seed(config.seed, TRAIN_STREAM, counters["evaluations"]))
     seconds = time.perf_counter() - started
     report.seconds["switch"] += seconds
@@ -487,11 +449,15 @@ def _open_stage(config: Config, maps: list[Level], curriculum: Curriculum, polic
     return envs
 
 
-def make_collector(config: Config, maps: list[Level], stage: Stage, policy, seed: int):
-    """A collector of ``train.rollout_steps`` vectorised steps on the stage's envs."""
-    env = make_parallel_env([maps[level] for level in stage.levels], stage.copies,
-                            config.env.settings(), num_workers=config.env.num_workers,
-                            seed=seed)
+def make_collector(config: Config, maps: list[Level], stage: Stage, learner: Learner, policy,
+                   seed: int):
+    """A collector of ``train.rollout_steps`` vectorised steps on the stage's envs, with
+    the transforms the learner's policy needs."""
+    env = with_transforms(
+        make_parallel_env([maps[level] for level in stage.levels], stage.copies,
+                          config.env.settings(), num_workers=config.env.num_workers,
+                          seed=seed),
+        learner.env_transforms(learner.agent))
     return Collector(
         env,
         policy,
@@ -504,30 +470,33 @@ def make_collector(config: Config, maps: list[Level], stage: Stage, policy, seed
     )
 
 
-def make_eval_env(config: Config, maps: list[Level], stage: Stage) -> EnvBase:
-    """``eval.episodes`` copies of every level the stage evaluates, batch [levels, copies]."""
-    return make_parallel_env([maps[level] for level in stage.evaluated], config.eval.episodes,
-                             config.env.settings(config.eval.success_threshold), num_workers=0)
+def make_eval_env(config: Config, maps: list[Level], stage: Stage, learner: Learner
+                  ) -> EnvBase:
+    """``eval.episodes`` copies of every level the stage evaluates, batch [levels, copies],
+    with the transforms the learner's policy needs."""
+    return with_transforms(
+        make_parallel_env([maps[level] for level in stage.evaluated], config.eval.episodes,
+                          config.env.settings(config.eval.success_threshold), num_workers=0),
+        learner.env_transforms(learner.agent))
 
 
 # -- update and evaluation ---------------------------------------------------------------
-def _learn(update: PPOUpdate, data: TensorDictBase, config: Config, report: Report,
-           vector_step: int) -> dict:
-    """One PPO+DrAC update on ``data``, timed. The first update of a process also compiles
-    the loss: it is announced (or it would look hung) and its time reported apart. A NaN
+def _learn(learner: Learner, data: TensorDictBase, report: Report, vector_step: int) -> dict:
+    """One update of the learner on ``data``, timed. The first update of a process may
+    also compile: it is announced (or it would look hung) and its time reported apart. A NaN
     or inf that breaks a minibatch inside the update (sampling from NaN logits fails) is a
     :class:`TrainingError` like one found after it (:func:`_check_finite`)."""
     started = time.perf_counter()
-    compiling = config.loss.compile and "first_update" not in report.seconds
+    compiling = learner.compiles and "first_update" not in report.seconds
     if compiling:
-        message = "compiling the loss for the first update (once per process)"
+        message = "compiling the update for the first update (once per process)"
         log.info(message)
         report.bar.set_postfix_str(message)
     try:
-        stats = update(data)
+        stats = learner.update(data)
     except (RuntimeError, ValueError) as error:
         if not (_NOT_FINITE.search(str(error))
-                or not all(torch.isfinite(value).all() for value in update.parameters)):
+                or not all(torch.isfinite(value).all() for value in learner.parameters)):
             raise
         first_line = str(error).strip().splitlines()[0]
         raise TrainingError(f"vector step {vector_step}: NaN or infinite values inside the "
@@ -690,12 +659,14 @@ class Report:
             self.logger.close()  # W&B and MLflow runs end here, their files complete
 
 
-def _checkpoint(config: Config, agent, optimizer, curriculum: Curriculum, counters: dict,
+def _checkpoint(config: Config, learner: Learner, curriculum: Curriculum, counters: dict,
                 rows: list[dict], map_hashes: list[str | None]) -> dict:
-    """Everything :func:`train` needs to continue from here (``resume=``)."""
+    """Everything :func:`train` needs to continue from here (``resume=``); its config
+    names the learner (``algorithm.learner._target_``) that reads ``"learner"``."""
     return {
-        "agent": agent.state_dict(),
-        "optimizer": optimizer.state_dict(),
+        "format": CHECKPOINT_FORMAT,
+        "agent": learner.agent.state_dict(),
+        "learner": learner.state_dict(),
         "curriculum": curriculum.state_dict(),
         "counters": dict(counters),
         "metrics": rows,
@@ -747,10 +718,6 @@ def _check_resumable(config: Config, saved: dict) -> None:
     saved = OmegaConf.merge({"env": OmegaConf.to_container(sensor, enum_to_str=True),
                              "maps": OmegaConf.to_container(pools, enum_to_str=True)},
                             OmegaConf.create(saved))
-    # One from before schedules had a _target_ names its schedule.
-    schedule = OmegaConf.select(saved, "algorithm.schedule")
-    if isinstance(schedule, str) and schedule in SCHEDULE_NAMES:
-        saved.algorithm.schedule = SCHEDULE_NAMES[schedule]
     for key in RESUME_KEYS:
         now, then = OmegaConf.select(current, key), OmegaConf.select(saved, key)
         if now != then:

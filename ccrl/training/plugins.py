@@ -1,9 +1,10 @@
 """Which classes a checkpoint may name: ccrl's own and the installed plugins, nothing else.
 
-Three config keys name code: ``model.map_encoder``, ``model.sensor_encoder`` (a name in
+Four config keys name code: ``model.map_encoder``, ``model.sensor_encoder`` (a name in
 :data:`~ccrl.agent.models.MAP_ENCODERS` / :data:`~ccrl.agent.models.SENSOR_ENCODERS` or
-``package.module:Class``) and ``env.lidar.model`` (a name in
-:data:`~ccrl.env.lidar.LIDAR_MODELS` or an import path). Whoever types them on the command
+``package.module:Class``), ``env.lidar.model`` (a name in
+:data:`~ccrl.env.lidar.LIDAR_MODELS` or an import path) and ``algorithm.learner._target_``
+(an import path). Whoever types them on the command
 line chooses that code; a checkpoint's config was written by someone else, and importing a
 module runs it (an ``evilmod.py`` in the working directory included), so a checkpoint is
 data: :func:`untrusted_code` finds the names in its config that are neither
@@ -40,7 +41,7 @@ from ccrl.env.lidar import LIDAR_MODELS
 PLUGIN_GROUP = "ccrl.plugins"
 #: The config keys that name classes to import, and the names each takes without an import.
 CODE_KEYS = {"model.map_encoder": MAP_ENCODERS, "model.sensor_encoder": SENSOR_ENCODERS,
-             "env.lidar.model": LIDAR_MODELS}
+             "env.lidar.model": LIDAR_MODELS, "algorithm.learner._target_": {}}
 
 
 def _split(path: str) -> tuple[str, str]:

@@ -3,9 +3,11 @@
 #
 # An algorithm file is a variant: its `algorithm:` block names it and its curriculum
 # schedule (a class named by Hydra's _target_, built with its other keys as arguments),
-# and it may set any other key too (loss.*, optim.*, curriculum.*, train.*, ...), e.g.
-#   loss:
-#     drac_coeff: 0.0
+# and it may set any other key too (algorithm.learner.*, optim.*, curriculum.*, train.*,
+# ...), e.g.
+#   algorithm:
+#     learner:
+#       drac_coeff: 0.0
 # Presets (preset=...) come after it and the command line wins over both. A variant of
 # your own: a file like this one in a directory of yours, then
 #   ccrl-train hydra.searchpath=[file://MY_CONF] algorithm=my_variant

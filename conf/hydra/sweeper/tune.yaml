@@ -19,5 +19,5 @@ sampler:
 # What the search varies: the PPO knobs the paper tuned by hand.
 params:
   optim.lr: tag(log, interval(1e-5, 1e-3))
-  loss.clip_epsilon: interval(0.1, 0.3)
-  loss.entropy_coeff: tag(log, interval(1e-4, 1e-1))
+  algorithm.learner.clip_epsilon: interval(0.1, 0.3)
+  algorithm.learner.entropy_coeff: tag(log, interval(1e-4, 1e-1))

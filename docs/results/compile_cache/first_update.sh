@@ -1,8 +1,8 @@
 #!/bin/bash
-# first_update seconds of ccrl-train runs with loss.compile=true: a cold inductor cache,
+# first_update seconds of ccrl-train runs with algorithm.learner.compile=true: a cold inductor cache,
 # a warm one (the second run), and the second run with torch's caches switched off.
 B=${CCRL_TRAIN:-ccrl-train}
-ARGS="maps.train=[tiny/box] train.max_steps=8 env.num_envs_per_map=1 train.rollout_steps=8 eval.every=8 eval.episodes=1 env.max_episode_steps=10 progress=false logger=none loss.compile=true"
+ARGS="maps.train=[tiny/box] train.max_steps=8 env.num_envs_per_map=1 train.rollout_steps=8 eval.every=8 eval.episodes=1 env.max_episode_steps=10 progress=false logger=none algorithm.learner.compile=true"
 run() { # name, env...
   local name=$1; shift
   env "$@" $B $ARGS hydra.run.dir=$W/$name >/dev/null 2>&1

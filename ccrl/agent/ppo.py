@@ -1,0 +1,154 @@
+"""PPO with the DrAC rotation term as a :class:`~ccrl.agent.learner.Learner`: the paper's
+update rule and ccrl's default ``algorithm.learner``.
+
+Its keys (``algorithm.learner.*``, :class:`PPOSettings`) are the loss's and the update's;
+the network is :func:`ccrl.agent.models.make_agent`'s, acting through
+:class:`~ccrl.agent.models.ActingPolicy`; the loss and the update are
+:mod:`ccrl.agent.losses`' on TorchRL's ``ClipPPOLoss`` and ``GAE``, minimised by AdamW.
+
+Example:
+    >>> from ccrl.agent.learner import make_learner
+    >>> from ccrl.agent.models import AUX_SIZE, MAP_SHAPE, NUM_ACTIONS
+    >>> learner = make_learner(
+    ...     {"_target_": "ccrl.agent.ppo.PPODrAC", "compile": False},
+    ...     model={}, optim={"lr": 3e-4, "eps": 1e-5, "weight_decay": 1e-3},
+    ...     sizes={"map_shape": MAP_SHAPE, "aux_size": AUX_SIZE, "num_actions": NUM_ACTIONS})
+    >>> type(learner.loss.ppo).__name__, learner.optimizer.defaults["lr"]
+    ('ClipPPOLoss', 0.0003)
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import Transform
+
+from ccrl.agent.losses import PPODrACLoss, PPOUpdate, make_advantage
+from ccrl.agent.models import ActingPolicy, make_agent
+from ccrl.settings import bounded, described
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class PPOSettings:
+    """The keys of :class:`PPODrAC`; the defaults are the paper's (docs/DESIGN.md)."""
+
+    epochs: int = bounded(10, ge=1, help="PPO epochs over each rollout")
+    minibatches: int = bounded(8, ge=1, help="Minibatches per epoch; must divide "
+                                             "train.rollout_steps x env.num_envs_per_map")
+    gamma: float = bounded(0.995, ge=0.0, le=1.0, help="Discount factor")
+    lmbda: float = bounded(0.95, ge=0.0, le=1.0, help="GAE lambda")
+    clip_epsilon: float = bounded(0.2, gt=0.0, help="PPO clip range of the probability "
+                                                    "ratio")
+    entropy_coeff: float = bounded(0.01, ge=0.0, help="Weight of the entropy bonus")
+    critic_coeff: float = bounded(1.0, ge=0.0, help="Weight of 0.5 * MSE(value, target)")
+    normalize_advantage: bool = described(True, "Normalise the advantages of each "
+                                                "minibatch")
+    max_grad_norm: float = bounded(0.5, gt=0.0, help="Gradient norm clip")
+    bootstrap_truncation: bool = described(
+        True, "Bootstrap the value at the step limit; false treats it as terminal, as "
+              "the authors' code does")
+    drac_coeff: float = bounded(0.1, ge=0.0, help="Weight of the DrAC rotation term; 0 "
+                                                  "turns it off")
+    # Faster updates after a compile of some seconds (again when a stage changes the
+    # minibatch size); without a C++ compiler the loss runs eagerly.
+    compile: bool = described(True, "torch.compile the loss after the encoder (heads, "
+                                    "ClipPPOLoss, DrAC)")
+
+
+def model_arguments(model: Mapping[str, Any]) -> dict:
+    """The ``model.*`` keys that :func:`~ccrl.agent.models.make_agent` takes (an enum
+    precision as its value); missing keys keep its defaults."""
+    arguments = {key: model[key] for key in
+                 ("map_encoder", "sensor_encoder", "channels", "hidden_size", "precision")
+                 if key in model}
+    if "precision" in arguments:
+        arguments["precision"] = getattr(arguments["precision"], "value",
+                                         arguments["precision"])
+    return arguments
+
+
+class PPODrAC:
+    """Clipped PPO plus DrAC on the paper's actor-critic: GAE once per rollout, then
+    ``epochs`` passes of ``minibatches`` shuffled minibatches (:class:`PPOUpdate`)."""
+
+    Settings = PPOSettings
+
+    def __init__(self, agent, settings: PPOSettings, *, optim: Mapping[str, Any],
+                 device: str | torch.device = "cpu"):
+        self.agent, self.optim = agent, dict(optim)
+        self.loss = PPODrACLoss(
+            agent,
+            clip_epsilon=settings.clip_epsilon,
+            entropy_coeff=settings.entropy_coeff,
+            critic_coeff=settings.critic_coeff,
+            normalize_advantage=settings.normalize_advantage,
+            drac_coeff=settings.drac_coeff,
+        )
+        self.compiles = settings.compile
+        if settings.compile:
+            # Where compiling fails (no C++ compiler, say) run eagerly rather than stop.
+            torch._dynamo.config.suppress_errors = True
+            self.loss.heads_loss = torch.compile(self.loss.heads_loss)
+        self.optimizer = torch.optim.AdamW(
+            agent.parameters(), lr=optim["lr"], eps=optim["eps"],
+            weight_decay=optim["weight_decay"],
+            # One kernel for all parameters instead of one small op per tensor.
+            fused=torch.device(device).type in ("cpu", "cuda"),
+        )
+        self.ppo_update = PPOUpdate(
+            self.loss,
+            make_advantage(agent, gamma=settings.gamma, lmbda=settings.lmbda,
+                           bootstrap_truncation=settings.bootstrap_truncation),
+            self.optimizer,
+            epochs=settings.epochs,
+            minibatches=settings.minibatches,
+            max_grad_norm=settings.max_grad_norm,
+        )
+
+    @classmethod
+    def make_agent(cls, settings: PPOSettings, model: Mapping[str, Any],
+                   sizes: Mapping[str, Any]):
+        return make_agent(**model_arguments(model), **sizes)
+
+    @classmethod
+    def acting_policy(cls, agent) -> ActingPolicy:
+        return ActingPolicy(agent)
+
+    @classmethod
+    def env_transforms(cls, agent) -> list[Transform]:
+        return []
+
+    @classmethod
+    def check(cls, settings: PPOSettings, *, rollout_steps: int, copies: int) -> None:
+        frames = rollout_steps * copies
+        if frames % settings.minibatches:
+            raise ValueError(
+                f"minibatches ({settings.minibatches}) must divide the transitions of a "
+                f"rollout per map (train.rollout_steps x env.num_envs_per_map = {frames})")
+
+    def update(self, rollout: TensorDictBase) -> dict[str, float]:
+        return self.ppo_update(rollout)
+
+    @property
+    def parameters(self) -> list[torch.Tensor]:
+        return self.ppo_update.parameters
+
+    def state_dict(self) -> dict:
+        return {"optimizer": self.optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.optimizer.load_state_dict(state["optimizer"])
+        # The saved state brings back the old hyperparameters: the config's win.
+        for group in self.optimizer.param_groups:
+            for key in ("lr", "eps", "weight_decay"):
+                if group[key] != self.optim[key]:
+                    log.info("resume: optim.%s is %s now (%s in the checkpoint)", key,
+                             self.optim[key], group[key])
+                    group[key] = self.optim[key]
