@@ -1,4 +1,4 @@
-"""Behaviour of real maps at a chosen cell size: ROS images resampled by ccrl.env.maps.
+"""Behaviour of ccrl.env.maps.resampling: real maps at a chosen cell size, ROS images resampled.
 
 Every map here is drawn in the test as pixels (0 free, 128 unknown, 255 occupied), saved as
 a ROS map_server image (white free, black occupied, 205 unknown) with a yaml at 0.05 m per

@@ -32,7 +32,7 @@ around it, a dead end keeps a wall between itself and every other free cell), so
 cells stay one connected area and only ``loops`` makes a hole.
 
 The guarantee. Each drawn building is validated as every loaded map is
-(:func:`~ccrl.env.maps.map_from_array`: one connected area, closed walls, room for
+(:func:`~ccrl.env.maps.checks.map_from_array`: one connected area, closed walls, room for
 ``num_obstacles`` random obstacles), then played by the nearest-frontier planner
 (:class:`~ccrl.env.frontier.FrontierPolicy`) in ``check_episodes`` episodes with random
 obstacles and start poses; the building is kept only if the *smallest* exploration rate

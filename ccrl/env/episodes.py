@@ -45,7 +45,7 @@ class EpisodeGenerator:
     """The interface of an episode generator (see the module docstring)."""
 
     def check(self, grid_map: GridMap) -> None:
-        """Raise a one-line :class:`~ccrl.env.maps.MapError` or ``ValueError`` naming the
+        """Raise a one-line :class:`~ccrl.env.maps.grid.MapError` or ``ValueError`` naming the
         map when it cannot host these episodes; the env calls it once per map of its pool,
         when it is built."""
 

@@ -38,7 +38,7 @@ import torch
 
 from ccrl.env.maps import FREE, UNKNOWN, GridMap, load_map, obstacle_candidates
 
-#: What a pool is built from: map specs as :func:`~ccrl.env.maps.load_map` takes them.
+#: What a pool is built from: map specs as :func:`~ccrl.env.maps.loading.load_map` takes them.
 MapSpec = GridMap | str | os.PathLike
 
 
@@ -78,7 +78,7 @@ class MapPool:
       ``free_counts`` / ``obstacle_counts`` long [M] say how many entries are real.
 
     Args:
-        maps: one or more maps (:class:`~ccrl.env.maps.GridMap`, bundled names or files),
+        maps: one or more maps (:class:`~ccrl.env.maps.grid.GridMap`, bundled names or files),
             loaded without an obstacle check (the env's episode generator checks each).
         device: where the tensors live (the env's device).
         name: the pool's name (default: its maps' names joined by ``+``).
