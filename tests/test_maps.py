@@ -3,6 +3,7 @@ bundled maps; the helpers here serve every map test (test_map_formats, test_map_
 
 from __future__ import annotations
 
+import importlib.resources
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,7 @@ from ccrl.env.maps import (
     load_maps,
     map_to_text,
 )
+from ccrl.env.maps import loading
 
 TRAIN = ["train/l1_loop", "train/l2_corridor", "train/l3_rooms", "train/l4_corner", "train/l5_combination"]
 TEST = ["test/t1_small_office", "test/t2_warehouse", "test/t3_maze", "test/t4_large_hall", "test/t5_irregular"]
@@ -97,6 +99,24 @@ def test_a_grid_map_spec_is_returned_unchanged():
 def test_load_maps_refuses_a_lone_string():
     with pytest.raises(TypeError, match="load_map"):
         load_maps("tiny/box")
+
+
+def test_without_the_installed_package_data_the_bundled_maps_come_from_the_checkout(monkeypatch):
+    installed = bundled_map_names()
+
+    def not_installed(package):
+        raise ModuleNotFoundError(f"No module named {package!r}")
+
+    monkeypatch.setattr(importlib.resources, "files", not_installed)
+    loading._bundled_dir.cache_clear()
+    loading._bundled_paths.cache_clear()
+    try:
+        assert bundled_map_names() == installed
+        checkout = Path(__file__).resolve().parent.parent / "maps"
+        assert load_map("tiny/box").source == str(checkout / "tiny" / "box.txt")
+    finally:
+        loading._bundled_dir.cache_clear()
+        loading._bundled_paths.cache_clear()
 
 
 # ---- bundled maps --------------------------------------------------------------------------

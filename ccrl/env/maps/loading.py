@@ -109,10 +109,11 @@ def _bundled_dir() -> Path:
         root = importlib.resources.files("ccrl.bundled_maps")
     except ModuleNotFoundError:
         root = None
-    # Only a real directory can be globbed and handed to Pillow; zipped installs fall through.
+    # Only a real directory can be globbed and handed to Pillow; zipped installs fall through
+    # to the maps/ folder of the source checkout (ccrl/env/maps/loading.py is four levels down).
     if isinstance(root, Path) and root.is_dir():
         return root
-    return Path(__file__).resolve().parents[2] / "maps"
+    return Path(__file__).resolve().parents[3] / "maps"
 
 
 @lru_cache(maxsize=1)
