@@ -22,6 +22,7 @@ from ccrl.env.maps.formats import IMAGE_SUFFIXES, MAP_SUFFIXES, SUPPORTED_SUFFIX
 from ccrl.env.maps.grid import DEFAULT_PADDING, GridMap, MapError
 from ccrl.env.maps.resampling import ClosedBuilding, cell_factor, resample_building
 
+
 def load_map(
     spec: str | os.PathLike[str] | GridMap,
     *,

@@ -19,6 +19,7 @@ import numpy as np
 from ccrl.env.maps.formats import Resolution
 from ccrl.env.maps.grid import FREE, OCCUPIED, UNKNOWN, MapError, reachable, touches
 
+
 def resample_occupancy(cells: np.ndarray, factor: float) -> np.ndarray:
     """Group ``[row, column]`` cells of 0/128/255 into coarser cells ``factor`` (>= 1) times
     as wide (pixels of ``r`` metres into cells of ``c = factor * r`` metres), by where a
