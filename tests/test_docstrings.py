@@ -7,7 +7,8 @@ import pytest
 
 MODULES = ["ccrl.env.actions", "ccrl.env.lidar", "ccrl.env.episodes", "ccrl.env.rewards",
            "ccrl.env.simulator", "ccrl.env.transforms", "ccrl.env.builders", "ccrl.env.gym",
-           "ccrl.agent.models", "ccrl.agent.losses", "ccrl.agent.published", "ccrl.training.curriculum",
+           "ccrl.agent.models", "ccrl.agent.losses", "ccrl.agent.recurrent_ppo",
+           "ccrl.agent.published", "ccrl.training.curriculum",
            "ccrl.training.config", "ccrl.env.frontier", "ccrl.env.buildings",
            "ccrl.experiments.metrics", "ccrl.experiments.claims"]
 

@@ -4,7 +4,7 @@ or an LSTM, then the actor and critic heads, trained on whole env sequences.
 ``algorithm/learner=recurrent_ppo`` selects it; its keys (``algorithm.learner.*``,
 :class:`RecurrentPPOSettings`) are PPO's plus the recurrent cell's. The network::
 
-    map_obs, aux_obs -> the paper's encoder (ccrl.agent.models.make_agent's) -> "embedding" (64)
+    map_obs, aux_obs -> the paper's encoder (ccrl.agent.models.make_agent's) -> "embedding"
     embedding, recurrent state -> GRU or LSTM (hidden_size) -> "features"
     features -> actor linear -> logits (categorical), critic linear -> state value
 
@@ -16,8 +16,9 @@ While acting it takes one step at a time: its state lives in the env's tensordic
 gives both, fresh for each env, so the state follows the env's batch whatever a
 curriculum stage's number of copies. The update runs the cell in recurrent mode
 (``set_recurrent_mode``) over each env's ``train.rollout_steps`` steps: it starts from the
-state stored at the sequence's first step (what the acting policy had), restarts from zeros
-at every ``is_init`` inside it, and backpropagates through the whole sequence. Minibatches
+state stored at the sequence's first step (what the acting policy had), restarts at every
+``is_init`` inside it from the state stored there (the primer's zeros), and backpropagates
+through the whole sequence. Minibatches
 are whole env sequences: ``minibatches`` must divide the sequences of a rollout, which it
 does at every stage when it divides ``env.num_envs_per_map`` (:meth:`RecurrentPPO.check`).
 
@@ -25,7 +26,6 @@ There is no DrAC term: rotating the observations would need the memory rerun on 
 rotated sequences, which nothing here does.
 
 Example:
-    >>> import torch
     >>> from ccrl.agent.learner import make_learner
     >>> from ccrl.agent.models import AUX_SIZE, MAP_SHAPE, NUM_ACTIONS
     >>> learner = make_learner(
@@ -133,6 +133,7 @@ def make_recurrent_agent(settings: RecurrentPPOSettings, model: Mapping[str, Any
 
 
 def recurrent_cell(agent: ActorValueOperator) -> GRUModule | LSTMModule:
+    """The GRU or LSTM module of a :func:`make_recurrent_agent` network."""
     return agent.module[0][1]
 
 
@@ -175,12 +176,13 @@ class RecurrentPPO:
             critic_coeff=settings.critic_coeff,
             normalize_advantage=settings.normalize_advantage,
         )
-        # TorchRL's GAE calls the value network on the rollout's steps and on their "next"
-        # steps, each a [..., time] sequence, and ORs the root's is_init into the next
-        # steps', so that in recurrent mode every episode's run of next steps starts from
-        # the stored ("next", state): the values are those of the acting policy, step for
-        # step (tests/test_recurrent_ppo.py). No shifted call: it would value a step
-        # truncated by the step limit with the next episode's first state.
+        # GAE in recurrent mode, as PPO + DrAC builds it (unshifted): TorchRL calls the value
+        # network once on the steps and once on their "next" steps, each a [..., time]
+        # sequence. The steps' pass starts from the stored state and restarts from the
+        # primer's zeros at each is_init; the next steps' pass gets the root's is_init ORed
+        # into its own, so each episode's run of next steps starts from the stored
+        # ("next", state). Both thus give the acting policy's values step for step
+        # (tests/test_recurrent_ppo.py), the true final state's at a truncation included.
         self.advantage = make_advantage(agent, gamma=settings.gamma, lmbda=settings.lmbda,
                                         bootstrap_truncation=settings.bootstrap_truncation)
         self.optimizer = torch.optim.AdamW(
