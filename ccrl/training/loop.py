@@ -1,12 +1,14 @@
 """``ccrl-train``: CCPPO, CPPO or PPO on the curriculum of training maps (Hydra config).
 
-:func:`train` reads top to bottom: maps -> agent -> loss and optimiser -> curriculum ->
-loop. Each pass of the loop collects one rollout from the current stage's envs (a TorchRL
-``Collector`` on :func:`ccrl.env.builders.make_parallel_env`), runs one PPO+DrAC update on
-it, and after the rollout that reaches or crosses a multiple of ``eval.every`` vectorised
-steps evaluates every level met so far, writes ``metrics.csv`` and ``checkpoints/last.pt``
-and applies the curriculum's switch rule. A stage switch rebuilds the envs and the
-collector; the agent, the optimiser and the counters carry over. The run ends at
+:func:`train` reads top to bottom: maps -> learner (network, loss, optimiser) ->
+curriculum -> loop. Each pass of the loop collects one rollout from the current stage's
+envs (:class:`~ccrl.training.stage_envs.StageEnvs`: a TorchRL ``Collector`` on
+:func:`ccrl.env.builders.make_parallel_env`), runs one update of the learner
+(``algorithm.learner``, PPO + DrAC by default) on it, and after the rollout that reaches or
+crosses a multiple of ``eval.every`` vectorised steps evaluates every level met so far,
+writes ``metrics.csv`` and ``checkpoints/last.pt`` and applies the curriculum's switch
+rule. A stage switch rebuilds the envs and the collector; the learner and the counters
+carry over. The run ends at
 ``train.max_steps``, or once the last stage has converged with
 ``curriculum.stop_when_converged`` (:func:`should_stop`, the one place that decides).
 
@@ -19,36 +21,32 @@ the checkpoint holds the RNG states, and with ``train.restart_envs_at_eval`` (de
 training episodes restart after each evaluation, so ``resume=PATH`` continues exactly
 where the checkpointed run was, with no evaluation lost or repeated.
 
-Outputs in the Hydra run directory: ``metrics.csv`` (one row per evaluation per level),
-``checkpoints/last.pt``, ``summary.json`` (counters and timings), the TorchRL logger's
-files under ``logs/`` and Hydra's ``train.log`` and ``.hydra/``.
+Outputs in the Hydra run directory (:mod:`ccrl.training.outputs`): ``metrics.csv`` (one
+row per evaluation per level), ``checkpoints/last.pt``, ``summary.json`` (counters and
+timings), the TorchRL logger's files under ``logs/`` and Hydra's ``train.log`` and
+``.hydra/``.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import logging
 import re
 import time
-from collections import defaultdict
 from collections.abc import Callable
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDictBase
-from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
-from tqdm import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
 
-from ccrl.agent.learner import Learner, make_learner, with_transforms
+from ccrl.agent.learner import Learner, make_learner
 from ccrl.agent.models import sizes_from_specs
-from ccrl.env.builders import make_env, make_parallel_env
+from ccrl.env.builders import make_env
 from ccrl.env.buildings import is_generated_level
 from ccrl.env.episodes import in_first_episode
 from ccrl.env.maps import load_map
@@ -72,27 +70,25 @@ from ccrl.training.config import (
 )
 from ccrl.training.curriculum import (
     Curriculum,
-    Stage,
     make_schedule,
     make_stages,
 )
 from ccrl.training.formats import CHECKPOINT_FORMAT
 from ccrl.training.levels import Level, level_hash, load_levels
-from ccrl.training.loggers import LOGS_DIR, log_videos, make_logger, trim_logged_scalars
+from ccrl.training.loggers import LOGS_DIR, trim_logged_scalars
+from ccrl.training.outputs import Report, final_line, progress_text, write_summary
 from ccrl.training.rundir import (
     Interrupted,
     StopSignals,
+    TrainingError,
     check_new_run,
     never_checkpointed,
     owned,
 )
+from ccrl.training.stage_envs import StageEnvs
 
 log = logging.getLogger(__name__)
 
-METRIC_COLUMNS = (
-    "vector_step", "transitions", "stage", "level", "map", "level_transitions",
-    "explore_rate", "return", "episode_steps",
-)
 #: Seed streams: training envs and evaluation envs, each re-seeded per evaluation index.
 TRAIN_STREAM, EVAL_STREAM = 0, 1
 #: Config keys a resumed run must share with its checkpoint.
@@ -196,7 +192,7 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
 
         threads.step()
         with report.timed("evaluate"):
-            result = _evaluate_stage(config, envs.eval_env, policy, curriculum, counters)
+            result = evaluate_stage(config, envs.eval_env, policy, curriculum, counters)
         report.evaluated(result, curriculum, counters["vector_step"])
         switched = curriculum.advance()
         saved_step = checkpoint()
@@ -214,7 +210,7 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
     if envs is not None:
         envs.close()
     report.close()
-    summary = _write_summary(run_dir, counters, curriculum, report.seconds,
+    summary = write_summary(run_dir, counters, curriculum, report.seconds,
                              counters["transitions"] - resumed_at, signals.name,
                              report.metrics.rows,
                              ended=_ending(config, counters, signals.name),
@@ -231,7 +227,7 @@ def _finished_already(config: Config, run_dir: Path, counters: dict, curriculum:
     if path.is_file():
         summary = json.loads(path.read_text())
     else:
-        summary = _write_summary(run_dir, counters, curriculum, {}, 0, rows=rows,
+        summary = write_summary(run_dir, counters, curriculum, {}, 0, rows=rows,
                                  ended=_ending(config, counters, None))
     log.info("resumed %s: nothing left to train (train.max_steps=%d); %s", config.resume,
              config.train.max_steps, final_line(run_dir, summary))
@@ -270,10 +266,6 @@ def resume_plan(run_dir: Path, resume: str | None) -> tuple[str | None, bool]:
     return (auto_resume(run_dir) if resume == AUTO_RESUME else resume), False
 
 
-class TrainingError(RuntimeError):
-    """Training cannot go on (a NaN, say); the message is one line naming the step."""
-
-
 def _check_finite(stats: dict, agent: torch.nn.Module, vector_step: int) -> None:
     """Stops the run at the first NaN or infinite loss or weight, before it is saved."""
     bad = [name for name, value in stats.items() if not np.isfinite(value)]
@@ -299,7 +291,7 @@ def derive_seed(seed: int, *stream: int) -> int:
     return int(np.random.SeedSequence([seed, *stream]).generate_state(1)[0])
 
 
-# -- agent, loss and optimiser, curriculum -----------------------------------------------
+# -- learner and curriculum -------------------------------------------------------------
 def make_learner_for(config: Config, first_level: Level | None = None) -> Learner:
     """The learner of ``config.algorithm.learner`` with a new network on ``config.device``,
     sized from the specs of the env it will see (one copy of the first level,
@@ -346,87 +338,6 @@ def _restore(config: Config, state: dict | None, learner: Learner, curriculum: C
     return counters, state["metrics"], state["rng"]
 
 
-# -- one stage's envs --------------------------------------------------------------------
-class StageEnvs:
-    """The training collector and the evaluation env of one stage."""
-
-    def __init__(self, config: Config, maps: list[Level], stage: Stage, learner: Learner,
-                 policy, seed: int):
-        # Building envs must not move the global generator, or a resumed run would drift.
-        with torch.random.fork_rng(devices=[]):
-            self.collector = make_collector(config, maps, stage, learner, policy, seed)
-            self.eval_env = make_eval_env(config, maps, stage, learner)
-        self.rollouts = iter(self.collector)
-        self.restart_seed: int | None = None
-        self.map_names = [maps[level].name for level in stage.levels]
-
-    def collect(self) -> TensorDictBase:
-        """The next rollout; it starts fresh episodes if :meth:`restart` came before."""
-        with self._workers_checked():
-            if self.restart_seed is not None:
-                self.collector.set_seed(self.restart_seed)
-                self.collector.reset()
-                self.restart_seed = None
-            return next(self.rollouts)
-
-    @contextmanager
-    def _workers_checked(self):
-        """A worker process that died (killed, out of memory) becomes one line naming it
-        and its map, instead of the pipe's bare EOFError."""
-        try:
-            yield
-        # ValueError: TorchRL's own check met the dead worker before it was reaped, and
-        # failed to close it ("Cannot close a process while it is still running").
-        except (EOFError, BrokenPipeError, ConnectionError, RuntimeError, ValueError) as error:
-            dead = self._dead_worker(error)
-            if dead is None:
-                raise
-            index, exit_code = dead
-            self._end_workers()
-            raise TrainingError(
-                f"env worker {index} (map {self.map_names[index]}) died with exit code "
-                f"{exit_code}; resume= continues from the last checkpoint") from error
-
-    def _dead_worker(self, error: BaseException) -> tuple[int, int | None] | None:
-        """(index, exit code) of a worker process that died, or None if none did. TorchRL
-        may have seen it first: then it has closed the workers and names the one in its
-        message."""
-        named = re.search(r"worker (\d+) \(exit code (-?\d+)\)", str(error))
-        if named:
-            return int(named.group(1)), int(named.group(2))
-        for index, process in enumerate(getattr(self.collector.env, "_workers", [])):
-            try:
-                if not process.is_alive():
-                    return index, process.exitcode
-            except ValueError:  # closed by TorchRL after a fault it did not name
-                return index, None
-        return None
-
-    def _end_workers(self) -> None:
-        """Ends the workers that are still alive, now: the run stops on the dead one, and
-        the others ignore SIGTERM (:func:`ccrl.env.builders.make_parallel_env`), so
-        TorchRL's shutdown would first close their pipes and leave each to print an
-        EOFError before its SIGKILL."""
-        for process in getattr(self.collector.env, "_workers", []):
-            try:
-                if process.is_alive():
-                    process.kill()
-                    process.join(timeout=5)
-            except ValueError:  # closed by TorchRL already
-                pass
-
-    def restart(self, seed: int) -> None:
-        """Fresh training episodes, seeded with ``seed``, from the next rollout on (none
-        are started if the run ends first)."""
-        self.restart_seed = seed
-
-    def close(self) -> None:
-        with self._workers_checked():
-            self.collector.shutdown()
-        # The eval env never started if no evaluation fell in the stage.
-        self.eval_env.close(raise_if_closed=False)
-
-
 def _open_stage(config: Config, maps: list[Level], curriculum: Curriculum, learner: Learner,
                 policy, counters: dict, report: Report) -> StageEnvs:
     """The current stage's envs, seeded by the evaluations so far; logged with the time
@@ -445,39 +356,8 @@ def _open_stage(config: Config, maps: list[Level], curriculum: Curriculum, learn
     )
     report.scalars({"curriculum/stage": curriculum.stage_index + 1,
                     "curriculum/switch_seconds": seconds}, counters["vector_step"])
-    report.show(_progress_text(curriculum, report.latest))
+    report.show(progress_text(curriculum, report.latest))
     return envs
-
-
-def make_collector(config: Config, maps: list[Level], stage: Stage, learner: Learner, policy,
-                   seed: int):
-    """A collector of ``train.rollout_steps`` vectorised steps on the stage's envs, with
-    the transforms the learner's policy needs."""
-    env = with_transforms(
-        make_parallel_env([maps[level] for level in stage.levels], stage.copies,
-                          config.env.settings(), num_workers=config.env.num_workers,
-                          seed=seed),
-        learner.env_transforms(learner.agent))
-    return Collector(
-        env,
-        policy,
-        frames_per_batch=config.train.rollout_steps * env.batch_size.numel(),
-        total_frames=-1,
-        policy_device=config.device,
-        env_device="cpu",
-        storing_device=config.device,
-        auto_register_policy_transforms=False,
-    )
-
-
-def make_eval_env(config: Config, maps: list[Level], stage: Stage, learner: Learner
-                  ) -> EnvBase:
-    """``eval.episodes`` copies of every level the stage evaluates, batch [levels, copies],
-    with the transforms the learner's policy needs."""
-    return with_transforms(
-        make_parallel_env([maps[level] for level in stage.evaluated], config.eval.episodes,
-                          config.env.settings(config.eval.success_threshold), num_workers=0),
-        learner.env_transforms(learner.agent))
 
 
 # -- update and evaluation ---------------------------------------------------------------
@@ -555,7 +435,7 @@ def evaluate(env: EnvBase, policy, max_steps: int, video: bool = False
     return result
 
 
-def _evaluate_stage(config, eval_env, policy, curriculum, counters) -> dict:
+def evaluate_stage(config, eval_env, policy, curriculum, counters) -> dict:
     """Evaluates the stage's levels; records them in the curriculum and the counters."""
     eval_env.set_seed(derive_seed(config.seed, EVAL_STREAM, counters["evaluations"]))
     result = evaluate(eval_env, policy, config.env.max_episode_steps, config.eval.video)
@@ -582,81 +462,6 @@ def _evaluate_stage(config, eval_env, policy, curriculum, counters) -> dict:
     videos = {f"eval/L{level + 1}": frames
               for level, frames in zip(levels, result.get("videos", []))}
     return {"rows": rows, "scalars": scalars, "explore_rate": rates, "videos": videos}
-
-
-# -- outputs ---------------------------------------------------------------------------
-class MetricsFile:
-    """``metrics.csv``: one row per evaluation per level, rewritten from ``rows`` on open."""
-
-    def __init__(self, path: Path, rows: list[dict]):
-        self.rows = list(rows)
-        self.file = open(path, "w", newline="")
-        self.writer = csv.DictWriter(self.file, fieldnames=METRIC_COLUMNS)
-        self.writer.writeheader()
-        self.writer.writerows(self.rows)
-        self.file.flush()
-
-    def write(self, rows: list[dict]) -> None:
-        self.rows.extend(rows)
-        self.writer.writerows(rows)
-        self.file.flush()
-
-    def close(self) -> None:
-        self.file.close()
-
-
-class Report:
-    """What a run shows and writes as it goes: ``metrics.csv``, the TorchRL logger, the
-    progress bar and the seconds spent per phase."""
-
-    def __init__(self, config: Config, run_dir: Path, rows: list[dict], vector_step: int):
-        self.metrics = MetricsFile(run_dir / "metrics.csv", rows)
-        self.logs = run_dir / LOGS_DIR
-        self.logger = make_logger(
-            config.logger, run_dir,
-            plain_config(config),
-            resumed_at=vector_step if config.resume else None)
-        self.bar = tqdm(total=config.train.max_steps, initial=vector_step, unit="step",
-                        disable=not config.progress, dynamic_ncols=True)
-        self.seconds: dict[str, float] = defaultdict(float)
-        #: The latest exploration rate of each level evaluated so far, and the bar's text.
-        self.latest: dict[int, float] = {}
-        self.postfix = ""
-
-    @contextmanager
-    def timed(self, phase: str):
-        started = time.perf_counter()
-        yield
-        self.seconds[phase] += time.perf_counter() - started
-
-    def scalars(self, scalars: dict[str, float], step: int) -> None:
-        if self.logger is not None:
-            for name, value in scalars.items():
-                self.logger.log_scalar(name, value, step=step)
-
-    def show(self, text: str) -> None:
-        """``text`` beside the progress bar."""
-        self.bar.set_postfix_str(text)
-        self.postfix = text
-
-    def trained(self, stats: dict[str, float], steps: int, vector_step: int) -> None:
-        """An update after ``steps`` more vectorised steps, with its loss statistics."""
-        self.bar.update(steps)
-        self.scalars({f"train/{k}": v for k, v in stats.items()}, vector_step)
-
-    def evaluated(self, result: dict, curriculum: Curriculum, vector_step: int) -> None:
-        """An evaluation (:func:`_evaluate_stage`)."""
-        self.latest.update(result["explore_rate"])
-        self.metrics.write(result["rows"])
-        self.scalars(result["scalars"], vector_step)
-        log_videos(self.logger, self.logs, result["videos"], vector_step)
-        self.show(_progress_text(curriculum, self.latest))
-
-    def close(self) -> None:
-        self.bar.close()
-        self.metrics.close()
-        if self.logger is not None:
-            self.logger.close()  # W&B and MLflow runs end here, their files complete
 
 
 def _checkpoint(config: Config, learner: Learner, curriculum: Curriculum, counters: dict,
@@ -733,58 +538,3 @@ def _names(levels) -> str:
     return ",".join(f"L{level + 1}" for level in levels)
 
 
-def _progress_text(curriculum: Curriculum, latest: dict[int, float]) -> str:
-    rates = " ".join(f"L{level + 1} {rate:.2f}" for level, rate in sorted(latest.items()))
-    return f"stage {curriculum.stage_index + 1}/{len(curriculum.stages)} | {rates}"
-
-
-def _write_summary(run_dir: Path, counters: dict, curriculum: Curriculum, seconds: dict,
-                   sampled: int, stopped_by: str | None = None,
-                   rows: list[dict] = (), *, ended: str | None = None,
-                   wall_s: float | None = None) -> dict:
-    """The run's counters, its last evaluation and timings, written to ``summary.json``.
-    The rate is of this process: the ``sampled`` transitions over its own phase seconds
-    (a resumed run's earlier transitions took earlier seconds); ``wall_s`` is this
-    process's wall clock from loading the maps to the end.
-
-    ``converged``: the last stage met ``curriculum.threshold`` (summaries written before
-    this key existed call it ``finished``); ``ended``: why the run ended, ``budget``,
-    ``converged`` or the stop signal's name (:func:`final_line` reads both kinds)."""
-    total = sum(value for key, value in seconds.items() if key != "first_update")
-    last = [row for row in rows if row["vector_step"] == rows[-1]["vector_step"]] if rows else []
-    summary = {
-        **counters,
-        # The last evaluation's mean over its levels: what a sweeper optimises (objective=).
-        "explore_rate": (round(float(np.mean([row["explore_rate"] for row in last])), 6)
-                         if last else None),
-        "stage": curriculum.stage_index + 1,
-        "converged": curriculum.finished,
-        "ended": ended,
-        "level_transitions": curriculum.level_transitions,
-        "seconds": {key: round(value, 2) for key, value in seconds.items()},
-        "wall_s": None if wall_s is None else round(wall_s, 2),
-        "transitions_per_s": round(sampled / total, 1) if total else None,
-        "stopped_by": stopped_by,
-    }
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return summary
-
-
-def final_line(run_dir: Path, summary: dict) -> str:
-    """One line on how a run ended, from its ``summary``: directory, why it ended,
-    transitions and wall clock, e.g. ``outputs/x: finished its budget at vector step
-    1024, 4,096 transitions in 12.3 s (333.0 transitions/s)``. A summary older than the
-    ``ended`` key gives ``ended`` or ``stopped by SIGNAL``."""
-    converged = summary.get("converged", summary.get("finished"))
-    ended = summary.get("ended") or summary.get("stopped_by")
-    how = {"budget": "finished its budget", "converged": "converged",
-           None: "ended"}.get(ended, f"stopped by {ended}")
-    if how == "finished its budget" and converged:
-        how += " (its last stage converged)"
-    text = (f"{run_dir}: {how} at vector step {summary['vector_step']}, "
-            f"{summary['transitions']:,} transitions")
-    if summary.get("wall_s") is not None:
-        text += f" in {summary['wall_s']:.1f} s"
-    if summary.get("transitions_per_s") is not None:
-        text += f" ({summary['transitions_per_s']} transitions/s)"
-    return text

@@ -206,6 +206,11 @@ class StopSignals:
         return None if self.received is None else signal.Signals(self.received).name
 
 
+class TrainingError(RuntimeError):
+    """Training cannot go on (a NaN, a dead env worker); the message is one line naming
+    the step or the worker, and the run's last checkpoint is its last good one."""
+
+
 class Interrupted(Exception):
     """The run in ``run_dir`` stopped on a signal after saving its checkpoint;
     ``exit_code`` is the shell's convention, 128 + the signal number (130 for SIGINT, 143

@@ -1,0 +1,135 @@
+"""One curriculum stage's envs: the training collector and the evaluation env, each
+with the transforms the learner's policy needs, and a dead env worker reported in one line.
+
+The loop (:mod:`ccrl.training.loop`) opens a :class:`StageEnvs` when a stage starts and
+closes it at the switch, so each stage builds its vectorised envs anew (CPPO's stage ``i``
+has ``N * i`` copies of level ``i``, CCPPO's ``N`` of each level met so far).
+"""
+
+from __future__ import annotations
+
+import re
+from contextlib import contextmanager
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.envs import EnvBase
+
+from ccrl.agent.learner import Learner, with_transforms
+from ccrl.env.builders import make_parallel_env
+from ccrl.training.config import Config
+from ccrl.training.curriculum import Stage
+from ccrl.training.levels import Level
+from ccrl.training.rundir import TrainingError
+
+
+class StageEnvs:
+    """The training collector and the evaluation env of one stage."""
+
+    def __init__(self, config: Config, maps: list[Level], stage: Stage, learner: Learner,
+                 policy, seed: int):
+        # Building envs must not move the global generator, or a resumed run would drift.
+        with torch.random.fork_rng(devices=[]):
+            self.collector = make_collector(config, maps, stage, learner, policy, seed)
+            self.eval_env = make_eval_env(config, maps, stage, learner)
+        self.rollouts = iter(self.collector)
+        self.restart_seed: int | None = None
+        self.map_names = [maps[level].name for level in stage.levels]
+
+    def collect(self) -> TensorDictBase:
+        """The next rollout; it starts fresh episodes if :meth:`restart` came before."""
+        with self._workers_checked():
+            if self.restart_seed is not None:
+                self.collector.set_seed(self.restart_seed)
+                self.collector.reset()
+                self.restart_seed = None
+            return next(self.rollouts)
+
+    @contextmanager
+    def _workers_checked(self):
+        """A worker process that died (killed, out of memory) becomes one line naming it
+        and its map, instead of the pipe's bare EOFError."""
+        try:
+            yield
+        # ValueError: TorchRL's own check met the dead worker before it was reaped, and
+        # failed to close it ("Cannot close a process while it is still running").
+        except (EOFError, BrokenPipeError, ConnectionError, RuntimeError, ValueError) as error:
+            dead = self._dead_worker(error)
+            if dead is None:
+                raise
+            index, exit_code = dead
+            self._end_workers()
+            raise TrainingError(
+                f"env worker {index} (map {self.map_names[index]}) died with exit code "
+                f"{exit_code}; resume= continues from the last checkpoint") from error
+
+    def _dead_worker(self, error: BaseException) -> tuple[int, int | None] | None:
+        """(index, exit code) of a worker process that died, or None if none did. TorchRL
+        may have seen it first: then it has closed the workers and names the one in its
+        message."""
+        named = re.search(r"worker (\d+) \(exit code (-?\d+)\)", str(error))
+        if named:
+            return int(named.group(1)), int(named.group(2))
+        for index, process in enumerate(getattr(self.collector.env, "_workers", [])):
+            try:
+                if not process.is_alive():
+                    return index, process.exitcode
+            except ValueError:  # closed by TorchRL after a fault it did not name
+                return index, None
+        return None
+
+    def _end_workers(self) -> None:
+        """Ends the workers that are still alive, now: the run stops on the dead one, and
+        the others ignore SIGTERM (:func:`ccrl.env.builders.make_parallel_env`), so
+        TorchRL's shutdown would first close their pipes and leave each to print an
+        EOFError before its SIGKILL."""
+        for process in getattr(self.collector.env, "_workers", []):
+            try:
+                if process.is_alive():
+                    process.kill()
+                    process.join(timeout=5)
+            except ValueError:  # closed by TorchRL already
+                pass
+
+    def restart(self, seed: int) -> None:
+        """Fresh training episodes, seeded with ``seed``, from the next rollout on (none
+        are started if the run ends first)."""
+        self.restart_seed = seed
+
+    def close(self) -> None:
+        with self._workers_checked():
+            self.collector.shutdown()
+        # The eval env never started if no evaluation fell in the stage.
+        self.eval_env.close(raise_if_closed=False)
+
+
+def make_collector(config: Config, maps: list[Level], stage: Stage, learner: Learner, policy,
+                   seed: int):
+    """A collector of ``train.rollout_steps`` vectorised steps on the stage's envs, with
+    the transforms the learner's policy needs."""
+    env = with_transforms(
+        make_parallel_env([maps[level] for level in stage.levels], stage.copies,
+                          config.env.settings(), num_workers=config.env.num_workers,
+                          seed=seed),
+        learner.env_transforms(learner.agent))
+    return Collector(
+        env,
+        policy,
+        frames_per_batch=config.train.rollout_steps * env.batch_size.numel(),
+        total_frames=-1,
+        policy_device=config.device,
+        env_device="cpu",
+        storing_device=config.device,
+        auto_register_policy_transforms=False,
+    )
+
+
+def make_eval_env(config: Config, maps: list[Level], stage: Stage, learner: Learner
+                  ) -> EnvBase:
+    """``eval.episodes`` copies of every level the stage evaluates, batch [levels, copies],
+    with the transforms the learner's policy needs."""
+    return with_transforms(
+        make_parallel_env([maps[level] for level in stage.evaluated], config.eval.episodes,
+                          config.env.settings(config.eval.success_threshold), num_workers=0),
+        learner.env_transforms(learner.agent))
