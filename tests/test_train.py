@@ -153,6 +153,17 @@ def test_resume_refuses_another_schedule(tmp_path):
              f"resume={tmp_path / 'first'}")
 
 
+def _as_first_format(state: dict) -> dict:
+    """A checkpoint as format 1 wrote it: loss keys and the optimiser's state where the
+    learner's are now, no ``format``."""
+    state = {key: value for key, value in state.items() if key != "format"}
+    state["optimizer"] = state.pop("learner")["optimizer"]
+    algorithm = dict(state["config"]["algorithm"])
+    loss = {key: value for key, value in algorithm.pop("learner").items() if key != "_target_"}
+    state["config"] = {**state["config"], "algorithm": algorithm, "loss": loss}
+    return state
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("old_name, algorithm, resumes", [
     ("cumulative", "ccppo", True), ("none", "ppo", True), ("sequential", "ccppo", False),
@@ -163,7 +174,7 @@ def test_a_checkpoint_naming_its_schedule_the_old_way_resumes_with_that_schedule
     _run(tmp_path / "first", "maps.train=[tiny/box]", "train.max_steps=8", "logger=none",
          f"algorithm={algorithm}")
     path = tmp_path / "first" / "checkpoints" / "last.pt"
-    state = load_checkpoint(path)
+    state = _as_first_format(load_checkpoint(path))
     state["config"]["algorithm"]["schedule"] = old_name  # as ccrl wrote it before _target_
     save_checkpoint(path, state)
     resume = ["maps.train=[tiny/box]", "train.max_steps=16", f"algorithm={algorithm}",
