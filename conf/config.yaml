@@ -1,6 +1,6 @@
 # ccrl-train: the paper's curriculum training (CCPPO by default).
 # Every key, its default (the paper's value), its range and its description are in
-# ccrl/training/config.py; `ccrl-train --help` lists them, `ccrl-train --cfg job` prints
+# ccrl/training/config.py (env.*: ccrl/env/settings.py); `ccrl-train --help` lists them, `ccrl-train --cfg job` prints
 # the composed config. An algorithm file (conf/algorithm/) may set any key; presets come
 # after it, the command line last.
 #

@@ -9,10 +9,10 @@ from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
 from ccrl.cli.train import check_command_line
+from ccrl.env.settings import AgentMark
 from ccrl.training.config import (
     MAX_JOB_SUFFIX,
     TRAIN_MAPS,
-    AgentMark,
     Config,
     ConfigError,
     Logger,

@@ -5,7 +5,8 @@ import importlib
 
 import pytest
 
-MODULES = ["ccrl.env.actions", "ccrl.env.lidar", "ccrl.env.episodes", "ccrl.env.rewards",
+MODULES = ["ccrl.settings", "ccrl.env.actions", "ccrl.env.lidar", "ccrl.env.episodes",
+           "ccrl.env.rewards", "ccrl.env.settings",
            "ccrl.env.simulator", "ccrl.env.transforms", "ccrl.env.builders", "ccrl.env.gym",
            "ccrl.agent.models", "ccrl.agent.losses", "ccrl.agent.published", "ccrl.training.curriculum",
            "ccrl.training.config", "ccrl.env.frontier", "ccrl.env.buildings",

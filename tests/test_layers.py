@@ -18,8 +18,8 @@ PACKAGE = Path(ccrl.__file__).parent
 LAYERS = ("env", "agent", "training", "experiments", "cli")
 #: Inside ccrl.env, lowest first.
 ENV_ORDER = ("maps", "map_pool", "actions", "lidar", "kernels", "rendering", "episodes", "rewards",
-             "dynamics", "odometry", "simulator", "transforms", "builders", "frontier", "buildings",
-             "building_stream", "gym", "video")
+             "dynamics", "odometry", "settings", "simulator", "transforms", "builders", "frontier",
+             "buildings", "building_stream", "gym", "video")
 
 
 def module_name(path: Path) -> str:

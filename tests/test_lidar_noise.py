@@ -4,8 +4,9 @@ statistics, their seeding, the untouched defaults, both backends, the config key
 import pytest
 import torch
 
-from ccrl.env.builders import EnvSettings, make_env
+from ccrl.env.builders import make_env
 from ccrl.env.lidar import ExactLidar, LidarConfig, LidarModel, SampledLidar, add_sensor_noise
+from ccrl.env.settings import EnvSettings
 from ccrl.env.simulator import ExplorationEnv
 from ccrl.experiments.evaluate import EvalEnvConfig, SensorOverrides, sensor_settings
 from ccrl.training.config import ConfigError, describe_keys, Config, load_config

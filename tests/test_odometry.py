@@ -7,8 +7,9 @@ import torch
 from tensordict import TensorDict
 
 from ccrl.env.actions import FORWARD, HEADINGS
-from ccrl.env.builders import EnvSettings, make_env
+from ccrl.env.builders import make_env
 from ccrl.env.maps import UNKNOWN
+from ccrl.env.settings import EnvSettings
 from ccrl.env.simulator import ExplorationEnv
 from ccrl.experiments.evaluate import EvalEnvConfig, sensor_settings
 from ccrl.training.config import ConfigError, load_config

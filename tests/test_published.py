@@ -19,7 +19,8 @@ from ccrl.agent.published import (
     parse_spec,
     published_state_dict,
 )
-from ccrl.env.builders import EnvSettings, make_env
+from ccrl.env.builders import make_env
+from ccrl.env.settings import EnvSettings
 
 NETWORKS = [(algorithm, seed) for algorithm in ALGORITHMS for seed in SEEDS]
 

@@ -15,7 +15,7 @@ from ccrl.agent.models import make_agent
 from ccrl.env.builders import make_parallel_env
 from ccrl.training import loop
 from ccrl.training.checkpoint import load_checkpoint, save_checkpoint
-from ccrl.training.config import ConfigError, load_config
+from ccrl.training.config import ConfigError, load_config, plain_config
 from ccrl.training.loop import evaluate, train
 from ccrl.training.rundir import LOCK_NAME, RunDirError
 
@@ -178,6 +178,16 @@ def test_resume_refuses_another_lidar_model(tmp_path):
     with pytest.raises(ConfigError, match="resume: env.lidar is .*exact.* in the checkpoint"):
         _run(tmp_path / "rest", "maps.train=[tiny/box]", "env.lidar.model=sampled",
              f"resume={tmp_path / 'first' / 'checkpoints' / 'last.pt'}")
+
+
+def test_a_checkpoint_without_the_newer_env_keys_resumes_with_their_defaults():
+    config = load_config()
+    saved = plain_config(config)
+    del saved["env"]["odometry_slip"], saved["env"]["lidar"]["range_noise"]
+    loop._check_resumable(config, saved)  # it ran with their defaults
+    with pytest.raises(ConfigError, match=r"^resume: env.odometry_slip is 0.0 in the "
+                                          r"checkpoint, 0.1 now$"):
+        loop._check_resumable(load_config(["env.odometry_slip=0.1"]), saved)
 
 
 def test_evaluation_counts_only_each_copys_first_episode():

@@ -1,11 +1,12 @@
 """The one place environments are built: the simulator with the paper's state, on one map or
-a pool of maps, alone or one worker per map, from one :class:`EnvSettings`.
+a pool of maps, alone or one worker per map, from one :class:`~ccrl.env.settings.EnvSettings`.
 
 Training, evaluation, the benchmarks, the demo and the Gymnasium entry point all build
-their envs here, so a new setting (a sensor model, a step limit) is added once.
+their envs here, from settings declared once (:mod:`ccrl.env.settings`).
 
 Example:
-    >>> from ccrl.env.builders import EnvSettings, make_env
+    >>> from ccrl.env.builders import make_env
+    >>> from ccrl.env.settings import EnvSettings
     >>> env = make_env("train/l1_loop", num_envs=4, settings=EnvSettings(max_steps=200), seed=0)
     >>> sorted(env.reset().keys())  # doctest: +NORMALIZE_WHITESPACE
     ['aux_obs', 'collision', 'done', 'explore_rate', 'map_index', 'map_obs', 'position',
@@ -14,11 +15,9 @@ Example:
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import signal
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from functools import partial
 
 import torch
@@ -31,66 +30,13 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
-from ccrl.env.episodes import EpisodeGenerator
-from ccrl.env.lidar import LidarConfig, LidarModel
 from ccrl.env.map_pool import MapPool, MapSource, MapSpec
-from ccrl.env.rewards import Reward
+from ccrl.env.settings import EnvSettings
 from ccrl.env.simulator import ExplorationEnv
 from ccrl.env.transforms import RandomRotation, SizeAdaptiveState
 
 #: Simulator keys only the state transform reads; dropped so rollouts stay small.
 RAW_STATE_KEYS = ("known_map", "lidar", "orientation", "explored_box")
-
-
-@dataclass(frozen=True)
-class EnvSettings:
-    """What an episode is and what the agent senses, besides the map, the number of copies
-    and the seed. Units and conventions: docs/DESIGN.md.
-
-    The first four go to :class:`~ccrl.env.simulator.ExplorationEnv`; ``agent_mark``,
-    ``state_size``, ``mark_size`` and ``resize`` to
-    :class:`~ccrl.env.transforms.SizeAdaptiveState`.
-    """
-
-    #: Steps before an episode is truncated.
-    max_steps: int = 300
-    #: Random single-cell obstacles per episode.
-    num_obstacles: int = 4
-    #: Exploration rate that ends an episode with success: 0.99 training, 1.0 evaluation.
-    success_threshold: float = 0.99
-    #: The lidar model and its beams (a LidarConfig, a dict of its fields or a model).
-    lidar: LidarConfig | LidarModel | dict = field(default_factory=LidarConfig)
-    #: Where the GEM marks the agent: "centre" or "paper" (the authors' formula).
-    agent_mark: str = "centre"
-    #: Shape of the LEM and GEM maps.
-    state_size: tuple[int, int] = (24, 24)
-    #: Width in cells of the agent's mark in the GEM.
-    mark_size: int = 3
-    #: How the GEM crop is resized: "floor" or "centred".
-    resize: str = "floor"
-    #: "numba", "torch" or "auto" (numba on the CPU).
-    backend: str = "auto"
-    device: str = "cpu"
-    #: The episode generator (:mod:`ccrl.env.episodes`); None: random obstacles.
-    episodes: EpisodeGenerator | None = None
-    #: The reward (:mod:`ccrl.env.rewards`); None: the paper's, at ``success_threshold``.
-    reward: Reward | None = None
-    #: Probability that a forward move is miscounted by a cell (:mod:`ccrl.env.odometry`).
-    odometry_slip: float = 0.0
-
-    def replace(self, **changes) -> EnvSettings:
-        """These settings with some fields changed; an unknown name is a one-line error."""
-        names = {spec.name for spec in dataclasses.fields(self)}
-        unknown = sorted(set(changes) - names)
-        if unknown:
-            raise TypeError(f"unknown env setting(s) {unknown}; EnvSettings has {sorted(names)}")
-        return dataclasses.replace(self, **changes)
-
-    def simulator_kwargs(self) -> dict:
-        return {"max_steps": self.max_steps, "num_obstacles": self.num_obstacles,
-                "success_threshold": self.success_threshold, "lidar": self.lidar,
-                "backend": self.backend, "device": self.device, "episodes": self.episodes,
-                "reward": self.reward, "odometry_slip": self.odometry_slip}
 
 
 class NativeAutoResetEnv(TransformedEnv):
@@ -162,10 +108,10 @@ def make_env(
     ``step_and_maybe_reset``), else through TorchRL's masked ``reset``.
     """
     settings = (settings or EnvSettings()).replace(**changes)
-    simulator = ExplorationEnv(map, num_envs, seed=seed, native_autoreset=native_autoreset,
-                               **settings.simulator_kwargs())
+    simulator = ExplorationEnv(map, num_envs, settings, seed=seed,
+                               native_autoreset=native_autoreset)
     transforms = [SizeAdaptiveState(settings.state_size, settings.mark_size, settings.resize,
-                                    agent_mark=settings.agent_mark)]
+                                    agent_mark=settings.agent_mark.value)]
     if rotation:
         transforms.append(RandomRotation(seed=seed))
     env = (NativeAutoResetEnv if native_autoreset else TransformedEnv)(simulator, transforms[0])

@@ -62,7 +62,6 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from ccrl.env.builders import EnvSettings
 from ccrl.env.frontier import frontier_actions
 from ccrl.env.maps import FREE, OCCUPIED, UNKNOWN, GridMap, MapError, map_from_array
 from ccrl.env.simulator import ExplorationEnv
@@ -220,10 +219,9 @@ def frontier_explore_rates(building: GridMap, spec: BuildingSpec, seed: int) -> 
     time). A finished copy steps on without a restart; nothing it does reaches the others,
     since steps draw no random numbers, so every first episode is as in the rollout.
     """
-    settings = EnvSettings(max_steps=spec.max_steps, num_obstacles=spec.num_obstacles,
-                           success_threshold=spec.min_explore_rate)
     simulator = ExplorationEnv(building, spec.check_episodes, seed=seed,
-                               **settings.simulator_kwargs())
+                               max_steps=spec.max_steps, num_obstacles=spec.num_obstacles,
+                               success_threshold=spec.min_explore_rate)
     simulator.reset()
     final = torch.zeros(spec.check_episodes)
     finished = torch.zeros(spec.check_episodes, dtype=torch.bool)

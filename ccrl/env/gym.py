@@ -30,7 +30,7 @@ class ExplorationGymEnv(gym.Env):
     """Observation ``{"map_obs": uint8 (2, H, W), "aux_obs": float32 (32,)}``,
     ``Discrete(3)`` actions (0 left, 1 forward, 2 right), ``terminated`` on collision or
     success and ``truncated`` at the step limit. ``info`` carries ``explore_rate`` and
-    ``collision``. Keyword arguments are :class:`~ccrl.env.builders.EnvSettings` fields.
+    ``collision``. Keyword arguments are :class:`~ccrl.env.settings.EnvSettings` fields.
 
     Seeding follows Gymnasium: ``reset(seed=s)`` plays reproducible episodes, and the
     first ``reset()`` without a seed draws one from fresh entropy, so instances (and the

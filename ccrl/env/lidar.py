@@ -63,6 +63,7 @@ import numpy as np
 import torch
 
 from ccrl.env.maps import FREE, OCCUPIED
+from ccrl.settings import bounded, described
 
 # Two boundary crossings closer than this (in cells along the beam) are one corner crossing.
 _CORNER_TOLERANCE = 1e-9
@@ -98,12 +99,20 @@ class LidarConfig:
     random number is drawn.
     """
 
-    model: str = "exact"
-    num_beams: int = 31
-    step_deg: float = 9.0
-    max_range: float = 50.0
-    range_noise: float = 0.0
-    dropout: float = 0.0
+    model: str = described(
+        "exact", "Lidar model: exact (cell-exact traversal), sampled (the authors' beams) "
+                 "or package.module:Class of a LidarModel of your own")
+    num_beams: int = bounded(31, ge=1, le=MAX_BEAMS, help="Beams, centred on the heading (a "
+                                                          "network reads as many as it was "
+                                                          "trained with)")
+    step_deg: float = bounded(9.0, gt=0.0, le=360.0, help="Degrees between neighbouring "
+                                                          "beams")
+    max_range: float = bounded(50.0, gt=0.0, le=MAX_RANGE, help="Range in cells; readings "
+                                                                "are distances divided by it")
+    range_noise: float = bounded(0.0, ge=0.0, help="Std of Gaussian noise on each reading, "
+                                                   "as a fraction of max_range (0: none)")
+    dropout: float = bounded(0.0, ge=0.0, le=1.0, help="Probability a beam returns no "
+                                                       "echo and reads max range (0: none)")
 
     def __post_init__(self):
         if self.model not in MODEL_NAMES:

@@ -35,13 +35,14 @@ from torchrl.envs import EnvBase
 
 from ccrl.env.actions import FORWARD, NUM_ACTIONS
 from ccrl.env.dynamics import DYNAMICS
-from ccrl.env.episodes import EpisodeGenerator, RandomObstacles
-from ccrl.env.lidar import LidarConfig, LidarModel, make_lidar
+from ccrl.env.episodes import RandomObstacles
+from ccrl.env.lidar import LidarModel, make_lidar
 from ccrl.env.map_pool import MapPool, MapSource, MapSpec
 from ccrl.env.maps import UNKNOWN
-from ccrl.env.odometry import Odometry, check_slip
+from ccrl.env.odometry import Odometry
 from ccrl.env.rendering import render_exploration
-from ccrl.env.rewards import PaperReward, Reward
+from ccrl.env.rewards import PaperReward
+from ccrl.env.settings import EnvSettings
 
 
 def _checked_actions(action: torch.Tensor, num_envs: int) -> torch.Tensor:
@@ -122,18 +123,35 @@ class ExplorationEnv(EnvBase):
             (:class:`~ccrl.env.building_stream.FreshBuildings`: a new building every
             episode).
         num_envs: copies simulated in one batch (``batch_size=[num_envs]``).
-        success_threshold: exploration rate that ends an episode with success (+1 reward);
-            0.99 for training, 1.0 for evaluation. Builds the default ``reward``.
-        max_steps: step limit; reaching it truncates (``truncated``), it does not terminate.
-        num_obstacles: single-cell obstacles per episode, each on a free cell whose 3x3
-            neighbourhood is free. Builds the default ``episodes``.
-        lidar: the lidar model and its beams: a :class:`~ccrl.env.lidar.LidarConfig`
-            (``LidarConfig(model="sampled")`` for the paper's sampled beams, or
-            ``model="package.module:ClassName"`` for a model of one's own), a dict of its
-            fields, or a ready :class:`~ccrl.env.lidar.LidarModel`.
-        backend: ``"numba"`` (compiled CPU kernels), ``"torch"`` (batched tensor code, any
-            device) or ``"auto"`` (numba on the CPU, torch elsewhere); see
-            :mod:`ccrl.env.dynamics`.
+        settings: what an episode is and what the agent senses, an
+            :class:`~ccrl.env.settings.EnvSettings` (default: its defaults); keyword
+            ``changes`` replace its fields (``ExplorationEnv(m, 4, max_steps=100)``), as
+            in :func:`ccrl.env.builders.make_env`. The simulator reads:
+
+            * ``success_threshold``: exploration rate that ends an episode with success
+              (+1 reward); 0.99 for training, 1.0 for evaluation. Builds the default
+              ``reward``.
+            * ``max_steps``: step limit; reaching it truncates (``truncated``), it does not
+              terminate.
+            * ``num_obstacles``: single-cell obstacles per episode, each on a free cell
+              whose 3x3 neighbourhood is free. Builds the default ``episodes``.
+            * ``lidar``: the lidar model and its beams, a
+              :class:`~ccrl.env.lidar.LidarConfig` (``LidarConfig(model="sampled")`` for
+              the paper's sampled beams, or ``model="package.module:ClassName"`` for a
+              model of one's own) or a ready :class:`~ccrl.env.lidar.LidarModel`.
+            * ``odometry_slip``: probability that a forward move is miscounted by a cell,
+              so that the believed pose, and the map built from it, drift from the truth
+              (:mod:`ccrl.env.odometry`); 0: the pose is known exactly.
+            * ``backend``: ``"numba"`` (compiled CPU kernels), ``"torch"`` (batched tensor
+              code, any device) or ``"auto"`` (numba on the CPU, torch elsewhere); see
+              :mod:`ccrl.env.dynamics`. ``device``: where the state lives.
+            * ``episodes``: draws each new episode's obstacles and start pose, an
+              :class:`~ccrl.env.episodes.EpisodeGenerator`; default
+              ``RandomObstacles(num_obstacles)``.
+            * ``reward``: the step reward and success rule, a
+              :class:`~ccrl.env.rewards.Reward` or a function of the same signature;
+              default ``PaperReward(success_threshold)``.
+        seed: the seed of the env's generators (default 0).
         native_autoreset: use TorchRL's native auto-reset route: ``step_and_maybe_reset`` (and
             so ``rollout`` and collectors) restarts the finished copies through
             :meth:`_reset_on_native_autoreset` instead of a masked ``reset`` call. ``"next"``
@@ -144,14 +162,6 @@ class ExplorationEnv(EnvBase):
             never restarts a copy. Wrappers must keep the final observation too: use
             :func:`ccrl.env.builders.make_env`, whose :class:`~ccrl.env.builders.NativeAutoResetEnv` does; a plain
             ``TransformedEnv`` inherits the flag and blanks ``"next"`` of finished copies.
-        episodes: draws each new episode's obstacles and start pose, an
-            :class:`~ccrl.env.episodes.EpisodeGenerator`; default
-            ``RandomObstacles(num_obstacles)``.
-        reward: the step reward and success rule, a :class:`~ccrl.env.rewards.Reward` or a
-            function of the same signature; default ``PaperReward(success_threshold)``.
-        odometry_slip: probability that a forward move is miscounted by a cell, so that
-            the believed pose, and the map built from it, drift from the truth
-            (:mod:`ccrl.env.odometry`); 0 (default): the pose is known exactly.
 
     Output keys: ``known_map`` uint8 [N, H, W], ``position`` long [N, 2], ``orientation``
     long [N], ``lidar`` float32 [N, B] in [0, 1], ``explored_box`` long [N, 4] (top, left,
@@ -164,8 +174,8 @@ class ExplorationEnv(EnvBase):
     behind them (``ground_truth``, ``known``, ``position``, ...; listed in
     :mod:`ccrl.env.dynamics`) are attributes, allocated once and updated in place.
 
-    ``maps`` is the pool (:class:`~ccrl.env.map_pool.MapPool`: names, sources, stacked
-    tensors). An env of one map also has ``grid_map`` and that map's ``base_grid``,
+    ``settings`` is the :class:`~ccrl.env.settings.EnvSettings` it was built from; ``maps``
+    is the pool (:class:`~ccrl.env.map_pool.MapPool`: names, sources, stacked tensors). An env of one map also has ``grid_map`` and that map's ``base_grid``,
     ``num_cells``, ``free_cells`` and ``obstacle_cells``, as episode generators written
     for one map read them.
     """
@@ -176,27 +186,24 @@ class ExplorationEnv(EnvBase):
         self,
         map: MapSpec | Sequence[MapSpec] | MapPool | MapSource,
         num_envs: int = 1,
+        settings: EnvSettings | None = None,
         *,
-        success_threshold: float = 0.99,
-        max_steps: int = 300,
-        num_obstacles: int = 4,
-        lidar: LidarConfig | LidarModel | dict = LidarConfig(),
-        backend: str = "auto",
-        device: torch.device | str = "cpu",
         seed: int | None = None,
         native_autoreset: bool = False,
-        episodes: EpisodeGenerator | None = None,
-        reward: Reward | None = None,
-        odometry_slip: float = 0.0,
+        **changes,
     ):
+        # Every setting's default is EnvSettings'; the seed and the reset route are the env's.
+        settings = (settings or EnvSettings()).replace(**changes)
+        max_steps, backend = settings.max_steps, settings.backend
         if not _is_int(num_envs) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         if not _is_int(max_steps) or max_steps < 1:
             raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
-        device = check_device(device)
+        device = check_device(settings.device)
         if backend not in ("auto", *DYNAMICS):
             raise ValueError(f"backend must be 'auto', 'numba' or 'torch', got {backend!r}")
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.settings = settings
         # EnvBase's own is_closed starts True and is TorchRL's to manage; this one is ours.
         self._closed = False
         if isinstance(map, MapSource):
@@ -205,26 +212,28 @@ class ExplorationEnv(EnvBase):
             self.maps = map if isinstance(map, MapPool) else MapPool(map, self.device)
         if self.maps.device != self.device:
             raise ValueError(f"the map pool is on {self.maps.device}, the env on {self.device}")
-        self.episodes = RandomObstacles(num_obstacles) if episodes is None else episodes
+        self.episodes = (RandomObstacles(settings.num_obstacles) if settings.episodes is None
+                         else settings.episodes)
         # The episode generator checks the room it needs (none for num_obstacles=0).
         for grid_map in self.maps.grid_maps:
             self.episodes.check(grid_map)
         if len(self.maps) == 1:
             self._init_one_map_tensors()
-        self.reward = PaperReward(success_threshold) if reward is None else reward
+        self.reward = (PaperReward(settings.success_threshold) if settings.reward is None
+                       else settings.reward)
         if backend == "auto":
             backend = "numba" if self.device.type == "cpu" else "torch"
         self.backend = backend
         self.num_envs = num_envs
         self.max_steps = max_steps
-        self.lidar = make_lidar(lidar, self.device)
+        self.lidar = make_lidar(settings.lidar, self.device)
         # The identity hook costs a gather and a scatter per step: skipped when it is one.
         self._observes = (type(self.lidar).observe is not LidarModel.observe
                           or self.lidar.config.noisy)
         self._init_state()
         # None without slip: nothing is drawn or kept, and every rollout is as it was.
-        self.odometry = (Odometry(odometry_slip, num_envs, self.maps.shape, self.device)
-                         if check_slip(odometry_slip) > 0 else None)
+        self.odometry = (Odometry(settings.odometry_slip, num_envs, self.maps.shape, self.device)
+                         if settings.odometry_slip > 0 else None)
         self.dynamics = DYNAMICS[backend](self)
         self._make_spec()
         self.set_seed(0 if seed is None else seed)

@@ -103,13 +103,13 @@ from ccrl.agent.published import (
     load_published_agent,
     parse_spec,
 )
-from ccrl.env.builders import EnvSettings, make_env
+from ccrl.env.builders import make_env
 from ccrl.env.buildings import is_generated_level
 from ccrl.env.frontier import FrontierPolicy
 from ccrl.env.lidar import LidarConfig
 from ccrl.env.map_pool import MapPool
 from ccrl.env.maps import load_maps
-from ccrl.env.odometry import check_slip
+from ccrl.env.settings import EnvKeys, EnvSettings, Evaluation, evaluated_as
 from ccrl.env.video import FrameRecorder, first_copies, write_episode_videos
 from ccrl.experiments.metrics import (
     REACH_THRESHOLDS,
@@ -118,21 +118,27 @@ from ccrl.experiments.metrics import (
     summarise,
 )
 from ccrl.training.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
+from ccrl.settings import (
+    ConfigError,
+    bounded,
+    check_bounds,
+    describe_keys,
+    described,
+    from_keys,
+    key_fields,
+    keys_class,
+    optional_key_fields,
+    settings_fields,
+)
 from ccrl.training.config import (
     MAX_ENV_COPIES,
     SEED_MAX,
     TEST_MAPS,
-    AgentMark,
-    ConfigError,
-    EnvConfig,
     MapsConfig,
     ModelConfig,
     Precision,
-    bounded,
-    check_bounds,
-    check_generated_levels,
     check_device,
-    described,
+    check_generated_levels,
 )
 from ccrl.training.levels import generated_pool
 from ccrl.training.plugins import PLUGIN_GROUP, untrusted_code
@@ -162,45 +168,44 @@ class PolicyKind(Enum):
     random = "random"
 
 
-@dataclass
-class EpisodesConfig:
-    episodes: int = bounded(20, ge=1, le=MAX_ENV_COPIES, help="Copies per map, one episode "
-                                                              "each (the paper: 20 per "
-                                                              "training seed)")
-    max_steps: int = bounded(300, ge=1, help="Step limit of an episode")
-    success_threshold: float = bounded(1.0, gt=0.0, le=1.0, help="Exploration rate that "
-                                       "ends an episode with success")
-    num_obstacles: int = bounded(4, ge=0, help="Random single-cell obstacles per episode")
-    greedy: bool = described(False, "The most likely action instead of a sample (learned "
-                                    "policies only)")
+#: The note of every ``env.*`` key of ccrl-evaluate: unset, a policy senses as it was trained.
+AS_TRAINED = "null: the checkpoint's"
 
 
-@dataclass
-class SensorOverrides:
-    """``env.lidar.*`` of the training config; unset keys keep the checkpoint's."""
+def episodes_config(settings: type = EnvSettings, name: str = "EpisodesConfig",
+                    module: str = __name__) -> type:
+    """``eval.*``: the test's episodes, the same for every policy: how many, the settings
+    of ``settings`` tagged :attr:`~ccrl.env.settings.Evaluation.EPISODE` under their own
+    names (``eval.max_steps``: ccrl-evaluate has no run budget to mistake it for), success
+    at full exploration, and whether actions are sampled."""
+    return keys_class(name, module, [
+        ("episodes", int, bounded(20, ge=1, le=MAX_ENV_COPIES, help="Copies per map, one "
+                                  "episode each (the paper: 20 per training seed)")),
+        *key_fields(settings, evaluated_as(Evaluation.EPISODE),
+                    defaults={"success_threshold": 1.0}, renamed=False),
+        ("greedy", bool, described(False, "The most likely action instead of a sample "
+                                          "(learned policies only)")),
+    ], doc="``eval.*``: the test's episodes, the same for every policy "
+           "(:func:`episodes_config`).")
 
-    model: str | None = described(None, "Lidar model (exact, sampled, package.module:Class); "
-                                        "null: the checkpoint's")
-    num_beams: int | None = described(None, "Beams; null: the checkpoint's (must fit its "
-                                            "network)")
-    step_deg: float | None = described(None, "Degrees between beams; null: the checkpoint's")
-    max_range: float | None = described(None, "Range in cells; null: the checkpoint's")
-    range_noise: float | None = described(None, "Std of Gaussian noise on each reading, as a "
-                                                "fraction of max_range; null: the checkpoint's")
-    dropout: float | None = described(None, "Probability a beam reads max range (no echo); "
-                                            "null: the checkpoint's")
+
+def sensing_overrides(settings: type = EnvSettings, name: str = "EvalEnvConfig",
+                      module: str = __name__) -> type:
+    """``env.*``: the sensor and state a policy sees, every setting of ``settings`` tagged
+    :attr:`~ccrl.env.settings.Evaluation.SENSING`, each optional. Unset (null) keys: a
+    checkpoint's own settings, or ccrl's defaults for the baselines; a set key overrides
+    the checkpoint's (logged)."""
+    return keys_class(name, module, optional_key_fields(
+        settings, evaluated_as(Evaluation.SENSING), nested={"lidar": SensorOverrides},
+        note=AS_TRAINED), doc="``env.*``: the sensor and state a policy sees; unset keys keep "
+                              "its own (:func:`sensing_overrides`).")
 
 
-@dataclass
-class EvalEnvConfig:
-    """The sensor and state a policy sees. Unset (null) keys: a checkpoint's own settings,
-    or ccrl's defaults for the baselines; a set key overrides the checkpoint's (logged)."""
-
-    lidar: SensorOverrides = field(default_factory=SensorOverrides)
-    agent_mark: AgentMark | None = described(None, "GEM agent mark (centre, paper); null: "
-                                                   "the checkpoint's")
-    odometry_slip: float | None = described(None, "Probability a forward move is miscounted "
-                                                  "by a cell; null: the checkpoint's")
+SensorOverrides = keys_class("SensorOverrides", __name__,
+                             optional_key_fields(LidarConfig, note=AS_TRAINED),
+                             doc="``env.lidar.*``: unset keys keep the checkpoint's.")
+EpisodesConfig = episodes_config()
+EvalEnvConfig = sensing_overrides()
 
 
 @dataclass
@@ -251,8 +256,9 @@ def make_eval_env(map_spec: str | MapPool, config: EpisodesConfig, seed: int,
     """The batched evaluation env: ``sensing`` (the policy's sensor and state) with the
     episodes of ``config``, plus the raw keys planners read. A pool (a generated set) gets
     ``config.episodes`` copies per map, which a cyclic pool shares out evenly."""
-    settings = sensing.replace(success_threshold=config.success_threshold,
-                               max_steps=config.max_steps, num_obstacles=config.num_obstacles)
+    settings = sensing.replace(**{
+        spec.name: getattr(config, spec.name) for spec in settings_fields(type(sensing))
+        if evaluated_as(Evaluation.EPISODE)(spec)})
     copies = config.episodes * (len(map_spec) if isinstance(map_spec, MapPool) else 1)
     return make_env(map_spec, copies, settings, seed=seed, keep_raw=True)
 
@@ -321,40 +327,30 @@ class Subject:
 
 
 def sensor_settings(trained: dict, overrides: EvalEnvConfig, source: str) -> EnvSettings:
-    """The lidar, agent mark and odometry slip to evaluate with: a training config's ``env`` keys
-    (``trained``, a config dict; ccrl's defaults where it has none), each replaced by a set
-    key of ``overrides`` (logged when it differs from the training value)."""
-    env = OmegaConf.merge(OmegaConf.structured(EnvConfig), {
-        key: value for key, value in (trained.get("env") or {}).items()
-        if key in ("lidar", "agent_mark", "odometry_slip")})
-    settings = {f"lidar.{key}": value for key, value in env.lidar.items()}
-    settings["agent_mark"] = env.agent_mark
-    settings["odometry_slip"] = env.odometry_slip
-    chosen = {f"lidar.{spec.name}": getattr(overrides.lidar, spec.name)
-              for spec in dataclasses.fields(SensorOverrides)}
-    chosen["agent_mark"] = overrides.agent_mark
-    chosen["odometry_slip"] = overrides.odometry_slip
-    for key, value in chosen.items():
+    """What a policy senses in evaluation: the settings of a training config's ``env``
+    (``trained``, a config dict; ccrl's defaults where it has none) that ``overrides``
+    has keys of, each replaced by a set key of ``overrides`` (logged when it differs from
+    the training value)."""
+    kept = {spec.name for spec in dataclasses.fields(type(overrides))}
+    env = trained.get("env") or {}
+    keys = OmegaConf.merge(OmegaConf.structured(EnvKeys),
+                           {key: value for key, value in env.items() if key in kept})
+    network_beams = keys.lidar.num_beams
+    for key, _, value in describe_keys(type(overrides), overrides):
         if value is None:
             continue
-        if value != settings[key] and trained:
+        then = OmegaConf.select(keys, key)
+        if value != then and trained:
             log.warning("%s: evaluating with env.%s=%s; it was trained with %s", source, key,
-                        _plain(value), _plain(settings[key]))
-        settings[key] = value
-    if settings["lidar.num_beams"] != env.lidar.num_beams and trained:
-        raise ConfigError(f"env.lidar.num_beams={settings['lidar.num_beams']} does not fit "
-                          f"{source}: its network reads {env.lidar.num_beams} beams")
+                        _plain(value), _plain(then))
+        OmegaConf.update(keys, key, value)
+    if keys.lidar.num_beams != network_beams and trained:
+        raise ConfigError(f"env.lidar.num_beams={keys.lidar.num_beams} does not fit "
+                          f"{source}: its network reads {network_beams} beams")
     try:
-        lidar = LidarConfig(**{key.removeprefix("lidar."): _plain(value)
-                               for key, value in settings.items() if key.startswith("lidar.")})
+        return from_keys(EnvSettings, OmegaConf.to_object(keys))
     except ValueError as error:
         raise ConfigError(f"env.{error}") from None
-    try:
-        slip = check_slip(settings["odometry_slip"])
-    except ValueError as error:
-        raise ConfigError(f"env.{error}") from None
-    return EnvSettings(lidar=lidar, agent_mark=_plain(settings["agent_mark"]),
-                       odometry_slip=slip)
 
 
 def _plain(value):
@@ -455,7 +451,8 @@ def check_trusted(config: dict, path: Path, env: EvalEnvConfig) -> None:
     ``config`` that names code ccrl does not trust
     (:func:`ccrl.training.plugins.untrusted_code`) and the overrides that accept it; a
     sensing key set in ``env`` replaces the checkpoint's and is not checked."""
-    given = ("env.lidar.model",) if env.lidar.model is not None else ()
+    given = tuple(f"env.{key}" for key, _, value in describe_keys(type(env), env)
+                  if value is not None)
     untrusted = untrusted_code(config, ignore=given)
     if untrusted:
         key, value = untrusted[0]
@@ -569,10 +566,8 @@ def evaluation_protocol(config: EvaluateConfig) -> str:
     for the same checkpoint). Recorded in each row, so that rows of another test are never
     replaced by this one's."""
     episodes = dataclasses.asdict(config.eval)
-    sensing = {f"lidar.{key}": value for key, value in dataclasses.asdict(config.env.lidar).items()
+    sensing = {key: value for key, _, value in describe_keys(type(config.env), config.env)
                if value is not None}
-    sensing.update({key: getattr(config.env, key) for key in ("agent_mark", "odometry_slip")
-                    if getattr(config.env, key) is not None})
     if any(is_generated_level(spec) for spec in config.maps.test):
         sensing.update(benchmark_size=config.maps.benchmark_size,
                        benchmark_seed=config.maps.benchmark_seed)

@@ -1,6 +1,7 @@
 """The training configuration: typed dataclasses registered in Hydra's ConfigStore.
 
-The defaults are the paper's (``docs/DESIGN.md``) and live here only, each key with a
+The defaults are the paper's (``docs/DESIGN.md``) and live here only, but for the env's
+settings, which :mod:`ccrl.env.settings` declares (``env.*``), each key with a
 one-line description (:func:`described`, :func:`bounded`) that ``ccrl-train --help`` lists
 (:func:`describe_keys`); ``conf/`` holds the defaults list, the algorithm files, the
 presets and Hydra's own settings. Hydra rejects unknown keys and values of the wrong type
@@ -26,7 +27,6 @@ Example:
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import importlib.util
 import re
@@ -40,10 +40,17 @@ from omegaconf import DictConfig, OmegaConf
 
 from ccrl.agent.models import MAP_ENCODERS, SENSOR_ENCODERS, resolve
 from ccrl.env import simulator
-from ccrl.env.builders import EnvSettings
 from ccrl.env.buildings import is_generated_level, parse_level
-from ccrl.env.lidar import MAX_BEAMS, MAX_RANGE, LidarConfig, lidar_model_class
-from ccrl.settings import ConfigError, bounded, check_bounds, describe_keys, described
+from ccrl.env.lidar import lidar_model_class
+from ccrl.env.settings import EnvKeys, EnvSettings
+from ccrl.settings import (
+    ConfigError,
+    bounded,
+    check_bounds,
+    describe_keys,
+    described,
+    from_keys,
+)
 from ccrl.training.curriculum import SCHEDULE_NAMES, make_schedule, make_stages
 
 TRAIN_MAPS = [
@@ -86,13 +93,6 @@ class Precision(Enum):
 
     float32 = "float32"
     bfloat16 = "bfloat16"
-
-
-class AgentMark(Enum):
-    """Where the GEM marks the agent (:func:`ccrl.env.transforms.global_exploration_map`)."""
-
-    centre = "centre"
-    paper = "paper"
 
 
 class Logger(Enum):
@@ -157,54 +157,23 @@ class MapsConfig:
 
 
 @dataclass
-class LidarSettings:
-    """:class:`ccrl.env.lidar.LidarConfig` as config keys: the model and its beams."""
+class EnvConfig(EnvKeys):
+    """``env.*``: every setting of :class:`~ccrl.env.settings.EnvSettings` (declared
+    there, :data:`~ccrl.env.settings.EnvKeys`), then the copies and workers of a stage."""
 
-    model: str = described(
-        "exact", "Lidar model: exact (cell-exact traversal), sampled (the authors' beams) "
-                 "or package.module:Class of a LidarModel of your own")
-    num_beams: int = bounded(31, ge=1, le=MAX_BEAMS, help="Beams, centred on the heading")
-    step_deg: float = bounded(9.0, gt=0.0, le=360.0, help="Degrees between neighbouring "
-                                                          "beams")
-    max_range: float = bounded(50.0, gt=0.0, le=MAX_RANGE, help="Range in cells; readings "
-                                                                "are distances divided by it")
-    range_noise: float = bounded(0.0, ge=0.0, help="Std of Gaussian noise on each reading, "
-                                                   "as a fraction of max_range (0: none)")
-    dropout: float = bounded(0.0, ge=0.0, le=1.0, help="Probability a beam returns no "
-                                                       "echo and reads max range (0: none)")
-
-    def to_lidar_config(self) -> LidarConfig:
-        return LidarConfig(**dataclasses.asdict(self))
-
-
-@dataclass
-class EnvConfig:
     num_envs_per_map: int = bounded(4, ge=1, le=MAX_ENV_COPIES, help="Env copies per "
-                                    "trained level (N; CPPO's stage i has N*i of its level)")
+                                    "trained level (N; CPPO's stage i has N*i of its level)",
+                                    resume=True)
     num_workers: int = bounded(0, ge=0, help="0 or 1: all maps stepped in this process "
                                              "(SerialEnv); more: one process per map")
-    max_episode_steps: int = bounded(300, ge=1, help="Step limit of an episode (it "
-                                                     "truncates)")
-    num_obstacles: int = bounded(4, ge=0, help="Random single-cell obstacles per episode")
-    success_threshold: float = bounded(0.99, gt=0.0, le=1.0, help="Exploration rate that "
-                                       "ends a training episode with +1")
-    lidar: LidarSettings = field(default_factory=LidarSettings)
-    agent_mark: AgentMark = described(
-        AgentMark.centre, "GEM agent mark: centre (under the agent's cell centre) or "
-                          "paper (the authors' formula, their states pixel for pixel)")
-    odometry_slip: float = bounded(0.0, ge=0.0, le=1.0, help="Probability that a forward "
-                                   "move is miscounted by a cell: the believed pose and map "
-                                   "drift (0: exact pose)")
 
     def settings(self, success_threshold: float | None = None) -> EnvSettings:
-        """These keys as the env builder's :class:`~ccrl.env.builders.EnvSettings`; the
+        """These keys as the env builders' :class:`~ccrl.env.settings.EnvSettings`; the
         evaluation envs pass their own ``success_threshold`` (``eval.success_threshold``)."""
-        return EnvSettings(
-            max_steps=self.max_episode_steps, num_obstacles=self.num_obstacles,
-            success_threshold=(self.success_threshold if success_threshold is None
-                               else success_threshold),
-            lidar=self.lidar.to_lidar_config(), agent_mark=self.agent_mark.value,
-            odometry_slip=self.odometry_slip)
+        settings = from_keys(EnvSettings, self)
+        if success_threshold is None:
+            return settings
+        return settings.replace(success_threshold=success_threshold)
 
 
 @dataclass

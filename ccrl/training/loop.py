@@ -53,6 +53,7 @@ from ccrl.env.buildings import is_generated_level
 from ccrl.env.episodes import in_first_episode
 from ccrl.env.maps import load_map
 from ccrl.env.video import FrameRecorder, first_copy_of_each_env
+from ccrl.settings import tagged_keys
 from ccrl.threads import ThreadPlan
 from ccrl.training.checkpoint import (
     CHECKPOINT_NAME,
@@ -95,15 +96,14 @@ METRIC_COLUMNS = (
 )
 #: Seed streams: training envs and evaluation envs, each re-seeded per evaluation index.
 TRAIN_STREAM, EVAL_STREAM = 0, 1
-#: Config keys a resumed run must share with its checkpoint.
+#: Config keys a resumed run must share with its checkpoint: these, and the ``env.*`` keys
+#: whose fields are tagged ``resume`` (a group, such as ``env.lidar``, as a whole).
 RESUME_KEYS = (
     "seed", "algorithm.schedule", "algorithm.name", "maps.train", "maps.pool_size",
     "maps.generator_seed", "maps.buildings",
-    "env.num_envs_per_map", "env.max_episode_steps", "env.num_obstacles",
-    "env.success_threshold",
     "train.rollout_steps", "eval.every", "eval.episodes", "eval.success_threshold",
-    "curriculum.window", "curriculum.threshold", "env.lidar", "env.agent_mark",
-    "env.odometry_slip",
+    "curriculum.window", "curriculum.threshold",
+    *tagged_keys(EnvConfig, "resume", "env."),
 )
 
 
@@ -738,13 +738,12 @@ def check_resume(config: Config, resume: str) -> None:
 
 def _check_resumable(config: Config, saved: dict) -> None:
     current = OmegaConf.create(plain_config(config))
-    # A checkpoint from before the sensor and generated-level keys existed ran with their
-    # defaults.
-    sensor = OmegaConf.masked_copy(OmegaConf.structured(EnvConfig),
-                                   ["lidar", "agent_mark", "odometry_slip"])
+    # A checkpoint from before an env key or the generated-level keys existed ran with
+    # their defaults.
     pools = OmegaConf.masked_copy(OmegaConf.structured(MapsConfig),
                                   ["pool_size", "generator_seed", "buildings"])
-    saved = OmegaConf.merge({"env": OmegaConf.to_container(sensor, enum_to_str=True),
+    saved = OmegaConf.merge({"env": OmegaConf.to_container(OmegaConf.structured(EnvConfig),
+                                                           enum_to_str=True),
                              "maps": OmegaConf.to_container(pools, enum_to_str=True)},
                             OmegaConf.create(saved))
     # One from before schedules had a _target_ names its schedule.
