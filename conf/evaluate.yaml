@@ -1,5 +1,5 @@
 # ccrl-evaluate: learned policies and baselines on the test maps (ccrl/experiments/evaluate.py).
-# Every key, its default and its range are in ccrl.experiments.evaluate.EvaluateConfig;
+# Every key, its default and its range are in ccrl.experiments.evaluation_config.EvaluateConfig;
 # `ccrl-evaluate --cfg job` prints the composed config.
 #
 #   ccrl-evaluate checkpoint=outputs/multirun/SWEEP eval.episodes=20   # every run of a sweep

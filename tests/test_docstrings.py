@@ -10,7 +10,10 @@ MODULES = ["ccrl.settings", "ccrl.env.actions", "ccrl.env.lidar", "ccrl.env.epis
            "ccrl.env.simulator", "ccrl.env.transforms", "ccrl.env.builders", "ccrl.env.gym",
            "ccrl.agent.models", "ccrl.agent.losses", "ccrl.agent.published", "ccrl.training.curriculum",
            "ccrl.training.config", "ccrl.env.frontier", "ccrl.env.buildings",
-           "ccrl.experiments.metrics", "ccrl.experiments.claims"]
+           "ccrl.experiments.metrics", "ccrl.experiments.claims",
+           "ccrl.experiments.evaluation_config", "ccrl.experiments.subjects",
+           "ccrl.experiments.rollouts", "ccrl.experiments.results_store",
+           "ccrl.experiments.tables"]
 
 
 @pytest.mark.parametrize("name", MODULES)

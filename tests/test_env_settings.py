@@ -17,16 +17,16 @@ from ccrl.env.settings import (
     env_keys,
 )
 from ccrl.env.simulator import ExplorationEnv
-from ccrl.experiments.evaluate import (
+from ccrl.experiments.evaluation_config import (
     AS_TRAINED,
     EpisodesConfig,
     EvalEnvConfig,
     EvaluateConfig,
     episodes_config,
-    evaluation_protocol,
-    make_eval_env,
     sensing_overrides,
 )
+from ccrl.experiments.results_store import evaluation_protocol
+from ccrl.experiments.rollouts import make_eval_env
 from ccrl.settings import (
     bounded,
     config_key,

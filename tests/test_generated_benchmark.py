@@ -15,19 +15,16 @@ from ccrl.cli.evaluate import check_overrides, main
 from ccrl.env.builders import make_env
 from ccrl.env.episodes import EpisodeGenerator, EpisodeStart
 from ccrl.env.map_pool import MapPool
-from ccrl.experiments.evaluate import (
-    ALL_SETS,
+from ccrl.experiments.evaluate import ALL_SETS, evaluate, load_test_maps
+from ccrl.experiments.evaluation_config import (
     EpisodesConfig,
     EvalMapsConfig,
     EvaluateConfig,
     PolicyKind,
-    baseline,
-    evaluate,
-    evaluate_on_map,
-    load_test_maps,
-    make_eval_env,
 )
 from ccrl.experiments.metrics import building_spread, summarise
+from ccrl.experiments.rollouts import evaluate_on_map, make_eval_env
+from ccrl.experiments.subjects import baseline
 from ccrl.training.config import ConfigError
 from ccrl.training.levels import load_levels
 

@@ -5,11 +5,18 @@ import pytest
 import torch
 
 from ccrl.env.builders import make_env
-from ccrl.env.lidar import ExactLidar, LidarConfig, LidarModel, SampledLidar, add_sensor_noise
+from ccrl.env.lidar import (
+    ExactLidar,
+    LidarConfig,
+    LidarModel,
+    SampledLidar,
+    add_sensor_noise,
+)
 from ccrl.env.settings import EnvSettings
 from ccrl.env.simulator import ExplorationEnv
-from ccrl.experiments.evaluate import EvalEnvConfig, SensorOverrides, sensor_settings
-from ccrl.training.config import ConfigError, describe_keys, Config, load_config
+from ccrl.experiments.evaluation_config import EvalEnvConfig, SensorOverrides
+from ccrl.experiments.subjects import sensor_settings
+from ccrl.training.config import Config, ConfigError, describe_keys, load_config
 
 #: A map of long open beams: the agents stand in a hall 20 to 28 cells across.
 HALL = "paper/t4"

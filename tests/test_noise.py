@@ -7,7 +7,7 @@ import pytest
 
 from ccrl.cli.noise import main
 from ccrl.env.lidar import LidarConfig
-from ccrl.experiments.evaluate import EpisodesConfig, PolicyKind, baseline
+from ccrl.experiments.evaluation_config import EpisodesConfig, PolicyKind
 from ccrl.experiments.noise import (
     NoiseSetting,
     noise_study,
@@ -15,6 +15,7 @@ from ccrl.experiments.noise import (
     with_noise,
     write_study,
 )
+from ccrl.experiments.subjects import baseline
 
 TINY = EpisodesConfig(episodes=3, max_steps=40)
 

@@ -11,7 +11,8 @@ from ccrl.env.builders import make_env
 from ccrl.env.maps import UNKNOWN
 from ccrl.env.settings import EnvSettings
 from ccrl.env.simulator import ExplorationEnv
-from ccrl.experiments.evaluate import EvalEnvConfig, sensor_settings
+from ccrl.experiments.evaluation_config import EvalEnvConfig
+from ccrl.experiments.subjects import sensor_settings
 from ccrl.training.config import ConfigError, load_config
 
 

@@ -11,13 +11,12 @@ import yaml
 from ccrl.agent.models import make_agent
 from ccrl.cli.report import main
 from ccrl.env.video import write_episode_videos
-from ccrl.experiments.evaluate import (
+from ccrl.experiments.evaluate import run as evaluate
+from ccrl.experiments.evaluation_config import (
     EpisodesConfig,
     EvalMapsConfig,
     EvaluateConfig,
-    write_results,
 )
-from ccrl.experiments.evaluate import run as evaluate
 from ccrl.experiments.report import (
     default_mapping_maps,
     find_episodes,
@@ -26,6 +25,7 @@ from ccrl.experiments.report import (
     plot_training_curves,
     sample_efficiency,
 )
+from ccrl.experiments.results_store import write_results
 from ccrl.training.checkpoint import save_checkpoint
 
 METRIC_COLUMNS = ("vector_step", "transitions", "stage", "level", "map", "level_transitions",

@@ -11,13 +11,9 @@ from ccrl.env.video import (
     write_gif,
     write_video_index,
 )
-from ccrl.experiments.evaluate import (
-    EpisodesConfig,
-    PolicyKind,
-    baseline,
-    evaluate_on_map,
-    make_eval_env,
-)
+from ccrl.experiments.evaluation_config import EpisodesConfig, PolicyKind
+from ccrl.experiments.rollouts import evaluate_on_map, make_eval_env
+from ccrl.experiments.subjects import baseline
 
 EPISODES = EpisodesConfig(episodes=3, max_steps=20)
 

@@ -14,7 +14,8 @@ from omegaconf.errors import OmegaConfBaseException
 from ccrl.cli.overrides import check_sweep, without_hydra_overrides
 from ccrl.env.buildings import GenerationError
 from ccrl.env.maps import MapError
-from ccrl.experiments.evaluate import check_config, run
+from ccrl.experiments.evaluate import run
+from ccrl.experiments.evaluation_config import check_config
 from ccrl.training.checkpoint import CheckpointError
 from ccrl.training.config import ConfigError, override_error, register_help_resolver
 

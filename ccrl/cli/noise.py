@@ -19,12 +19,7 @@ from pathlib import Path
 import torch
 
 from ccrl.env.maps import MapError, load_maps
-from ccrl.experiments.evaluate import (
-    EpisodesConfig,
-    PolicyKind,
-    baseline,
-    checkpoint_subjects,
-)
+from ccrl.experiments.evaluation_config import EpisodesConfig, PolicyKind
 from ccrl.experiments.noise import (
     DROPOUTS,
     RANGE_NOISES,
@@ -33,6 +28,7 @@ from ccrl.experiments.noise import (
     one_at_a_time,
     write_study,
 )
+from ccrl.experiments.subjects import baseline, checkpoint_subjects
 from ccrl.training.checkpoint import CheckpointError
 from ccrl.training.config import TEST_MAPS, check_bounds
 

@@ -1,6 +1,6 @@
 """Exploration metrics: EMA smoothing, first crossings, per-episode efficiency, summaries.
 
-Pure numpy on recorded traces, shared by :mod:`ccrl.experiments.evaluate` (test-map episodes) and
+Pure numpy on recorded traces, shared by :mod:`ccrl.experiments.rollouts` (test-map episodes) and
 :mod:`ccrl.experiments.report` (training curves and the paper's Table I).
 
 Conventions:

@@ -31,13 +31,11 @@ from matplotlib.figure import Figure
 
 from ccrl.env.lidar import LidarConfig
 from ccrl.env.odometry import check_slip
-from ccrl.experiments.evaluate import (
-    EpisodesConfig,
-    Subject,
-    evaluate_on_map,
-    write_csv,
-)
+from ccrl.experiments.evaluation_config import EpisodesConfig
 from ccrl.experiments.metrics import summarise
+from ccrl.experiments.results_store import write_csv
+from ccrl.experiments.rollouts import evaluate_on_map
+from ccrl.experiments.subjects import Subject
 
 #: The noise levels of docs/results/noise/ (range noise in reading units).
 RANGE_NOISES = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2)

@@ -76,18 +76,7 @@ from ccrl.experiments.claims import (
     claims_table,
     level_names,
 )
-from ccrl.experiments.evaluate import (
-    EPISODE_METRICS,
-    EPISODES_CSV,
-    EpisodesConfig,
-    PolicyKind,
-    baseline,
-    checkpoint_subjects,
-    evaluate_on_map,
-    mean_std_text,
-    steps_text,
-    write_csv,
-)
+from ccrl.experiments.evaluation_config import EpisodesConfig, PolicyKind
 from ccrl.experiments.metrics import (
     EMA_TAU,
     SAMPLE_EFFICIENCY_THRESHOLD,
@@ -96,6 +85,10 @@ from ccrl.experiments.metrics import (
     summarise,
     transitions_to_reach,
 )
+from ccrl.experiments.results_store import EPISODE_METRICS, EPISODES_CSV, write_csv
+from ccrl.experiments.rollouts import evaluate_on_map
+from ccrl.experiments.subjects import baseline, checkpoint_subjects
+from ccrl.experiments.tables import mean_std_text, steps_text
 from ccrl.training.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
 from ccrl.training.config import TEST_MAPS, Config, plain_config
 
