@@ -20,6 +20,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 
+from ccrl.agent.learner import with_transforms
 from ccrl.env.builders import make_env
 from ccrl.env.map_pool import MapPool
 from ccrl.env.settings import EnvSettings, Evaluation, evaluated_as
@@ -79,7 +80,8 @@ def evaluate_on_map(subject: Subject, map_spec: str | MapPool, config: EpisodesC
     """Per-episode metrics of one policy on one map or one pool, with the rollout and its
     env; the rollout's ``map_index`` says which map of a pool each copy played. A
     ``recorder`` takes the frames of its first copies' episodes."""
-    env = make_eval_env(map_spec, config, seed, subject.sensing)
+    env = with_transforms(make_eval_env(map_spec, config, seed, subject.sensing),
+                          subject.env_transforms())
     torch.manual_seed(seed)  # sampled and random actions: the same whatever ran before
     exploration = ExplorationType.DETERMINISTIC if config.greedy else ExplorationType.RANDOM
     with set_exploration_type(exploration):
