@@ -9,7 +9,7 @@ from torchrl.envs import ExplorationType, set_exploration_type
 from ccrl.agent.learner import learner_node, make_acting
 from ccrl.agent.models import AUX_SIZE, MAP_SHAPE, NUM_ACTIONS
 from ccrl.agent.ppo import PPODrAC
-from ccrl.experiments.evaluate import checkpoint_subjects
+from ccrl.experiments.subjects import checkpoint_subjects
 from ccrl.settings import ConfigError
 from ccrl.training.checkpoint import load_checkpoint
 from ccrl.training.config import config_keys, load_config
