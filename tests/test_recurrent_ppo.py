@@ -12,7 +12,9 @@ from torchrl.modules import set_recurrent_mode
 from ccrl.agent.learner import with_transforms
 from ccrl.agent.recurrent_ppo import RecurrentPPO, RecurrentPPOSettings
 from ccrl.env.builders import make_parallel_env
-from ccrl.experiments.evaluate import EpisodesConfig, checkpoint_subjects, evaluate_on_map
+from ccrl.experiments.evaluation_config import EpisodesConfig
+from ccrl.experiments.rollouts import evaluate_on_map
+from ccrl.experiments.subjects import checkpoint_subjects
 from ccrl.training.checkpoint import load_checkpoint
 from ccrl.training.config import ConfigError, load_config
 from ccrl.training.loop import make_learner_for, train
