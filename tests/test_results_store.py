@@ -3,6 +3,7 @@ and rows of another test never replaced."""
 
 import csv
 import json
+import re
 import subprocess
 import sys
 
@@ -11,8 +12,9 @@ from evaluation_runs import config
 
 from ccrl.experiments.evaluate import run
 from ccrl.experiments.evaluation_config import PolicyKind
-from ccrl.experiments.results_store import write_csv, write_results
+from ccrl.experiments.results_store import protocol_clash, write_csv, write_results
 from ccrl.training.config import ConfigError
+from ccrl.training.formats import RESULT_ROW_FORMAT, FormatError
 
 
 def test_results_merge_by_policy_and_map(tmp_path):
@@ -83,9 +85,9 @@ def test_rows_written_before_rows_named_their_test_count_their_seed_and_episodes
     for name in ("evaluation.csv", "evaluation_episodes.csv"):  # as older ccrl wrote them
         with (out / name).open() as file:
             rows = list(csv.DictReader(file))
-        write_csv(
-            out / name, [{k: v for k, v in row.items() if k != "protocol"} for row in rows])
-    with pytest.raises(ConfigError, match="seed=0 episodes=4"):
+        write_csv(out / name, [{k: v for k, v in row.items() if k not in ("protocol", "format")}
+                               for row in rows])
+    with pytest.raises(ConfigError, match=r"another test \(seed=0 episodes=4 \.\.\.; this"):
         run(config(policy=PolicyKind.frontier, seed=1), out)
     run(config(policy=PolicyKind.frontier), out)  # seed 0 and 4 episodes: the same test
     with (out / "evaluation.csv").open() as file:
@@ -96,3 +98,56 @@ def test_rows_written_before_rows_named_their_test_count_their_seed_and_episodes
     run(config(policy=PolicyKind.frontier, seed=1), out)
     with (out / "evaluation.csv").open() as file:
         assert [row["eval_seed"] for row in csv.DictReader(file)] == ["1"]
+
+
+def test_every_row_is_written_in_todays_format(tmp_path):
+    row = {"policy": "frontier", "algorithm": "frontier", "seed": "", "checkpoint": "",
+           "map": "m", "eval_seed": 0, "protocol": "seed=0 episodes=1", "episodes": 1,
+           "explore_rate_mean": 0.5}
+    write_results(tmp_path, [row], [{**row, "episode": 0}])
+    for name in ("evaluation.csv", "evaluation_episodes.csv"):
+        with (tmp_path / name).open() as file:
+            assert [r["format"] for r in csv.DictReader(file)] == [str(RESULT_ROW_FORMAT)]
+    assert json.loads((tmp_path / "evaluation.json").read_text())[0]["format"] == \
+        RESULT_ROW_FORMAT
+
+
+def test_a_file_of_rows_of_two_formats_merges_each_by_its_own_test(tmp_path):
+    ids = {"algorithm": "frontier", "seed": "", "checkpoint": "", "eval_seed": "0"}
+    # Format 1 (no protocol, no format) beside format 2 (a protocol, no format column yet).
+    first = {"policy": "frontier", **ids, "map": "a", "episodes": "4", "explore_rate_mean": "0.1"}
+    second = {"policy": "frontier", **ids, "map": "b", "protocol": "seed=0 episodes=4 greedy=True",
+              "episodes": "4", "explore_rate_mean": "0.2"}
+    write_csv(tmp_path / "evaluation.csv", [first, second])
+    write_csv(tmp_path / "evaluation_episodes.csv",
+              [{**row, "episode": "0"} for row in (first, second)])
+    keys = [("frontier", "", "a"), ("frontier", "", "b")]
+    # The first row's test is all protocols that start with its seed and episodes; the
+    # second's exactly its own.
+    assert protocol_clash(tmp_path, keys, "seed=0 episodes=4 greedy=True") is None
+    assert "frontier on b" in protocol_clash(tmp_path, keys, "seed=0 episodes=4 greedy=False")
+    assert "frontier on a from another test (seed=0 episodes=4 ...;" in protocol_clash(
+        tmp_path, keys[:1], "seed=1 episodes=4 greedy=True")
+
+    new = {"policy": "frontier", **ids, "map": "a", "protocol": "seed=0 episodes=4 greedy=True",
+           "episodes": 4, "explore_rate_mean": 0.3}
+    write_results(tmp_path, [new], [{**new, "episode": 0}])
+    for name in ("evaluation.csv", "evaluation_episodes.csv"):
+        with (tmp_path / name).open() as file:
+            rows = {row["map"]: row for row in csv.DictReader(file)}
+        assert {row["format"] for row in rows.values()} == {str(RESULT_ROW_FORMAT)}, name
+        assert (rows["a"]["explore_rate_mean"], rows["b"]["explore_rate_mean"]) == ("0.3", "0.2")
+        assert rows["b"]["protocol"] == "seed=0 episodes=4 greedy=True"
+    assert {row["map"]: row["format"] for row in json.loads(
+        (tmp_path / "evaluation.json").read_text())} == {"a": 2, "b": 2}
+
+
+def test_a_file_with_a_row_of_a_newer_format_is_refused_naming_it(tmp_path):
+    write_csv(tmp_path / "evaluation.csv", [{"policy": "frontier", "checkpoint": "", "map": "a",
+                                             "format": RESULT_ROW_FORMAT + 1}])
+    row = {"policy": "random", "checkpoint": "", "map": "a", "protocol": "seed=0 episodes=1"}
+    with pytest.raises(FormatError, match=f"^{re.escape(str(tmp_path / 'evaluation.csv'))}: "
+                       "result row format "):
+        write_results(tmp_path, [row], [])
+    with pytest.raises(FormatError, match="newer than this ccrl reads"):
+        protocol_clash(tmp_path, [("random", "", "a")], "seed=0 episodes=1")

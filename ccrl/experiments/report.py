@@ -85,7 +85,12 @@ from ccrl.experiments.metrics import (
     summarise,
     transitions_to_reach,
 )
-from ccrl.experiments.results_store import EPISODE_METRICS, EPISODES_CSV, write_csv
+from ccrl.experiments.results_store import (
+    EPISODE_METRICS,
+    EPISODES_CSV,
+    read_results,
+    write_csv,
+)
 from ccrl.experiments.rollouts import evaluate_on_map
 from ccrl.experiments.subjects import baseline, checkpoint_subjects
 from ccrl.experiments.tables import mean_std_text, steps_text
@@ -383,7 +388,8 @@ def find_runs(root: Path) -> list[Run]:
 
 
 def find_episodes(root: Path, maps: Sequence[str] | None = None) -> list[dict]:
-    """Per-episode evaluation rows at or below ``root``; a row found in several files
+    """Per-episode evaluation rows at or below ``root``, in today's format
+    (:func:`~ccrl.experiments.results_store.read_results`); a row found in several files
     (a run's own and a combined ``out_dir``) counts once.
 
     ``maps`` keeps only those maps. By default, when ``root`` has its own evaluation file
@@ -391,21 +397,18 @@ def find_episodes(root: Path, maps: Sequence[str] | None = None) -> list[dict]:
     count, so a side evaluation inside a run directory does not become a bar of Fig. 5.
     """
     if maps is None and (root / EPISODES_CSV).is_file():
-        with (root / EPISODES_CSV).open(newline="") as file:
-            maps = sorted({row["map"] for row in csv.DictReader(file)})
+        maps = sorted({row["map"] for row in read_results(root / EPISODES_CSV)})
     rows, seen = [], set()
     for path in sorted(root.glob(f"**/{EPISODES_CSV}")):
         if path.relative_to(root).parts[0] == REPORT_DIR:
             continue
-        with path.open(newline="") as file:
-            for row in csv.DictReader(file):
-                if maps is not None and row["map"] not in maps:
-                    continue
-                key = tuple(row.get(k, "") for k in ("policy", "checkpoint", "map",
-                                                     "eval_seed", "episode"))
-                if key not in seen:
-                    seen.add(key)
-                    rows.append(row)
+        for row in read_results(path):
+            if maps is not None and row["map"] not in maps:
+                continue
+            key = tuple(row[k] for k in ("policy", "checkpoint", "map", "eval_seed", "episode"))
+            if key not in seen:
+                seen.add(key)
+                rows.append(row)
     return rows
 
 

@@ -5,8 +5,10 @@ per policy and map), ``evaluation.json`` (the same rows) and ``evaluation_episod
 Rows of the same policy, checkpoint and map are replaced, others kept; evaluations
 writing into one directory at once take its lock in turn (:func:`results_lock`). Each row
 names its test in ``protocol`` (:func:`evaluation_protocol`), so that a row of another
-test is never replaced (:func:`protocol_clash`). Files are written beside their place and
-renamed into it, so a reader never meets half a file.
+test is never replaced (:func:`protocol_clash`), and its format in ``format``: rows are
+read through :func:`ccrl.training.formats.upgrade_result_row` (:func:`read_results`), so a
+merge writes the rows an older ccrl wrote in today's format. Files are written beside their
+place and renamed into it, so a reader never meets half a file.
 
 Example:
     >>> import tempfile
@@ -35,6 +37,12 @@ from ccrl.env.buildings import is_generated_level
 from ccrl.experiments.evaluation_config import EvaluateConfig
 from ccrl.experiments.metrics import REACH_THRESHOLDS
 from ccrl.settings import describe_keys
+from ccrl.training.formats import (
+    FORMAT_KEY,
+    RESULT_ROW_FORMAT,
+    UNRECORDED_REST,
+    upgrade_result_row,
+)
 
 RESULTS_CSV, RESULTS_JSON, EPISODES_CSV = (
     "evaluation.csv", "evaluation.json", "evaluation_episodes.csv")
@@ -54,6 +62,12 @@ def read_rows(path: Path) -> list[dict]:
         return []
     with path.open(newline="") as file:
         return list(csv.DictReader(file))
+
+
+def read_results(path: Path) -> list[dict]:
+    """The rows of ``path`` (an :data:`RESULTS_CSV` or :data:`EPISODES_CSV`) in today's
+    format (:func:`ccrl.training.formats.upgrade_result_row`); none if there is no file."""
+    return [upgrade_result_row(row, str(path)) for row in read_rows(path)]
 
 
 def write_csv(path: Path, rows: list[dict]) -> None:
@@ -90,28 +104,29 @@ def _json_value(key: str, value: str) -> Any:
         return int(value) if key == "seed" and value.lstrip("-").isdigit() else value
     if value == "":
         return None
-    if key in COUNT_COLUMNS or key.startswith("reached_"):
+    if key in COUNT_COLUMNS or key == FORMAT_KEY or key.startswith("reached_"):
         return int(float(value))
     number = float(value)
     return None if math.isnan(number) else number
 
 
 def _row_key(row: dict) -> tuple[str, str, str]:
-    """What a row is of: (policy, checkpoint, map). A file written before rows named their
-    checkpoint counts it as ""."""
-    return str(row["policy"]), str(row.get("checkpoint") or ""), str(row["map"])
+    """What a row is of: (policy, checkpoint, map)."""
+    return str(row["policy"]), str(row["checkpoint"]), str(row["map"])
 
 
 def write_results(out_dir: Path, results: list[dict], episodes: list[dict]) -> None:
     """Merge summary and per-episode rows into ``out_dir``'s three files: rows of the
-    same (policy, checkpoint, map) are replaced, others kept. Concurrent calls on one
+    same (policy, checkpoint, map) are replaced, others kept, every row in today's format
+    (``format`` :data:`~ccrl.training.formats.RESULT_ROW_FORMAT`). Concurrent calls on one
     directory (two ``ccrl-evaluate`` runs) keep both's rows (:func:`results_lock`)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     new = {_row_key(row) for row in results}
     with results_lock(out_dir):  # another evaluation's read-merge-write waits for ours
         for name, rows in ((RESULTS_CSV, results), (EPISODES_CSV, episodes)):
-            kept = [row for row in read_rows(out_dir / name) if _row_key(row) not in new]
-            write_csv(out_dir / name, kept + rows)
+            kept = [row for row in read_results(out_dir / name) if _row_key(row) not in new]
+            write_csv(out_dir / name,
+                      kept + [{**row, FORMAT_KEY: RESULT_ROW_FORMAT} for row in rows])
         merged = [{key: _json_value(key, value) for key, value in row.items()}
                   for row in read_rows(out_dir / RESULTS_CSV)]
         partial = out_dir / f"{RESULTS_JSON}.{os.getpid()}.partial"
@@ -138,24 +153,13 @@ def _plain_text(value) -> str:
     return value.value if isinstance(value, Enum) else str(value)
 
 
-def _row_protocol(row: dict) -> str:
-    """A row's protocol; a row written before rows named it gives its seed and episodes,
-    the part of the protocol it records and the start of every protocol ("" if it records
-    neither)."""
-    if row.get("protocol"):
-        return row["protocol"]
-    if not (row.get("eval_seed") and row.get("episodes")):
-        return ""
-    return f"seed={int(float(row['eval_seed']))} episodes={int(float(row['episodes']))}"
-
-
-def _same_test(old: dict, protocol: str) -> bool:
-    """Whether ``old`` (a summary row) comes from the test ``protocol`` describes, as far as
-    it records its own; a row that records nothing counts as the same, as before."""
-    recorded = _row_protocol(old)
-    if old.get("protocol"):
-        return recorded == protocol
-    return not recorded or protocol.startswith(f"{recorded} ")
+def _same_test(recorded: str, protocol: str) -> bool:
+    """Whether a row's ``recorded`` protocol is the test ``protocol`` describes: the same
+    text, or, where it ends in :data:`~ccrl.training.formats.UNRECORDED_REST` (a row of an
+    older format, which recorded only the protocol's first words), one that starts with
+    what comes before that."""
+    known = recorded.removesuffix(UNRECORDED_REST)
+    return recorded == protocol or (known != recorded and protocol.startswith(known))
 
 
 def protocol_clash(out_dir: Path, keys: list[tuple[str, str, str]], protocol: str) -> str | None:
@@ -163,9 +167,9 @@ def protocol_clash(out_dir: Path, keys: list[tuple[str, str, str]], protocol: st
     checkpoint, map) from another test than ``protocol``, which writing there would replace:
     ``"holds POLICY on MAP from another test (...)"``, else None."""
     wanted = set(keys)
-    for old in read_rows(out_dir / RESULTS_CSV):
+    for old in read_results(out_dir / RESULTS_CSV):
         key = _row_key(old)
-        if key in wanted and not _same_test(old, protocol):
+        if key in wanted and not _same_test(old["protocol"], protocol):
             return (f"holds {key[0]} on {key[2]} from another test "
-                    f"({_row_protocol(old)}; this one: {protocol})")
+                    f"({old['protocol']}; this one: {protocol})")
     return None
