@@ -17,7 +17,7 @@ from ccrl.training import loop
 from ccrl.training.checkpoint import load_checkpoint, save_checkpoint
 from ccrl.training.config import ConfigError, load_config, plain_config
 from ccrl.training.loop import evaluate, train
-from ccrl.training.formats import CHECKPOINT_FORMAT
+from ccrl.training.formats import CHECKPOINT_FORMAT, SUMMARY_FORMAT
 from ccrl.training.rundir import LOCK_NAME, RunDirError
 
 #: A few seconds per run: one copy per level, 8-step rollouts, an evaluation after each,
@@ -107,7 +107,7 @@ def test_outputs_metrics_checkpoint_summary_and_logger_files(tmp_path):
     assert {"agent", "learner", "curriculum", "counters", "rng", "metrics"} <= set(state)
     assert state["format"] == CHECKPOINT_FORMAT
     assert state["counters"]["vector_step"] == 16 and state["counters"]["evaluations"] == 2
-    assert (tmp_path / "summary.json").is_file()
+    assert json.loads((tmp_path / "summary.json").read_text())["format"] == SUMMARY_FORMAT
     assert (tmp_path / "logs" / "scalars" / "train" / "loss_objective.csv").is_file()
 
 
@@ -428,15 +428,14 @@ def test_resume_auto_of_a_finished_run_trains_nothing_and_keeps_its_summary(tmp_
     assert again == first
     assert (tmp_path / "summary.json").read_text() == summary
     assert (tmp_path / "checkpoints" / "last.pt").read_bytes() == checkpoint
-
-
-def test_the_final_line_reads_summaries_from_before_the_ended_key(tmp_path):
-    old = {"vector_step": 1024, "transitions": 4096, "finished": False, "stopped_by": None,
-           "transitions_per_s": 12.5}
-    assert loop.final_line(tmp_path, old) == (
-        f"{tmp_path}: ended at vector step 1024, 4,096 transitions (12.5 transitions/s)")
-    stopped = {**old, "stopped_by": "SIGTERM"}
-    assert "stopped by SIGTERM at vector step 1024" in loop.final_line(tmp_path, stopped)
+    # A summary an older ccrl wrote is returned in today's format, the file left as it was.
+    old = {key: value for key, value in first.items()
+           if key not in ("format", "converged", "ended", "wall_s")}
+    (tmp_path / "summary.json").write_text(json.dumps({**old, "finished": True}))
+    upgraded = _run(tmp_path, "maps.train=[tiny/box]", "train.max_steps=8", "resume=auto")
+    assert upgraded == {**old, "format": SUMMARY_FORMAT, "converged": True, "ended": None,
+                        "wall_s": None}
+    assert json.loads((tmp_path / "summary.json").read_text()) == {**old, "finished": True}
 
 
 @pytest.mark.slow

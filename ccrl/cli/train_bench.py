@@ -18,13 +18,14 @@ wait: torch's own default, which ccrl-train used before).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+from ccrl.training.outputs import read_summary
 
 SETTINGS: dict[str, tuple[list[str], dict[str, str]]] = {
     "default": ([], {}),
@@ -53,7 +54,7 @@ def _run_once(overrides: list[str], env: dict[str, str]) -> dict:
                    f"hydra.run.dir={run_dir}", *overrides]
         clean = {key: value for key, value in os.environ.items() if key != "OMP_WAIT_POLICY"}
         subprocess.run(command, env={**clean, **env}, check=True, capture_output=True)
-        summary = json.loads((Path(run_dir) / "summary.json").read_text())
+        summary = read_summary(Path(run_dir) / "summary.json")
     seconds = summary["seconds"]
     busy = sum(value for key, value in seconds.items() if key != "first_update")
     return {"transitions_per_s": summary["transitions_per_s"],

@@ -30,7 +30,6 @@ timings), the TorchRL logger's files under ``logs/`` and Hydra's ``train.log`` a
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import re
 import time
@@ -77,7 +76,7 @@ from ccrl.training.curriculum import (
 from ccrl.training.formats import CHECKPOINT_FORMAT
 from ccrl.training.levels import Level, level_hash, load_levels
 from ccrl.training.loggers import LOGS_DIR, trim_logged_scalars
-from ccrl.training.outputs import Report, final_line, progress_text, write_summary
+from ccrl.training.outputs import Report, final_line, progress_text, read_summary, write_summary
 from ccrl.training.rundir import (
     Interrupted,
     StopSignals,
@@ -225,7 +224,7 @@ def _finished_already(config: Config, run_dir: Path, counters: dict, curriculum:
     written only where there is none, a checkpoint resumed into a new directory)."""
     path = run_dir / "summary.json"
     if path.is_file():
-        summary = json.loads(path.read_text())
+        summary = read_summary(path)
     else:
         summary = write_summary(run_dir, counters, curriculum, {}, 0, rows=rows,
                                  ended=_ending(config, counters, None))

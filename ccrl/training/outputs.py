@@ -1,6 +1,7 @@
 """What a training run shows and writes as it goes: ``metrics.csv``, the TorchRL logger,
 the progress bar, the seconds per phase, and at the end ``summary.json`` and one line on
-how the run ended.
+how the run ended. ``summary.json`` is read back through :func:`read_summary`, which brings
+one of an older format to today's (:func:`ccrl.training.formats.upgrade_summary`).
 
 ``metrics.csv`` has one row per evaluation per level (:data:`METRIC_COLUMNS`); it is
 rewritten from the checkpoint's rows when a run resumes, so it never holds an evaluation
@@ -21,6 +22,7 @@ from tqdm import tqdm
 
 from ccrl.training.config import Config, plain_config
 from ccrl.training.curriculum import Curriculum
+from ccrl.training.formats import FORMAT_KEY, SUMMARY_FORMAT, FormatError, upgrade_summary
 from ccrl.training.loggers import LOGS_DIR, log_videos, make_logger
 
 #: The columns of ``metrics.csv``.
@@ -119,12 +121,13 @@ def write_summary(run_dir: Path, counters: dict, curriculum: Curriculum, seconds
     (a resumed run's earlier transitions took earlier seconds); ``wall_s`` is this
     process's wall clock from loading the maps to the end.
 
-    ``converged``: the last stage met ``curriculum.threshold`` (summaries written before
-    this key existed call it ``finished``); ``ended``: why the run ended, ``budget``,
-    ``converged`` or the stop signal's name (:func:`final_line` reads both kinds)."""
+    ``format``: :data:`~ccrl.training.formats.SUMMARY_FORMAT`; ``converged``: the last stage
+    met ``curriculum.threshold``; ``ended``: why the run ended, ``budget``, ``converged`` or
+    the stop signal's name."""
     total = sum(value for key, value in seconds.items() if key != "first_update")
     last = [row for row in rows if row["vector_step"] == rows[-1]["vector_step"]] if rows else []
     summary = {
+        FORMAT_KEY: SUMMARY_FORMAT,
         **counters,
         # The last evaluation's mean over its levels: what a sweeper optimises (objective=).
         "explore_rate": (round(float(np.mean([row["explore_rate"] for row in last])), 6)
@@ -142,21 +145,30 @@ def write_summary(run_dir: Path, counters: dict, curriculum: Curriculum, seconds
     return summary
 
 
+def read_summary(path: Path) -> dict:
+    """The ``summary.json`` at ``path`` in today's format; a one-line :class:`FormatError`
+    naming it if it is not JSON or of a newer format."""
+    try:
+        summary = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise FormatError(f"{path}: not a run summary (not JSON: {error})") from None
+    return upgrade_summary(summary, str(path))
+
+
 def final_line(run_dir: Path, summary: dict) -> str:
-    """One line on how a run ended, from its ``summary``: directory, why it ended,
-    transitions and wall clock, e.g. ``outputs/x: finished its budget at vector step
-    1024, 4,096 transitions in 12.3 s (333.0 transitions/s)``. A summary older than the
-    ``ended`` key gives ``ended`` or ``stopped by SIGNAL``."""
-    converged = summary.get("converged", summary.get("finished"))
-    ended = summary.get("ended") or summary.get("stopped_by")
+    """One line on how a run ended, from its ``summary`` (today's format): directory, why
+    it ended, transitions and wall clock, e.g. ``outputs/x: finished its budget at vector
+    step 1024, 4,096 transitions in 12.3 s (333.0 transitions/s)``; ``ended`` where the
+    summary does not say why (an upgraded one of format 1 not stopped by a signal)."""
+    ended = summary["ended"]
     how = {"budget": "finished its budget", "converged": "converged",
            None: "ended"}.get(ended, f"stopped by {ended}")
-    if how == "finished its budget" and converged:
+    if how == "finished its budget" and summary["converged"]:
         how += " (its last stage converged)"
     text = (f"{run_dir}: {how} at vector step {summary['vector_step']}, "
             f"{summary['transitions']:,} transitions")
-    if summary.get("wall_s") is not None:
+    if summary["wall_s"] is not None:
         text += f" in {summary['wall_s']:.1f} s"
-    if summary.get("transitions_per_s") is not None:
+    if summary["transitions_per_s"] is not None:
         text += f" ({summary['transitions_per_s']} transitions/s)"
     return text
