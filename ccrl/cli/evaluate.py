@@ -18,6 +18,7 @@ from ccrl.experiments.evaluate import run
 from ccrl.experiments.evaluation_config import check_config
 from ccrl.training.checkpoint import CheckpointError
 from ccrl.training.config import ConfigError, override_error, register_help_resolver
+from ccrl.training.formats import FormatError
 
 register_help_resolver()  # --help lists every key (conf/ccrl_help.yaml)
 
@@ -46,7 +47,7 @@ def check_overrides(overrides: list[str]) -> None:
 def _hydra_main(cfg: DictConfig) -> None:
     try:
         run(OmegaConf.to_object(cfg), HydraConfig.get().runtime.output_dir)
-    except (ConfigError, CheckpointError, MapError, GenerationError) as error:
+    except (ConfigError, CheckpointError, MapError, GenerationError, FormatError) as error:
         print(f"ccrl-evaluate: error: {error}", file=sys.stderr)
         sys.exit(2)
 

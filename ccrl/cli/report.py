@@ -14,6 +14,7 @@ from ccrl.env.maps import MapError
 from ccrl.experiments.metrics import EMA_TAU, SAMPLE_EFFICIENCY_THRESHOLD
 from ccrl.experiments.report import ReportError, report
 from ccrl.training.checkpoint import CheckpointError
+from ccrl.training.formats import FormatError
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -56,7 +57,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         torch.set_num_threads(args.threads)
     try:
         written = report(args)
-    except (ReportError, CheckpointError, MapError) as error:
+    except (ReportError, CheckpointError, MapError, FormatError) as error:
         print(f"ccrl-report: error: {error}", file=sys.stderr)
         return 2
     for path in written:

@@ -29,6 +29,7 @@ from ccrl.training.config import (
     register_configs,
     to_config,
 )
+from ccrl.training.formats import FormatError
 from ccrl.training.loop import AUTO_RESUME, TrainingError, check_resume, resume_plan, train
 from ccrl.training.rundir import (
     LOCK_NAME,
@@ -58,7 +59,7 @@ def _hydra_main(cfg: DictConfig) -> float | None:
         config = to_config(cfg)
         return train(config, run_dir, lambda: _record_config(cfg, run_dir))[
             config.objective.value]
-    except (ConfigError, CheckpointError, MapError) as error:
+    except (ConfigError, CheckpointError, MapError, FormatError) as error:
         # A mistake in the command line: one line, no traceback, and no directory left
         # behind that this command made for nothing but Hydra's record of the mistake.
         if not isinstance(error, RunDirError):
