@@ -115,9 +115,11 @@ def _scan_both_backends(table, ground_truth, position, orientation):
     box = position.repeat(1, 2).clone()
     # Every copy on the same one map, whose extent is the whole array.
     map_index, extents = np.zeros(copies, dtype=np.int64), np.array([ground_truth.shape[1:]])
+    # The kernel's per-robot arrays carry the robot axis: one robot per copy here.
     kernels.scan_copies(np.arange(copies), ground_truth.numpy(), known_numba.numpy(),
-                        position.numpy(), orientation.numpy(), table.kernel_arguments(),
-                        readings_numba.numpy(), counts.numpy(), box.numpy(), map_index, extents)
+                        position[:, None].numpy(), orientation[:, None].numpy(),
+                        table.kernel_arguments(), readings_numba[:, None].numpy(),
+                        counts.numpy(), box.numpy(), map_index, extents)
     return known_torch, readings_torch, known_numba, readings_numba, counts
 
 

@@ -6,14 +6,22 @@ One :class:`Dynamics` subclass per backend, chosen once by the env
 the same result bit for bit (the tests compare them). A backend reads and writes, in place,
 the env's state tensors (``docs/DESIGN.md`` for the conventions):
 
-``ground_truth`` uint8 [N, H, W], ``known`` uint8 [N, H, W], ``position`` long [N, 2]
-(row, col), ``orientation`` long [N] (0..3, :mod:`ccrl.env.actions`), ``readings`` float32
-[N, B] (distance / range), ``known_cells`` long [N], ``explored_box`` long [N, 4] (top,
-left, bottom, right of the known cells, inclusive), ``step_count`` long [N] and ``trail``
-long [N, max_steps + 1, 2] (the episode's positions), and ``map_index`` long [N] (the map of
-the env's pool, :class:`~ccrl.env.map_pool.MapPool`, that each copy plays; the env sets it
-before an episode starts). A beam ends at the edge of its own map's array
+per copy, ``ground_truth`` uint8 [N, H, W], ``known`` uint8 [N, H, W] (the one known map
+the copy's robots share), ``known_cells`` long [N], ``explored_box`` long [N, 4] (top,
+left, bottom, right of the known cells, inclusive), ``step_count`` long [N] and
+``map_index`` long [N] (the map of the env's pool, :class:`~ccrl.env.map_pool.MapPool`,
+that each copy plays; the env sets it before an episode starts); per robot, ``position``
+long [N, R, 2] (row, col), ``orientation`` long [N, R] (0..3, :mod:`ccrl.env.actions`),
+``readings`` float32 [N, R, B] (distance / range) and ``trail`` long
+[N, R, max_steps + 1, 2] (the episode's positions). A one-robot env's per-robot tensors
+have no robot axis (``position`` [N, 2]); a backend works on views with ``R = 1``
+(:func:`with_robot_axis`). A beam ends at the edge of its own map's array
 (``env.maps.extent``), not of the stack the pool padded it into.
+
+The robots of a copy move at once: every collision is decided from the poses before the
+step, and a forward move collides when its target cell is not free, when a teammate stands
+on it, or when a teammate moves into it too; a colliding robot stays where it is. Beams see
+the building only: a teammate neither stops a beam nor shows in the known map.
 
 The env allocates them once and never rebinds them, so a backend may keep views of them
 (the numba one keeps numpy views). The readings written here are what the beams measured;
@@ -30,12 +38,26 @@ from ccrl.env.episodes import EpisodeGenerator, EpisodeStart, RandomObstacles
 from ccrl.env.maps import FREE, UNKNOWN, explored_box
 
 
+def with_robot_axis(env, tensor: torch.Tensor) -> torch.Tensor:
+    """A view of one of ``env``'s per-robot tensors (or of a slice of its copies) with the
+    robot axis, ``[n, R, ...]``, also when a one-robot env keeps none."""
+    return tensor if env.num_robots > 1 else tensor.unsqueeze(1)
+
+
 class Dynamics:
     """The interface of a backend, bound to one env (its state tensors, lidar and map
-    tensors): :meth:`start_episodes`, :meth:`advance` and :meth:`scan`."""
+    tensors): :meth:`start_episodes`, :meth:`advance` and :meth:`scan`.
+
+    ``position``, ``orientation``, ``readings`` and ``trail`` are views of the env's
+    per-robot tensors with the robot axis (:func:`with_robot_axis`).
+    """
 
     def __init__(self, env):
         self.env = env
+        self.position, self.orientation = (with_robot_axis(env, env.position),
+                                           with_robot_axis(env, env.orientation))
+        self.readings, self.trail = (with_robot_axis(env, env.readings),
+                                     with_robot_axis(env, env.trail))
 
     def start_episodes(self, copies: torch.Tensor, episodes: EpisodeGenerator,
                        generator: torch.Generator) -> None:
@@ -49,26 +71,49 @@ class Dynamics:
 
     def begin(self, copies: torch.Tensor, start: EpisodeStart) -> None:
         """Write the start of new episodes into the rows ``copies``: nothing known yet, the
-        box on the start cell, step 0."""
+        box around the start cells, step 0."""
         env = self.env
+        check_start(env, start, len(copies))
         env.ground_truth[copies] = start.ground_truth
         env.position[copies] = start.position
         env.orientation[copies] = start.orientation
         env.known[copies] = UNKNOWN
         env.known_cells[copies] = 0
-        env.explored_box[copies] = start.position.repeat(1, 2)
+        starts = with_robot_axis(env, start.position)
+        env.explored_box[copies] = torch.cat([starts.amin(1), starts.amax(1)], dim=-1)
         env.step_count[copies] = 0
-        env.trail[copies, 0] = start.position
+        self.trail[copies, :, 0] = starts
 
     def advance(self, action: torch.Tensor) -> torch.Tensor:
-        """Turn or move every copy (``action`` long [N], :class:`~ccrl.env.actions.Action`),
-        record the trail, then scan; returns the collision flags, bool [N]. A move into a
-        cell that is not free is a collision and leaves the robot where it is."""
+        """Turn or move every robot (``action`` long [N, R], :class:`~ccrl.env.actions.Action`),
+        record the trails, then scan; returns the collision flags, bool [N, R]. A collision
+        (the module docstring) leaves the robot where it is."""
         raise NotImplementedError
 
     def scan(self, copies: torch.Tensor) -> None:
-        """Scan from ``copies`` (long [n]): known map, readings, known-cell counts, boxes."""
+        """Scan from every robot of ``copies`` (long [n]): known map, readings, known-cell
+        counts, boxes."""
         raise NotImplementedError
+
+
+def check_start(env, start: EpisodeStart, count: int) -> None:
+    """A one-line ValueError unless ``start`` poses ``count`` copies' robots, a team's on
+    distinct cells: an episode generator written for one robot would otherwise start
+    every robot of a team on the same cell."""
+    robots = () if env.num_robots == 1 else (env.num_robots,)
+    shapes = {"position": (start.position, (count, *robots, 2)),
+              "orientation": (start.orientation, (count, *robots))}
+    for name, (value, shape) in shapes.items():
+        if tuple(value.shape) != shape:
+            raise ValueError(f"{type(env.episodes).__name__} gave start {name} of shape "
+                             f"{list(value.shape)}; an env of {env.num_robots} robot(s) per "
+                             f"copy needs {list(shape)}")
+    if robots:
+        pairs = (start.position[:, :, None] == start.position[:, None]).all(-1)
+        pairs &= ~torch.eye(env.num_robots, dtype=torch.bool, device=pairs.device)
+        if pairs.any():
+            raise ValueError(f"{type(env.episodes).__name__} started two robots of a copy on "
+                             f"one cell; a team's start cells must be distinct")
 
 
 class TorchDynamics(Dynamics):
@@ -96,13 +141,17 @@ class TorchDynamics(Dynamics):
 
     def advance(self, action: torch.Tensor) -> torch.Tensor:
         env, copy = self.env, self.every_copy
+        position, orientation = self.position, self.orientation
         forward = action == Action.FORWARD
-        target = env.position + self.headings[env.orientation] * forward.unsqueeze(-1)
-        collision = forward & (env.ground_truth[copy, target[:, 0], target[:, 1]] != FREE)
-        env.position.copy_(torch.where(collision.unsqueeze(-1), env.position, target))
-        env.orientation.copy_(turned(env.orientation, action))
+        target = position + self.headings[orientation] * forward.unsqueeze(-1)
+        truth = env.ground_truth[copy[:, None], target[..., 0], target[..., 1]]
+        collision = forward & (truth != FREE)
+        if env.num_robots > 1:
+            collision |= teammate_collisions(position, target, forward)
+        position.copy_(torch.where(collision.unsqueeze(-1), position, target))
+        orientation.copy_(turned(orientation, action))
         env.step_count += 1
-        env.trail[copy, env.step_count.clamp(max=env.max_steps)] = env.position
+        self.trail[copy, :, env.step_count.clamp(max=env.max_steps)] = position
         self.scan(copy)
         return collision
 
@@ -115,8 +164,8 @@ class TorchDynamics(Dynamics):
                 if group.numel():
                     self._scan_within(group, height, width)
         elif copies.numel() == env.num_envs:  # every copy (a step): no gather and scatter back
-            env.readings.copy_(env.lidar.scan(env.ground_truth, env.known, env.position,
-                                              env.orientation))
+            self.readings.copy_(env.lidar.scan(env.ground_truth, env.known, self.position,
+                                               self.orientation))
             env.known_cells.copy_((env.known != UNKNOWN).flatten(1).sum(-1))
             env.explored_box.copy_(explored_box(env.known))
         else:
@@ -127,15 +176,26 @@ class TorchDynamics(Dynamics):
         The counts and boxes of the window are the copy's own: no cell beyond it is known."""
         env = self.env
         known = env.known[copies, :height, :width]
-        env.readings[copies] = env.lidar.scan(env.ground_truth[copies, :height, :width], known,
-                                              env.position[copies], env.orientation[copies])
+        self.readings[copies] = env.lidar.scan(env.ground_truth[copies, :height, :width], known,
+                                               self.position[copies], self.orientation[copies])
         env.known[copies, :height, :width] = known
         env.known_cells[copies] = (known != UNKNOWN).flatten(1).sum(-1)
         env.explored_box[copies] = explored_box(known)
 
 
+def teammate_collisions(position: torch.Tensor, target: torch.Tensor,
+                        forward: torch.Tensor) -> torch.Tensor:
+    """bool [N, R]: the forward moves (``forward`` bool [N, R], to ``target`` long
+    [N, R, 2] from ``position``) into a cell a teammate stands on or moves into too."""
+    onto = (target[:, :, None] == position[:, None]).all(-1)  # [N, i, j]: i's target is j's cell
+    into = (target[:, :, None] == target[:, None]).all(-1) & forward[:, None]
+    teammates = ~torch.eye(position.shape[1], dtype=torch.bool, device=position.device)
+    return forward & ((onto | into) & teammates).any(-1)
+
+
 class NumbaDynamics(Dynamics):
-    """The compiled CPU kernels of :mod:`ccrl.env.kernels`, one pass per copy per step.
+    """The compiled CPU kernels of :mod:`ccrl.env.kernels`, one pass per copy per step
+    (its robots looped over inside the kernel).
 
     The default episodes (exactly :class:`~ccrl.env.episodes.RandomObstacles`) are drawn by
     a kernel too, from the same uniform draws as the torch code; any other generator's
@@ -148,10 +208,10 @@ class NumbaDynamics(Dynamics):
         super().__init__(env)
         # Views of the env's tensors, made once: the kernels update them in place.
         self.ground_truth, self.known = env.ground_truth.numpy(), env.known.numpy()
-        self.position, self.orientation = env.position.numpy(), env.orientation.numpy()
-        self.readings, self.known_cells = env.readings.numpy(), env.known_cells.numpy()
+        self.position, self.orientation = self.position.numpy(), self.orientation.numpy()
+        self.readings, self.known_cells = self.readings.numpy(), env.known_cells.numpy()
         self.box, self.step_count = env.explored_box.numpy(), env.step_count.numpy()
-        self.trail, self.map_index = env.trail.numpy(), env.map_index.numpy()
+        self.trail, self.map_index = self.trail.numpy(), env.map_index.numpy()
         self.extents = env.maps.extent.numpy()
         self.rays = env.lidar.table.kernel_arguments()
 
@@ -161,7 +221,7 @@ class NumbaDynamics(Dynamics):
         if type(episodes) is not RandomObstacles:
             return super().start_episodes(copies, episodes, generator)
         pool = self.env.maps
-        draws = episodes.uniforms(copies.numel(), generator)
+        draws = episodes.uniforms(copies.numel(), generator, self.env.num_robots)
         kernels.start_episodes(
             copies.numpy(), self.map_index, pool.base_grid.numpy(), pool.obstacle_cells.numpy(),
             pool.obstacle_counts.numpy(), pool.free_cells.numpy(), pool.free_counts.numpy(),
@@ -171,7 +231,7 @@ class NumbaDynamics(Dynamics):
         self.scan(copies)
 
     def advance(self, action: torch.Tensor) -> torch.Tensor:
-        collision = torch.empty(self.env.num_envs, dtype=torch.bool)
+        collision = torch.empty(action.shape, dtype=torch.bool)
         kernels.advance(
             action.numpy(), self.ground_truth, self.known, self.position, self.orientation,
             self.step_count, self.trail, self.rays, self.readings, self.known_cells, self.box,

@@ -10,9 +10,11 @@ is settled before: ``env.map_index[copies]`` indexes the env's pool, ``env.maps`
 ``obstacle_cells`` long [M, K, 2] ``(row, col)`` with their counts). An env of one map also
 has that map's own tensors, ``base_grid`` uint8 [H, W] and ``free_cells`` /
 ``obstacle_cells`` long [K, 2], and ``grid_map``. Cells are free 0 / unknown 128 / occupied
-255 and orientations 0..3 as in :mod:`ccrl.env.actions` (``docs/DESIGN.md``). A generator
-in plain torch runs on both backends; :class:`RandomObstacles`, the default, also has a
-compiled path on the numba one.
+255 and orientations 0..3 as in :mod:`ccrl.env.actions` (``docs/DESIGN.md``). An env of
+a team (``env.num_robots`` R > 1) needs a start for every robot, on distinct free cells
+(the env checks the shapes and that the cells differ). A generator in plain torch runs on
+both backends; :class:`RandomObstacles`, the default, also has a compiled path on the
+numba one.
 
 Example:
     >>> from ccrl.env.simulator import ExplorationEnv
@@ -28,13 +30,14 @@ from typing import NamedTuple
 
 import torch
 
-from ccrl.env.maps import FREE, OCCUPIED, GridMap, check_room
+from ccrl.env.maps import FREE, OCCUPIED, GridMap, MapError, check_room
 
 
 class EpisodeStart(NamedTuple):
     """New episodes for ``n`` copies: ``ground_truth`` uint8 [n, H, W] (the copy's map with
     this episode's obstacles, in the pool's shape ``env.maps.shape``), ``position`` long
-    [n, 2] (row, col; a free cell) and ``orientation`` long [n] (0..3)."""
+    [n, 2] (row, col; a free cell) and ``orientation`` long [n] (0..3); for a team of R
+    robots ``position`` long [n, R, 2] (distinct free cells) and ``orientation`` [n, R]."""
 
     ground_truth: torch.Tensor
     position: torch.Tensor
@@ -47,7 +50,8 @@ class EpisodeGenerator:
     def check(self, grid_map: GridMap) -> None:
         """Raise a one-line :class:`~ccrl.env.maps.MapError` or ``ValueError`` naming the
         map when it cannot host these episodes; the env calls it once per map of its pool,
-        when it is built."""
+        when it is built. An env of a team calls ``check(grid_map, num_robots=R)``: a
+        generator for teams takes that keyword."""
 
     def draw(self, env, copies: torch.Tensor, generator: torch.Generator) -> EpisodeStart:
         raise NotImplementedError
@@ -56,7 +60,8 @@ class EpisodeGenerator:
 class RandomObstacles(EpisodeGenerator):
     """The paper's episodes: ``num_obstacles`` single-cell obstacles placed one after the
     other, each on a free cell whose 3x3 neighbourhood is still free, then the robot on a
-    random free cell with a random heading.
+    random free cell with a random heading (a team's robots one after the other, each on a
+    free cell no robot before it took).
 
     Every choice takes one uniform draw ``u`` per copy (:meth:`uniforms`) and picks the
     ``floor(u * allowed)``-th allowed cell (:func:`pick_allowed`): uniform over the allowed
@@ -73,17 +78,23 @@ class RandomObstacles(EpisodeGenerator):
     def __repr__(self) -> str:
         return f"RandomObstacles(num_obstacles={self.num_obstacles})"
 
-    def check(self, grid_map: GridMap) -> None:
+    def check(self, grid_map: GridMap, num_robots: int = 1) -> None:
         check_room(grid_map.grid, self.num_obstacles, grid_map.source)
+        room = int((grid_map.grid == FREE).sum()) - self.num_obstacles
+        if room < num_robots:
+            raise MapError(f"{grid_map.source}: too small: {room} free cells left after "
+                           f"{self.num_obstacles} obstacles, {num_robots} robots need one each")
 
-    def uniforms(self, count: int, generator: torch.Generator) -> torch.Tensor:
-        """float64 [count, num_obstacles + 2]: one draw per obstacle, then the start cell
-        and the heading. Float64 keeps ``u * allowed`` below ``allowed``."""
-        return torch.rand(count, self.num_obstacles + 2, generator=generator,
+    def uniforms(self, count: int, generator: torch.Generator,
+                 num_robots: int = 1) -> torch.Tensor:
+        """float64 [count, num_obstacles + 2 * num_robots]: one draw per obstacle, then
+        the start cell and the heading of each robot. Float64 keeps ``u * allowed`` below
+        ``allowed``."""
+        return torch.rand(count, self.num_obstacles + 2 * num_robots, generator=generator,
                           dtype=torch.float64, device=generator.device)
 
     def draw(self, env, copies: torch.Tensor, generator: torch.Generator) -> EpisodeStart:
-        draws = self.uniforms(copies.numel(), generator)
+        draws = self.uniforms(copies.numel(), generator, env.num_robots)
         pool, maps = env.maps, env.map_index[copies]
         truth = pool.base_grid[maps]
         candidates, allowed = pool.listed(pool.obstacle_cells, pool.obstacle_counts, maps)
@@ -91,8 +102,16 @@ class RandomObstacles(EpisodeGenerator):
         free, real = pool.listed(pool.free_cells, pool.free_counts, maps)
         rows = torch.arange(len(truth), device=truth.device)
         still_free = real & (truth[rows[:, None], free[..., 0], free[..., 1]] == FREE)
-        start = free[rows, pick_allowed(still_free, draws[:, -2])]
-        return EpisodeStart(truth, start, (draws[:, -1] * 4).long())
+        starts = draws[:, self.num_obstacles:].reshape(len(truth), env.num_robots, 2)
+        position, orientation = [], []
+        for robot in range(env.num_robots):  # a handful of robots: one pass each
+            chosen = pick_allowed(still_free, starts[:, robot, 0])
+            still_free[rows, chosen] = False  # taken: the next robot starts elsewhere
+            position.append(free[rows, chosen])
+            orientation.append((starts[:, robot, 1] * 4).long())
+        if env.num_robots == 1:
+            return EpisodeStart(truth, position[0], orientation[0])
+        return EpisodeStart(truth, torch.stack(position, 1), torch.stack(orientation, 1))
 
     def _place_obstacles(self, truth: torch.Tensor, cells: torch.Tensor, allowed: torch.Tensor,
                          draws: torch.Tensor):

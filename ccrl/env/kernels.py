@@ -9,6 +9,12 @@ are updated in place.
 Every copy plays one map of the env's pool (``map_index`` long [N] into the pool's
 ``extents`` long [M, 2], each map's own height and width): a beam ends at the edge of its
 own map's array, so a map padded into a larger stack scans exactly as it does alone.
+
+The per-robot arrays always carry the robot axis, ``[N, R, ...]`` (``position`` [N, R, 2],
+``orientation`` and ``actions`` and ``collision`` [N, R], ``readings`` [N, R, B],
+``trail`` [N, R, T, 2]; a one-robot env passes views with ``R = 1``); the known map,
+its count and box are the copy's, shared by its robots. The loops over robots are inside
+the kernels.
 """
 
 from __future__ import annotations
@@ -25,10 +31,11 @@ _HEADING_COL = np.array([d_col for _, d_col in HEADINGS], dtype=np.int64)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _scan_copy(n, ground_truth, known, position, orientation, rays, readings, known_cells, box,
-               map_index, extents):
+def _scan_robot(n, i, ground_truth, known, position, orientation, rays, readings, known_cells,
+                box, map_index, extents):
+    """Scan from robot ``i`` of copy ``n`` into the copy's known map, count and box."""
     offsets, groups, lengths, distances, free_distance, max_range, stop_on_unknown = rays
-    row0, col0, o = position[n, 0], position[n, 1], orientation[n]
+    row0, col0, o = position[n, i, 0], position[n, i, 1], orientation[n, i]
     height, width = extents[map_index[n], 0], extents[map_index[n], 1]
     new_cells = 0
     top, left, bottom, right = box[n, 0], box[n, 1], box[n, 2], box[n, 3]
@@ -58,7 +65,7 @@ def _scan_copy(n, ground_truth, known, position, orientation, rays, readings, kn
                     reading = distances[o, b, k]
                 else:
                     reading = min(reading, distances[o, b, k])
-        readings[n, b] = min(reading / max_range, 1.0)
+        readings[n, i, b] = min(reading / max_range, 1.0)
     known_cells[n] += new_cells
     box[n, 0], box[n, 1], box[n, 2], box[n, 3] = top, left, bottom, right
 
@@ -66,40 +73,63 @@ def _scan_copy(n, ground_truth, known, position, orientation, rays, readings, kn
 @numba.njit(cache=True, nogil=True, parallel=False)
 def scan_copies(copies, ground_truth, known, position, orientation, rays, readings, known_cells,
                 box, map_index, extents):
-    """Scan from each copy listed in ``copies`` (fresh episodes)."""
-    for i in range(copies.shape[0]):
-        _scan_copy(copies[i], ground_truth, known, position, orientation, rays, readings,
-                   known_cells, box, map_index, extents)
+    """Scan from every robot of each copy listed in ``copies`` (fresh episodes)."""
+    for k in range(copies.shape[0]):
+        for i in range(position.shape[1]):
+            _scan_robot(copies[k], i, ground_truth, known, position, orientation, rays, readings,
+                        known_cells, box, map_index, extents)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _blocked(n, i, actions, ground_truth, position, orientation):
+    """Whether robot ``i``'s forward move collides: its target cell is not free, a teammate
+    stands on it, or a teammate moves into it too (all from the poses before the step)."""
+    r = position[n, i, 0] + _HEADING_ROW[orientation[n, i]]
+    c = position[n, i, 1] + _HEADING_COL[orientation[n, i]]
+    if ground_truth[n, r, c] != FREE:
+        return True
+    for j in range(actions.shape[1]):
+        if j == i:
+            continue
+        if position[n, j, 0] == r and position[n, j, 1] == c:
+            return True
+        if (actions[n, j] == FORWARD and position[n, j, 0] + _HEADING_ROW[orientation[n, j]] == r
+                and position[n, j, 1] + _HEADING_COL[orientation[n, j]] == c):
+            return True
+    return False
 
 
 @numba.njit(cache=True, nogil=True, parallel=False)
 def advance(actions, ground_truth, known, position, orientation, step_count, trail, rays,
             readings, known_cells, box, map_index, extents, collision):
-    """One step of every copy: turn or move (a move into a non-free cell is a collision
-    and leaves the agent in place), record the trail, then scan."""
-    max_steps = trail.shape[1] - 1
+    """One step of every copy, its robots all at once: turn or move (a move that collides,
+    :func:`_blocked`, leaves the robot in place), record the trails, then scan, robot by
+    robot, into the copy's one known map."""
+    max_steps = trail.shape[2] - 1
+    robots = actions.shape[1]
     for n in range(actions.shape[0]):
-        o = orientation[n]
-        a = actions[n]
-        hit = False
-        if a == FORWARD:
-            r = position[n, 0] + _HEADING_ROW[o]
-            c = position[n, 1] + _HEADING_COL[o]
-            hit = ground_truth[n, r, c] != FREE
-            if not hit:
-                position[n, 0] = r
-                position[n, 1] = c
-        elif a == TURN_LEFT:
-            orientation[n] = (o + 3) % 4
-        elif a == TURN_RIGHT:
-            orientation[n] = (o + 1) % 4
-        collision[n] = hit
+        # Every collision first, from the poses before the step: the moves are simultaneous.
+        for i in range(robots):
+            collision[n, i] = actions[n, i] == FORWARD and _blocked(
+                n, i, actions, ground_truth, position, orientation)
+        for i in range(robots):
+            o = orientation[n, i]
+            a = actions[n, i]
+            if a == FORWARD:
+                if not collision[n, i]:
+                    position[n, i, 0] += _HEADING_ROW[o]
+                    position[n, i, 1] += _HEADING_COL[o]
+            elif a == TURN_LEFT:
+                orientation[n, i] = (o + 3) % 4
+            elif a == TURN_RIGHT:
+                orientation[n, i] = (o + 1) % 4
         step_count[n] += 1
         t = min(step_count[n], max_steps)
-        trail[n, t, 0] = position[n, 0]
-        trail[n, t, 1] = position[n, 1]
-        _scan_copy(n, ground_truth, known, position, orientation, rays, readings, known_cells,
-                   box, map_index, extents)
+        for i in range(robots):
+            trail[n, i, t, 0] = position[n, i, 0]
+            trail[n, i, t, 1] = position[n, i, 1]
+            _scan_robot(n, i, ground_truth, known, position, orientation, rays, readings,
+                        known_cells, box, map_index, extents)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -124,10 +154,12 @@ def start_episodes(copies, map_index, base_grids, obstacle_cells, obstacle_count
     """Fresh episodes for ``copies``, each on its map ``map_index[n]`` of the pool (the
     :class:`~ccrl.env.map_pool.MapPool` tensors; only the first ``counts[m]`` entries of a
     map's cell lists are real): each obstacle on a uniformly drawn candidate whose 3x3
-    neighbourhood is still free, then the agent on a uniformly drawn free cell, heading
-    drawn too; ``draws`` float64 [count, num_obstacles + 2]. The caller scans afterwards."""
-    for i in range(copies.shape[0]):
-        n = copies[i]
+    neighbourhood is still free, then each robot in turn on a uniformly drawn free cell no
+    robot before it took, heading drawn too; ``draws`` float64 [count, num_obstacles + 2R]
+    (the obstacles', then a start cell and a heading per robot). The caller scans
+    afterwards."""
+    for k in range(copies.shape[0]):
+        n = copies[k]
         m = map_index[n]
         candidates = obstacle_cells[m, : obstacle_counts[m]]
         free = free_cells[m, : free_counts[m]]
@@ -135,23 +167,29 @@ def start_episodes(copies, map_index, base_grids, obstacle_cells, obstacle_count
         known[n] = UNKNOWN
         allowed = np.ones(candidates.shape[0], dtype=np.bool_)
         for j in range(num_obstacles):
-            chosen = _pick_allowed(allowed, draws[i, j])
+            chosen = _pick_allowed(allowed, draws[k, j])
             r, c = candidates[chosen, 0], candidates[chosen, 1]
             ground_truth[n, r, c] = OCCUPIED
-            for k in range(candidates.shape[0]):
-                if abs(candidates[k, 0] - r) <= 1 and abs(candidates[k, 1] - c) <= 1:
-                    allowed[k] = False
+            for q in range(candidates.shape[0]):
+                if abs(candidates[q, 0] - r) <= 1 and abs(candidates[q, 1] - c) <= 1:
+                    allowed[q] = False
         still_free = np.empty(free.shape[0], dtype=np.bool_)
-        for k in range(free.shape[0]):
-            still_free[k] = ground_truth[n, free[k, 0], free[k, 1]] == FREE
-        start = _pick_allowed(still_free, draws[i, num_obstacles])
-        r, c = free[start, 0], free[start, 1]
-        position[n, 0], position[n, 1] = r, c
-        orientation[n] = np.int64(draws[i, num_obstacles + 1] * 4)
+        for q in range(free.shape[0]):
+            still_free[q] = ground_truth[n, free[q, 0], free[q, 1]] == FREE
+        for i in range(position.shape[1]):
+            start = _pick_allowed(still_free, draws[k, num_obstacles + 2 * i])
+            still_free[start] = False
+            r, c = free[start, 0], free[start, 1]
+            position[n, i, 0], position[n, i, 1] = r, c
+            orientation[n, i] = np.int64(draws[k, num_obstacles + 2 * i + 1] * 4)
+            trail[n, i, 0, 0], trail[n, i, 0, 1] = r, c
+            if i == 0:
+                box[n, 0], box[n, 1], box[n, 2], box[n, 3] = r, c, r, c
+            else:
+                box[n, 0], box[n, 1] = min(box[n, 0], r), min(box[n, 1], c)
+                box[n, 2], box[n, 3] = max(box[n, 2], r), max(box[n, 3], c)
         known_cells[n] = 0
-        box[n, 0], box[n, 1], box[n, 2], box[n, 3] = r, c, r, c
         step_count[n] = 0
-        trail[n, 0, 0], trail[n, 0, 1] = r, c
 
 
 # -- the size-adaptive state (see ccrl.env.transforms for the definitions and the torch path) --

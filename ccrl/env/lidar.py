@@ -358,26 +358,29 @@ def scan_torch(
     position: torch.Tensor,
     orientation: torch.Tensor,
 ) -> torch.Tensor:
-    """Scan from every copy with batched indexing; updates ``known`` in place.
+    """Scan from every copy (or every robot of every copy) with batched indexing; updates
+    ``known`` in place.
 
-    ``ground_truth`` / ``known``: uint8 [N, H, W]; ``position`` long [N, 2] (row, col);
-    ``orientation`` long [N]. Returns the normalised readings, float32 [N, B].
+    ``ground_truth`` / ``known``: uint8 [N, H, W]; ``position`` long [N, 2] (row, col) or
+    [N, R, 2], R robots marking their copy's one known map; ``orientation`` long [N] or
+    [N, R]. Returns the normalised readings, float32 [N, B] or [N, R, B].
     """
     n, height, width = ground_truth.shape
-    cells = position[:, None, None, :] + table.offsets_t[orientation]  # [N, B, L, 2]
+    cells = position[..., None, None, :] + table.offsets_t[orientation]  # [N, (R,) B, L, 2]
     rows, cols = cells[..., 0], cells[..., 1]
     inside = (rows >= 0) & (rows < height) & (cols >= 0) & (cols < width)
     # A beam ends at the array edge: entries from the first one outside on are never reached.
     reached = table.valid_t[orientation] & (inside.long().cumprod(-1) > 0)
     # Cells past a beam's stop may lie outside the array; their values never matter.
     rows, cols = rows.clamp(0, height - 1), cols.clamp(0, width - 1)
-    copy = torch.arange(n, device=known.device)[:, None, None]
+    copy = torch.arange(n, device=known.device).reshape(n, *[1] * (rows.ndim - 1))
     truth = ground_truth[copy, rows, cols]
     groups = table.groups_t[orientation]
     stops = (truth != FREE) if table.stop_on_unknown else (truth == OCCUPIED)
     blocked = stops & reached
     stop_group = torch.where(blocked, groups, NO_STOP).amin(dim=-1, keepdim=True)
     visible = (groups <= stop_group) & reached  # unblocked beams: every entry reached
+    # Robots of one copy that see one cell write the same value: the union, in any order.
     known[copy.expand_as(rows)[visible], rows[visible], cols[visible]] = truth[visible]
 
     distances = table.distances_t[orientation]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from ccrl.env.actions import HEADINGS
@@ -33,23 +35,34 @@ def render_exploration(
     ground_truth: np.ndarray,
     known: np.ndarray,
     trail: np.ndarray,
-    orientation: int,
+    orientation: int | Sequence[int],
     scale: int = 8,
 ) -> np.ndarray:
-    """Picture of one copy: ground truth, known map, random obstacles, trail and agent.
+    """Picture of one copy: ground truth, known map, random obstacles, trails and robots.
 
-    ``trail`` is long [T, 2] (row, col), the agent's cells from the episode start to now;
-    ``orientation`` 0..3 as in :mod:`ccrl.env.actions`.
+    ``trail`` is long [T, 2] (row, col), the robot's cells from the episode start to now,
+    or [R, T, 2] for a team of R; ``orientation`` 0..3 as in :mod:`ccrl.env.actions`, one
+    per robot.
     """
     seen = known != UNKNOWN
     rgb = np.where(seen[..., None], map_to_rgb(known), map_to_rgb(ground_truth, UNSEEN_COLOURS))
     obstacles = (ground_truth == OCCUPIED) & (base_grid != OCCUPIED)
     rgb[obstacles] = OBSTACLE_COLOUR
-    rgb[trail[:, 0], trail[:, 1]] = TRAIL_COLOUR
+    trails = np.asarray(trail).reshape(-1, *np.shape(trail)[-2:])
+    for cells in trails:
+        rgb[cells[:, 0], cells[:, 1]] = TRAIL_COLOUR
     image = upscale(rgb, scale)
 
-    # Agent: a filled square with a tick pointing along the heading.
-    row, col = trail[-1]
+    for cells, heading in zip(trails, np.atleast_1d(orientation)):
+        _draw_robot(image, *cells[-1], int(heading), scale)
+    # Show the building with a one-cell margin, not the padding added on load.
+    rows, cols = np.nonzero(base_grid != UNKNOWN)
+    top, left = max(rows.min() - 1, 0) * scale, max(cols.min() - 1, 0) * scale
+    return image[top : (rows.max() + 2) * scale, left : (cols.max() + 2) * scale]
+
+
+def _draw_robot(image: np.ndarray, row: int, col: int, orientation: int, scale: int) -> None:
+    """A filled square on cell (row, col) of ``image`` with a tick along the heading."""
     top, left = row * scale, col * scale
     margin = max(scale // 5, 0)
     image[top + margin : top + scale - margin, left + margin : left + scale - margin] = AGENT_COLOUR
@@ -59,7 +72,3 @@ def render_exploration(
         r = np.clip(centre_r + d_row * t, 0, image.shape[0] - 1)
         c = np.clip(centre_c + d_col * t, 0, image.shape[1] - 1)
         image[r, c] = (255, 220, 0)
-    # Show the building with a one-cell margin, not the padding added on load.
-    rows, cols = np.nonzero(base_grid != UNKNOWN)
-    top, left = max(rows.min() - 1, 0) * scale, max(cols.min() - 1, 0) * scale
-    return image[top : (rows.max() + 2) * scale, left : (cols.max() + 2) * scale]

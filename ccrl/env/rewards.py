@@ -7,6 +7,8 @@ before and after the step (float64 [N], known cells / free and occupied cells, i
 tensors (``position``, ``known``, ``step_count``, ...) a richer rule may read. It returns
 the reward (float [N]) and the success flags (bool [N]); the env ends an episode on a
 collision or a success. :class:`PaperReward` is the paper's rule and the env's default.
+In an env of a team (``num_robots`` > 1) the rates are the shared map's, the collision
+flag is the team's (any robot collided), and every robot is given the returned reward.
 
 Example:
     >>> import torch

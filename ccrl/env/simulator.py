@@ -1,8 +1,9 @@
 """The batched grid-world exploration simulator, a TorchRL ``EnvBase``.
 
 One :class:`ExplorationEnv` steps ``N`` independent copies of one map, or of a pool of maps
-(each episode of each copy on one of them, :mod:`ccrl.env.map_pool`), at once. The robot is
-one cell with a 2-D lidar (:mod:`ccrl.env.lidar`); the known map grows as it scans.
+(each episode of each copy on one of them, :mod:`ccrl.env.map_pool`), at once. A robot is
+one cell with a 2-D lidar (:mod:`ccrl.env.lidar`); the known map grows as it scans. Each
+copy holds one robot, or a team of ``num_robots`` that share the copy's known map.
 
 Conventions (``docs/DESIGN.md``): cells free 0 / unknown 128 / occupied 255; positions are
 ``(row, col)``; orientations and actions as in :mod:`ccrl.env.actions` (0 = +col, 1 = +row,
@@ -21,6 +22,10 @@ Example:
     >>> pool = ExplorationEnv(["tiny/box", "tiny/corridor"], num_envs=4, seed=0)
     >>> pool.reset()["map_index"].tolist(), pool.maps.names
     ([0, 1, 1, 0], ('tiny/box', 'tiny/corridor'))
+    >>> team = ExplorationEnv("train/l1_loop", num_envs=4, num_robots=2, seed=0)
+    >>> td = team.rollout(10, break_when_any_done=False)
+    >>> td["next", "agents", "position"].shape, td["next", "explore_rate"].shape
+    (torch.Size([4, 10, 2, 2]), torch.Size([4, 10]))
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from ccrl.env.actions import FORWARD, NUM_ACTIONS
-from ccrl.env.dynamics import DYNAMICS
+from ccrl.env.dynamics import DYNAMICS, with_robot_axis
 from ccrl.env.episodes import EpisodeGenerator, RandomObstacles
 from ccrl.env.lidar import LidarConfig, LidarModel, make_lidar
 from ccrl.env.map_pool import MapPool, MapSource, MapSpec
@@ -44,15 +49,17 @@ from ccrl.env.rendering import render_exploration
 from ccrl.env.rewards import PaperReward, Reward
 
 
-def _checked_actions(action: torch.Tensor, num_envs: int) -> torch.Tensor:
-    """``action`` as ``[num_envs]`` if it holds one integer in 0..2 per copy, else a
-    one-line ValueError: both backends would otherwise act on garbage, each in its own way."""
-    if action.numel() != num_envs:
-        raise ValueError(f"action must hold one index in 0..{NUM_ACTIONS - 1} per env copy "
-                         f"(shape [{num_envs}]), got shape {list(action.shape)}"
+def _checked_actions(action: torch.Tensor, shape: torch.Size) -> torch.Tensor:
+    """``action`` as ``shape`` (``[N]``, or ``[N, R]`` for a team) if it holds one integer
+    in 0..2 per robot, else a one-line ValueError: both backends would otherwise act on
+    garbage, each in its own way."""
+    if action.numel() != shape.numel():
+        per = "env copy" if len(shape) == 1 else "robot of every env copy"
+        raise ValueError(f"action must hold one index in 0..{NUM_ACTIONS - 1} per {per} "
+                         f"(shape {list(shape)}), got shape {list(action.shape)}"
                          + (" (one-hot? pass its argmax)" if action.shape[-1:] == (NUM_ACTIONS,)
                             else ""))
-    action = action.reshape(num_envs)
+    action = action.reshape(shape)
     if action.is_floating_point() or action.is_complex() or action.dtype == torch.bool:
         raise ValueError(f"action must hold integers in 0..{NUM_ACTIONS - 1} "
                          f"(0 left, 1 forward, 2 right), got dtype {action.dtype}")
@@ -60,7 +67,7 @@ def _checked_actions(action: torch.Tensor, num_envs: int) -> torch.Tensor:
     if outside.any():
         raise ValueError(f"action must hold integers in 0..{NUM_ACTIONS - 1} "
                          f"(0 left, 1 forward, 2 right), got {action[outside][0].item()} "
-                         f"for copy {outside.nonzero()[0].item()}")
+                         f"for copy {outside.nonzero()[0][0].item()}")
     return action
 
 
@@ -106,11 +113,15 @@ def replace_rows(
 
 #: What an env of one map has besides its pool: that map, and its tensors unstacked.
 ONE_MAP_ATTRIBUTES = ("grid_map", "base_grid", "num_cells", "free_cells", "obstacle_cells")
+#: The entries of each robot, which an env of a team keeps under ``("agents", key)``.
+ROBOT_KEYS = ("position", "orientation", "lidar", "collision", "reward", "action")
+#: The group of a team's per-robot entries (TorchRL's multi-agent convention).
+AGENTS = "agents"
 
 
 class ExplorationEnv(EnvBase):
-    """N copies of one map or of a pool of maps; by default each episode places random
-    obstacles and a random start pose.
+    """N copies of one map or of a pool of maps, one robot or a team of R in each; by
+    default each episode places random obstacles and a random start pose per robot.
 
     Args:
         map: a :class:`~ccrl.env.maps.GridMap`, a bundled map name or a map file path; or
@@ -122,6 +133,9 @@ class ExplorationEnv(EnvBase):
             (:class:`~ccrl.env.building_stream.FreshBuildings`: a new building every
             episode).
         num_envs: copies simulated in one batch (``batch_size=[num_envs]``).
+        num_robots: robots per copy, R; 1 (default) is the paper's robot and keeps every
+            key, shape and spec of a one-robot env. A team (R > 1) follows TorchRL's
+            multi-agent convention, below.
         success_threshold: exploration rate that ends an episode with success (+1 reward);
             0.99 for training, 1.0 for evaluation. Builds the default ``reward``.
         max_steps: step limit; reaching it truncates (``truncated``), it does not terminate.
@@ -158,11 +172,28 @@ class ExplorationEnv(EnvBase):
     bottom, right of the known cells, inclusive), ``explore_rate`` float32 [N] (of the
     copy's own map), ``map_index`` long [N] (the copy's map: ``maps.names[i]``; 0 for one
     map), ``collision`` bool [N, 1], plus ``reward``, ``done``, ``terminated``,
-    ``truncated``. ``H, W`` are the pool's largest height and width. With odometry slip,
-    ``known_map``, ``position`` and ``explored_box`` are what the robot believes
-    (``env.odometry``), the rest is true. The state tensors
+    ``truncated``; the input key is ``action`` long [N]. ``H, W`` are the pool's largest
+    height and width. With odometry slip, ``known_map``, ``position`` and ``explored_box``
+    are what the robot believes (``env.odometry``), the rest is true. The state tensors
     behind them (``ground_truth``, ``known``, ``position``, ...; listed in
     :mod:`ccrl.env.dynamics`) are attributes, allocated once and updated in place.
+
+    A team (R > 1): each robot's entries move under ``"agents"``, a sub-tensordict of
+    batch ``[N, R]``: ``("agents", "action")`` long [N, R] in, ``("agents", "position")``
+    long [N, R, 2], ``("agents", "orientation")`` long [N, R], ``("agents", "lidar")``
+    float32 [N, R, B], ``("agents", "collision")`` bool [N, R, 1] and
+    ``("agents", "reward")`` float32 [N, R, 1] out. The rest stays at the root and is the
+    team's: the shared ``known_map`` (every robot's beams mark it; ``explored_box`` is its
+    box), ``explore_rate`` (of the shared map), ``map_index``, and ``done``,
+    ``terminated``, ``truncated`` [N, 1]. The robots move at once: a forward move collides
+    when its target cell is not free, when a teammate stands on it before the step, or when
+    a teammate moves into it too; a colliding robot stays where it is, and any robot's
+    collision ends the episode for the whole team, as one robot's does for it. Beams see
+    the building only, not the teammates. Every robot gets the team's reward, ``reward``
+    computed on the shared rate with the team's collision (any robot's). Start cells are
+    distinct free cells. Per-robot attributes gain the robot axis (``position`` long
+    [N, R, 2], ``orientation`` and ``trail`` [N, R, ...], ``readings`` [N, R, B]);
+    ``step_count`` stays [N], as the robots step together. Odometry slip is one robot's.
 
     ``maps`` is the pool (:class:`~ccrl.env.map_pool.MapPool`: names, sources, stacked
     tensors). An env of one map also has ``grid_map`` and that map's ``base_grid``,
@@ -188,9 +219,15 @@ class ExplorationEnv(EnvBase):
         episodes: EpisodeGenerator | None = None,
         reward: Reward | None = None,
         odometry_slip: float = 0.0,
+        num_robots: int = 1,
     ):
         if not _is_int(num_envs) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if not _is_int(num_robots) or num_robots < 1:
+            raise ValueError(f"num_robots must be an integer >= 1, got {num_robots!r}")
+        if num_robots > 1 and check_slip(odometry_slip) > 0:
+            raise ValueError(f"odometry_slip={odometry_slip} models one robot's odometry; "
+                             f"it needs num_robots=1, got num_robots={num_robots}")
         if not _is_int(max_steps) or max_steps < 1:
             raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
         device = check_device(device)
@@ -206,9 +243,15 @@ class ExplorationEnv(EnvBase):
         if self.maps.device != self.device:
             raise ValueError(f"the map pool is on {self.maps.device}, the env on {self.device}")
         self.episodes = RandomObstacles(num_obstacles) if episodes is None else episodes
-        # The episode generator checks the room it needs (none for num_obstacles=0).
+        self.num_robots = num_robots
+        # Per-robot entries' batch: [N], or [N, R] for a team.
+        self.robot_shape = torch.Size([num_envs] if num_robots == 1 else [num_envs, num_robots])
+        self._action_key = "action" if num_robots == 1 else (AGENTS, "action")
+        # The episode generator checks the room it needs (none for num_obstacles=0); the
+        # team size goes only to a team's, so one-robot generators keep check(grid_map).
+        team = {} if num_robots == 1 else {"num_robots": num_robots}
         for grid_map in self.maps.grid_maps:
-            self.episodes.check(grid_map)
+            self.episodes.check(grid_map, **team)
         if len(self.maps) == 1:
             self._init_one_map_tensors()
         self.reward = PaperReward(success_threshold) if reward is None else reward
@@ -261,49 +304,61 @@ class ExplorationEnv(EnvBase):
 
     def _init_state(self):
         n, (height, width) = self.num_envs, self.maps.shape
-        device = self.device
+        robots, device = self.robot_shape, self.device
         self.ground_truth = self.maps.base_grid[0].expand(n, height, width).clone()
         self.known = torch.full((n, height, width), UNKNOWN, dtype=torch.uint8, device=device)
-        self.position = torch.zeros(n, 2, dtype=torch.long, device=device)
-        self.orientation = torch.zeros(n, dtype=torch.long, device=device)
-        self.readings = torch.zeros(n, self.lidar.num_beams, device=device)
+        self.position = torch.zeros(*robots, 2, dtype=torch.long, device=device)
+        self.orientation = torch.zeros(robots, dtype=torch.long, device=device)
+        self.readings = torch.zeros(*robots, self.lidar.num_beams, device=device)
         self.known_cells = torch.zeros(n, dtype=torch.long, device=device)
         self.step_count = torch.zeros(n, dtype=torch.long, device=device)
         # Bounding box of known cells (top, left, bottom, right; inclusive): the GEM's crop.
         self.explored_box = torch.zeros(n, 4, dtype=torch.long, device=device)
         # Positions of the current episode, for render() and mapping figures.
-        self.trail = torch.zeros(n, self.max_steps + 1, 2, dtype=torch.long, device=device)
+        self.trail = torch.zeros(*robots, self.max_steps + 1, 2, dtype=torch.long,
+                                 device=device)
         self.map_index = torch.zeros(n, dtype=torch.long, device=device)
 
     def _make_spec(self):
         n, (height, width) = self.num_envs, self.maps.shape
-        shape, device = self.batch_size, self.device
-        self.observation_spec = Composite(
-            known_map=Bounded(0, 255, shape=(n, height, width), dtype=torch.uint8, device=device),
-            position=Bounded(
-                torch.zeros(n, 2, dtype=torch.long),
-                torch.tensor([height - 1, width - 1]).expand(n, 2),
-                shape=(n, 2),
+        shape, robots, device = self.batch_size, self.robot_shape, self.device
+
+        def group(specs: dict) -> Composite:
+            return Composite(specs, shape=robots, device=device)
+
+        self.observation_spec = Composite(self._robots_grouped({
+            "known_map": Bounded(0, 255, shape=(n, height, width), dtype=torch.uint8,
+                                 device=device),
+            "position": Bounded(
+                torch.zeros(*robots, 2, dtype=torch.long),
+                torch.tensor([height - 1, width - 1]).expand(*robots, 2),
+                shape=(*robots, 2),
                 dtype=torch.long,
                 device=device,
             ),
-            orientation=Bounded(0, 3, shape=shape, dtype=torch.long, device=device),
-            explored_box=Bounded(
+            "orientation": Bounded(0, 3, shape=robots, dtype=torch.long, device=device),
+            "explored_box": Bounded(
                 torch.zeros(n, 4, dtype=torch.long),
                 torch.tensor([height - 1, width - 1] * 2).expand(n, 4),
                 shape=(n, 4),
                 dtype=torch.long,
                 device=device,
             ),
-            lidar=Bounded(0.0, 1.0, shape=(n, self.lidar.num_beams), device=device),
-            explore_rate=Bounded(0.0, 1.0, shape=shape, device=device),
-            map_index=Categorical(len(self.maps), shape=shape, dtype=torch.long, device=device),
-            collision=Categorical(2, shape=(n, 1), dtype=torch.bool, device=device),
-            shape=shape,
-            device=device,
-        )
-        self.action_spec = Categorical(NUM_ACTIONS, shape=shape, device=device)
-        self.reward_spec = Unbounded(shape=(n, 1), device=device)
+            "lidar": Bounded(0.0, 1.0, shape=(*robots, self.lidar.num_beams), device=device),
+            "explore_rate": Bounded(0.0, 1.0, shape=shape, device=device),
+            "map_index": Categorical(len(self.maps), shape=shape, dtype=torch.long,
+                                     device=device),
+            "collision": Categorical(2, shape=(*robots, 1), dtype=torch.bool, device=device),
+        }, group), shape=shape, device=device)
+        action = Categorical(NUM_ACTIONS, shape=robots, device=device)
+        reward = Unbounded(shape=(*robots, 1), device=device)
+        if self.num_robots == 1:
+            self.action_spec, self.reward_spec = action, reward
+        else:
+            self.full_action_spec = Composite({AGENTS: group({"action": action})}, shape=shape,
+                                              device=device)
+            self.full_reward_spec = Composite({AGENTS: group({"reward": reward})}, shape=shape,
+                                              device=device)
         self.done_spec = Composite(
             done=Categorical(2, shape=(n, 1), dtype=torch.bool, device=device),
             terminated=Categorical(2, shape=(n, 1), dtype=torch.bool, device=device),
@@ -337,34 +392,41 @@ class ExplorationEnv(EnvBase):
         if copies.numel():
             self._start_episodes(copies)
         no = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
+        no_collision = torch.zeros(*self.robot_shape, 1, dtype=torch.bool, device=self.device)
         return self._tensordict(
-            {**self._observation(no, self._explore_rate()), "done": no, "terminated": no,
-             "truncated": no.clone()}
+            {**self._observation(no_collision, self._explore_rate()), "done": no,
+             "terminated": no, "truncated": no.clone()}
         )
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         if self._closed:
             raise RuntimeError("step() on a closed ExplorationEnv: make a new env")
-        action = _checked_actions(tensordict.get("action"), self.num_envs)
+        action = _checked_actions(tensordict.get(self._action_key), self.robot_shape)
         previous_rate = self._explore_rate()
         known_before = self.known.clone() if self.odometry is not None else None
 
-        collision = self.dynamics.advance(action)
+        collision = self.dynamics.advance(with_robot_axis(self, action))
         if self._observes:
-            self.readings.copy_(self.lidar.observe(self.readings, self.sensor_rng))
+            self.readings.copy_(self._observed(self.readings))
+        if self.num_robots == 1:
+            collision = team_collision = collision.squeeze(1)
+        else:
+            team_collision = collision.any(-1)
         if self.odometry is not None:
             self.odometry.advance((action == FORWARD) & ~collision, self.orientation,
                                   known_before, self.known, self.odometry_rng)
 
         rate = self._explore_rate()
-        reward, success = self.reward(previous_rate, rate, collision, self)
-        terminated = collision | success
+        reward, success = self.reward(previous_rate, rate, team_collision, self)
+        terminated = team_collision | success
         truncated = ~terminated & (self.step_count >= self.max_steps)
-        collision = collision.unsqueeze(-1)
+        reward = reward.float().unsqueeze(-1)
+        if self.num_robots > 1:  # the team's reward, to every robot
+            reward = reward.unsqueeze(1).repeat(1, self.num_robots, 1)
         return self._tensordict(
             {
-                **self._observation(collision, rate),
-                "reward": reward.float().unsqueeze(-1),
+                **self._observation(collision.unsqueeze(-1), rate),
+                "reward": reward,
                 "done": (terminated | truncated).unsqueeze(-1),
                 "terminated": terminated.unsqueeze(-1),
                 "truncated": truncated.unsqueeze(-1),
@@ -380,9 +442,15 @@ class ExplorationEnv(EnvBase):
         self.map_index[copies] = maps
         self.dynamics.start_episodes(copies, self.episodes, self.rng)
         if self._observes:
-            self.readings[copies] = self.lidar.observe(self.readings[copies], self.sensor_rng)
+            self.readings[copies] = self._observed(self.readings[copies])
         if self.odometry is not None:
             self.odometry.start(copies, self.known, self.explored_box)
+
+    def _observed(self, readings: torch.Tensor) -> torch.Tensor:
+        """What the lidar model's hook reads of ``readings`` (float32 [n, B], or
+        [n, R, B] for a team, handed to it as one row of beams per robot)."""
+        rows = readings.reshape(-1, readings.shape[-1])
+        return self.lidar.observe(rows, self.sensor_rng).reshape(readings.shape)
 
     def _explore_rate(self) -> torch.Tensor:
         # Over the free plus occupied cells of each copy's own map.
@@ -409,11 +477,28 @@ class ExplorationEnv(EnvBase):
         state = {key: value.clone() for key, value in self._state_entries().items()}
         return {**state, "explore_rate": rate.float(), "collision": collision}
 
-    def _tensordict(self, entries: dict) -> TensorDict:
+    def _robots_grouped(self, entries: dict, group) -> dict:
+        """``entries`` by output key, as they are for one robot; for a team, the per-robot
+        ones (:data:`ROBOT_KEYS`) moved into ``entries["agents"] = group(those)``."""
+        if self.num_robots == 1:
+            return entries
+        shared = {key: value for key, value in entries.items() if key not in ROBOT_KEYS}
+        shared[AGENTS] = group({key: value for key, value in entries.items()
+                                if key in ROBOT_KEYS})
+        return shared
+
+    def _tensordict(self, entries: dict, batch_size: torch.Size | None = None) -> TensorDict:
         # Every entry is built here with the batch shape and device, so the per-entry
         # validation of the public constructor (a tenth of a step) is skipped, as TorchRL's
         # own gym wrapper does.
-        return TensorDict._new_unsafe(entries, batch_size=self.batch_size, device=self.device)
+        batch_size = self.batch_size if batch_size is None else batch_size
+
+        def group(robot_entries: dict) -> TensorDict:
+            return TensorDict._new_unsafe(robot_entries, device=self.device,
+                                          batch_size=torch.Size([*batch_size, self.num_robots]))
+
+        return TensorDict._new_unsafe(self._robots_grouped(entries, group),
+                                      batch_size=batch_size, device=self.device)
 
     def restart(self, copies: torch.Tensor) -> TensorDict:
         """New episodes for the listed copies; their first observation, batch ``[count]``.
@@ -422,9 +507,10 @@ class ExplorationEnv(EnvBase):
         """
         self._start_episodes(copies)
         state = {key: value[copies] for key, value in self._state_entries().items()}
-        no = torch.zeros(copies.numel(), 1, dtype=torch.bool, device=self.device)
+        no = torch.zeros(copies.numel(), *self.robot_shape[1:], 1, dtype=torch.bool,
+                         device=self.device)
         entries = {**state, "explore_rate": self._explore_rate()[copies].float(), "collision": no}
-        return TensorDict._new_unsafe(entries, batch_size=copies.shape, device=self.device)
+        return self._tensordict(entries, copies.shape)
 
     # -- TorchRL's native auto-reset (native_autoreset=True) ----------------------------------
     def _native_autoreset_set_invalid_next_observation(self, tensordict: TensorDictBase) -> dict:
@@ -460,14 +546,15 @@ class ExplorationEnv(EnvBase):
 
         Known free cells white, known occupied black, cells still unknown to the agent in
         pale versions of their true colour, random obstacles blue, the trajectory of the
-        current episode red and the agent dark red with a tick towards its heading.
+        current episode red and the agent dark red with a tick towards its heading (every
+        robot of a team).
         """
         steps = int(self.step_count[index].clamp(max=self.max_steps))
         return render_exploration(
             base_grid=self.maps.base_grid[self.map_index[index]].cpu().numpy(),
             ground_truth=self.ground_truth[index].cpu().numpy(),
             known=self.known[index].cpu().numpy(),
-            trail=self.trail[index, : steps + 1].cpu().numpy(),
-            orientation=int(self.orientation[index]),
+            trail=self.trail[index][..., : steps + 1, :].cpu().numpy(),
+            orientation=self.orientation[index].tolist(),
             scale=scale,
         )

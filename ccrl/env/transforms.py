@@ -27,7 +27,7 @@ from torchrl.data import Bounded, Composite
 from torchrl.envs.transforms import Transform
 
 from ccrl.env.maps import UNKNOWN, explored_box
-from ccrl.env.simulator import ExplorationEnv
+from ccrl.env.simulator import AGENTS, ExplorationEnv
 
 EXPLORED, UNEXPLORED, AGENT_MARK = 255, 0, 128
 RESIZE_MODES = ("floor", "centred")
@@ -233,6 +233,15 @@ def _check_raw(known: torch.Tensor, position: torch.Tensor, orientation: torch.T
                      f"{orientation[turned][0].item()}")
 
 
+def _refuse_a_team(keys) -> None:
+    """A one-line ValueError for the entries of a team (``ExplorationEnv(num_robots > 1)``),
+    whose robots' keys sit under ``"agents"``: the size-adaptive state is one robot's."""
+    if AGENTS in keys:
+        raise ValueError("SizeAdaptiveState builds one robot's state; this env is a team's "
+                         "(ExplorationEnv num_robots > 1, robots under 'agents'): use "
+                         "num_robots=1")
+
+
 class SizeAdaptiveState(Transform):
     """Builds ``map_obs`` (uint8 [..., 2, H, W]: GEM, LEM) and ``aux_obs`` (float32
     [..., B + 1]: lidar, orientation / 4) from the simulator's ``known_map``,
@@ -293,6 +302,7 @@ class SizeAdaptiveState(Transform):
     def build(self, tensordict: TensorDictBase) -> TensorDictBase:
         missing = [key for key in RAW_KEYS if key not in tensordict.keys()]
         if missing:
+            _refuse_a_team(tensordict.keys())
             raise KeyError(f"SizeAdaptiveState needs the simulator's {missing[0]!r} "
                            f"(it reads {', '.join(RAW_KEYS)}); the env gives "
                            f"{sorted(map(str, tensordict.keys()))}")
@@ -334,6 +344,7 @@ class SizeAdaptiveState(Transform):
     _reset_on_native_autoreset = _reset
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        _refuse_a_team(observation_spec.keys())
         batch, device = observation_spec.shape, observation_spec.device
         num_beams = observation_spec["lidar"].shape[-1]
         observation_spec[self.map_key] = Bounded(
