@@ -205,14 +205,14 @@ def test_the_shared_map_is_the_union_of_the_robots_scans(backend):
 
 
 # -- rollouts ------------------------------------------------------------------------------------
-@pytest.mark.parametrize("map_spec, lidar", [
-    ("train/l1_loop", {}),
-    (["tiny/box", "tiny/corridor"], {"model": "sampled"}),
+@pytest.mark.parametrize("map_spec, lidar, num_robots", [
+    ("train/l1_loop", {}, 2),
+    (["tiny/box", "tiny/corridor"], {"model": "sampled"}, 3),
 ])
-def test_both_backends_give_identical_team_rollouts(map_spec, lidar):
-    actions = team_actions(60, 4, 3, seed=1)
-    numba_run, torch_run = (team_rollout(ExplorationEnv(map_spec, 4, num_robots=3, seed=2,
-                                                        backend=backend, lidar=lidar,
+def test_both_backends_give_identical_team_rollouts(map_spec, lidar, num_robots):
+    actions = team_actions(60, 4, num_robots, seed=1)
+    numba_run, torch_run = (team_rollout(ExplorationEnv(map_spec, 4, num_robots=num_robots,
+                                                        seed=2, backend=backend, lidar=lidar,
                                                         max_steps=20), actions)
                             for backend in BACKENDS)
     assert_identical(numba_run, torch_run)
