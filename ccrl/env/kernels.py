@@ -112,6 +112,9 @@ def advance(actions, ground_truth, known, position, orientation, step_count, tra
         for i in range(robots):
             collision[n, i] = actions[n, i] == FORWARD and _blocked(
                 n, i, actions, ground_truth, position, orientation)
+        step_count[n] += 1
+        t = min(step_count[n], max_steps)
+        # Then each robot's move, trail and scan (beams pass teammates: any order will do).
         for i in range(robots):
             o = orientation[n, i]
             a = actions[n, i]
@@ -123,9 +126,6 @@ def advance(actions, ground_truth, known, position, orientation, step_count, tra
                 orientation[n, i] = (o + 3) % 4
             elif a == TURN_RIGHT:
                 orientation[n, i] = (o + 1) % 4
-        step_count[n] += 1
-        t = min(step_count[n], max_steps)
-        for i in range(robots):
             trail[n, i, t, 0] = position[n, i, 0]
             trail[n, i, t, 1] = position[n, i, 1]
             _scan_robot(n, i, ground_truth, known, position, orientation, rays, readings,

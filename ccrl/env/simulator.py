@@ -39,7 +39,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from ccrl.env.actions import FORWARD, NUM_ACTIONS
-from ccrl.env.dynamics import DYNAMICS, with_robot_axis
+from ccrl.env.dynamics import DYNAMICS
 from ccrl.env.episodes import EpisodeGenerator, RandomObstacles
 from ccrl.env.lidar import LidarConfig, LidarModel, make_lidar
 from ccrl.env.map_pool import MapPool, MapSource, MapSpec
@@ -49,17 +49,18 @@ from ccrl.env.rendering import render_exploration
 from ccrl.env.rewards import PaperReward, Reward
 
 
-def _checked_actions(action: torch.Tensor, shape: torch.Size) -> torch.Tensor:
-    """``action`` as ``shape`` (``[N]``, or ``[N, R]`` for a team) if it holds one integer
-    in 0..2 per robot, else a one-line ValueError: both backends would otherwise act on
-    garbage, each in its own way."""
-    if action.numel() != shape.numel():
-        per = "env copy" if len(shape) == 1 else "robot of every env copy"
+def _checked_actions(action: torch.Tensor, num_envs: int, num_robots: int) -> torch.Tensor:
+    """``action`` as ``[num_envs, num_robots]`` (the backends' shape, a robot axis for one
+    robot too) if it holds one integer in 0..2 per robot, else a one-line ValueError: both
+    backends would otherwise act on garbage, each in its own way."""
+    if action.numel() != num_envs * num_robots:
+        per, shape = (("env copy", [num_envs]) if num_robots == 1
+                      else ("robot of every env copy", [num_envs, num_robots]))
         raise ValueError(f"action must hold one index in 0..{NUM_ACTIONS - 1} per {per} "
-                         f"(shape {list(shape)}), got shape {list(action.shape)}"
+                         f"(shape {shape}), got shape {list(action.shape)}"
                          + (" (one-hot? pass its argmax)" if action.shape[-1:] == (NUM_ACTIONS,)
                             else ""))
-    action = action.reshape(shape)
+    action = action.reshape(num_envs, num_robots)
     if action.is_floating_point() or action.is_complex() or action.dtype == torch.bool:
         raise ValueError(f"action must hold integers in 0..{NUM_ACTIONS - 1} "
                          f"(0 left, 1 forward, 2 right), got dtype {action.dtype}")
@@ -401,20 +402,20 @@ class ExplorationEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         if self._closed:
             raise RuntimeError("step() on a closed ExplorationEnv: make a new env")
-        action = _checked_actions(tensordict.get(self._action_key), self.robot_shape)
+        action = _checked_actions(tensordict.get(self._action_key), self.num_envs,
+                                  self.num_robots)
         previous_rate = self._explore_rate()
         known_before = self.known.clone() if self.odometry is not None else None
 
-        collision = self.dynamics.advance(with_robot_axis(self, action))
+        collision = self.dynamics.advance(action)  # [N, R]
         if self._observes:
             self.readings.copy_(self._observed(self.readings))
-        if self.num_robots == 1:
-            collision = team_collision = collision.squeeze(1)
-        else:
-            team_collision = collision.any(-1)
-        if self.odometry is not None:
-            self.odometry.advance((action == FORWARD) & ~collision, self.orientation,
-                                  known_before, self.known, self.odometry_rng)
+        # One robot's [N, 1] flags are already the output's shape.
+        team_collision = collision.squeeze(1) if self.num_robots == 1 else collision.any(-1)
+        if self.odometry is not None:  # one robot's
+            self.odometry.advance((action.squeeze(1) == FORWARD) & ~team_collision,
+                                  self.orientation, known_before, self.known,
+                                  self.odometry_rng)
 
         rate = self._explore_rate()
         reward, success = self.reward(previous_rate, rate, team_collision, self)
@@ -423,9 +424,10 @@ class ExplorationEnv(EnvBase):
         reward = reward.float().unsqueeze(-1)
         if self.num_robots > 1:  # the team's reward, to every robot
             reward = reward.unsqueeze(1).repeat(1, self.num_robots, 1)
+            collision = collision.unsqueeze(-1)
         return self._tensordict(
             {
-                **self._observation(collision.unsqueeze(-1), rate),
+                **self._observation(collision, rate),
                 "reward": reward,
                 "done": (terminated | truncated).unsqueeze(-1),
                 "terminated": terminated.unsqueeze(-1),
@@ -492,13 +494,11 @@ class ExplorationEnv(EnvBase):
         # validation of the public constructor (a tenth of a step) is skipped, as TorchRL's
         # own gym wrapper does.
         batch_size = self.batch_size if batch_size is None else batch_size
-
-        def group(robot_entries: dict) -> TensorDict:
-            return TensorDict._new_unsafe(robot_entries, device=self.device,
-                                          batch_size=torch.Size([*batch_size, self.num_robots]))
-
-        return TensorDict._new_unsafe(self._robots_grouped(entries, group),
-                                      batch_size=batch_size, device=self.device)
+        if self.num_robots > 1:
+            robots = torch.Size([*batch_size, self.num_robots])
+            entries = self._robots_grouped(entries, lambda robot_entries: TensorDict._new_unsafe(
+                robot_entries, batch_size=robots, device=self.device))
+        return TensorDict._new_unsafe(entries, batch_size=batch_size, device=self.device)
 
     def restart(self, copies: torch.Tensor) -> TensorDict:
         """New episodes for the listed copies; their first observation, batch ``[count]``.
