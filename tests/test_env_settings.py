@@ -36,7 +36,7 @@ from ccrl.settings import (
     tagged_keys,
 )
 from ccrl.training.config import Config, EnvConfig
-from ccrl.training.loop import RESUME_KEYS
+from ccrl.training.resume import RESUME_KEYS
 
 
 @dataclass(frozen=True)

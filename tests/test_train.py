@@ -17,6 +17,7 @@ from ccrl.training import loop
 from ccrl.training.checkpoint import load_checkpoint, save_checkpoint
 from ccrl.training.config import ConfigError, load_config, plain_config
 from ccrl.training.loop import evaluate, train
+from ccrl.training.resume import check_resumable
 from ccrl.training.formats import CHECKPOINT_FORMAT
 from ccrl.training.rundir import LOCK_NAME, RunDirError
 
@@ -198,10 +199,10 @@ def test_a_checkpoint_without_the_newer_env_keys_resumes_with_their_defaults():
     config = load_config()
     saved = plain_config(config)
     del saved["env"]["odometry_slip"], saved["env"]["lidar"]["range_noise"]
-    loop._check_resumable(config, saved)  # it ran with their defaults
+    check_resumable(config, saved)  # it ran with their defaults
     with pytest.raises(ConfigError, match=r"^resume: env.odometry_slip is 0.0 in the "
                                           r"checkpoint, 0.1 now$"):
-        loop._check_resumable(load_config(["env.odometry_slip=0.1"]), saved)
+        check_resumable(load_config(["env.odometry_slip=0.1"]), saved)
 
 
 def test_evaluation_counts_only_each_copys_first_episode():

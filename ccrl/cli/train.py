@@ -29,11 +29,13 @@ from ccrl.training.config import (
     register_configs,
     to_config,
 )
-from ccrl.training.loop import AUTO_RESUME, TrainingError, check_resume, resume_plan, train
+from ccrl.training.loop import train
+from ccrl.training.resume import AUTO_RESUME, check_resume, resume_plan
 from ccrl.training.rundir import (
     LOCK_NAME,
     Interrupted,
     RunDirError,
+    TrainingError,
     check_new_run,
     check_not_in_use,
     run_of,

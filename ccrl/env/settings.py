@@ -5,7 +5,7 @@ Every setting is a field declared with :func:`~ccrl.settings.described` or
 :func:`~ccrl.settings.bounded`, whose tags tell the commands what to do with it:
 
 * ``resume=True``: a resumed training run must have the checkpoint's value
-  (``ccrl.training.loop.RESUME_KEYS``);
+  (``ccrl.training.resume.RESUME_KEYS``);
 * ``evaluation``: what ``ccrl-evaluate`` does with it (:class:`Evaluation`): the test's
   own, set under ``eval.*`` alike for every policy, or the policy's own, kept as trained
   unless an ``env.*`` key overrides it; each row's protocol records both kinds;

@@ -39,7 +39,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from tqdm.contrib.logging import logging_redirect_tqdm
@@ -47,11 +46,8 @@ from tqdm.contrib.logging import logging_redirect_tqdm
 from ccrl.agent.learner import Learner, make_learner
 from ccrl.agent.models import sizes_from_specs
 from ccrl.env.builders import make_env
-from ccrl.env.buildings import is_generated_level
 from ccrl.env.episodes import in_first_episode
-from ccrl.env.maps import load_map
 from ccrl.env.video import FrameRecorder, first_copy_of_each_env
-from ccrl.settings import tagged_keys
 from ccrl.threads import ThreadPlan
 from ccrl.training.checkpoint import (
     CHECKPOINT_NAME,
@@ -65,8 +61,6 @@ from ccrl.training.config import (
     Buildings,
     Config,
     ConfigError,
-    EnvConfig,
-    MapsConfig,
     plain_config,
 )
 from ccrl.training.curriculum import (
@@ -78,6 +72,7 @@ from ccrl.training.formats import CHECKPOINT_FORMAT
 from ccrl.training.levels import Level, level_hash, load_levels
 from ccrl.training.loggers import LOGS_DIR, trim_logged_scalars
 from ccrl.training.outputs import Report, final_line, progress_text, write_summary
+from ccrl.training.resume import check_maps, check_resumable, resume_plan
 from ccrl.training.rundir import (
     Interrupted,
     StopSignals,
@@ -92,17 +87,6 @@ log = logging.getLogger(__name__)
 
 #: Seed streams: training envs and evaluation envs, each re-seeded per evaluation index.
 TRAIN_STREAM, EVAL_STREAM = 0, 1
-#: Config keys a resumed run must share with its checkpoint: these, and the ``env.*`` keys
-#: whose fields are tagged ``resume`` (a group, such as ``env.lidar``, as a whole).
-RESUME_KEYS = (
-    "seed", "algorithm.schedule", "algorithm.name", "algorithm.learner._target_", "maps.train", "maps.pool_size",
-    "maps.generator_seed", "maps.buildings",
-    "train.rollout_steps", "eval.every", "eval.episodes", "eval.success_threshold",
-    "curriculum.window", "curriculum.threshold",
-    *tagged_keys(EnvConfig, "resume", "env."),
-)
-
-
 def train(config: Config, run_dir: str | Path,
           on_start: Callable[[], None] | None = None) -> dict:
     """Runs (or resumes) one training run, writing its outputs into ``run_dir``; returns
@@ -121,7 +105,7 @@ def train(config: Config, run_dir: str | Path,
     config = dataclasses.replace(config, resume=resume)
     state = load_checkpoint(config.resume) if config.resume else None
     if state is not None:
-        _check_resumable(config, state["config"])
+        check_resumable(config, state["config"])
     run_dir.mkdir(parents=True, exist_ok=True)
     check_new_run(run_dir, config.resume, restart)
     # Log lines print above the progress bar, not glued onto it.
@@ -151,7 +135,7 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
                        fresh=config.maps.buildings is Buildings.fresh)
     map_hashes = [level_hash(level) for level in maps]
     if state is not None:
-        _check_maps(config, state.get("map_hashes"), map_hashes)
+        check_maps(config, state.get("map_hashes"), map_hashes)
 
     learner = make_learner_for(config, maps[0])
     policy = learner.acting_policy(learner.agent)
@@ -242,28 +226,6 @@ def _ending(config: Config, counters: dict, stopped_by: str | None) -> str:
     if counters["vector_step"] < config.train.max_steps:
         return "converged"
     return "budget"
-
-
-#: ``resume=auto``: continue the run directory's own checkpoint when it has one.
-AUTO_RESUME = "auto"
-
-
-def auto_resume(run_dir: Path) -> str | None:
-    """What ``resume=auto`` means in ``run_dir``: its checkpoint, or None (a new run)."""
-    return str(run_dir) if (run_dir / CHECKPOINT_NAME).is_file() else None
-
-
-def resume_plan(run_dir: Path, resume: str | None) -> tuple[str | None, bool]:
-    """What ``resume=`` means for a run in ``run_dir``: the checkpoint to continue (None
-    for a new run), and whether the run may start again over the results of one that
-    stopped before its first checkpoint. That is the case for ``resume=auto`` and for
-    ``resume=`` of ``run_dir`` itself, since such a run has nothing learned to continue."""
-    if resume is None:
-        return None, False
-    own = resume == AUTO_RESUME or Path(resume).expanduser().resolve() == run_dir.resolve()
-    if own and never_checkpointed(run_dir):
-        return None, True
-    return (auto_resume(run_dir) if resume == AUTO_RESUME else resume), False
 
 
 def _check_finite(stats: dict, agent: torch.nn.Module, vector_step: int) -> None:
@@ -480,57 +442,6 @@ def _checkpoint(config: Config, learner: Learner, curriculum: Curriculum, counte
         # Per maps.train entry (level_hash): a resume refuses maps edited since.
         "map_hashes": map_hashes,
     }
-
-
-def _check_maps(config: Config, saved: list[str | None] | None, now: list[str | None]
-                ) -> None:
-    """Refuses a resume whose training maps differ from the checkpoint's (an edited map
-    file); a checkpoint from before maps were hashed resumes with a warning. A level
-    hashed on neither side (fresh buildings) or not on this one (``now`` None) passes."""
-    if saved is None:
-        log.warning("resume: %s records no map hashes (an older checkpoint): the maps of "
-                    "maps.train are taken as they are now", config.resume)
-        return
-    for spec, then, current in zip(config.maps.train, saved, now):
-        if current is not None and then != current:
-            raise ConfigError(f"resume: map {spec} of maps.train has changed since the "
-                              f"checkpoint (grid sha256 {str(then)[:12]} in the checkpoint, "
-                              f"{str(current)[:12]} now)")
-
-
-def check_resume(config: Config, resume: str) -> None:
-    """Refuses in one line (:class:`ConfigError`) a ``resume=`` checkpoint that cannot be
-    continued under ``config``: unreadable, or trained under another protocol
-    (:data:`RESUME_KEYS`), or on map files edited since. Generated levels are checked when
-    the run builds them (:func:`train`), since drawing a pool takes a while."""
-    state = load_checkpoint(resume)
-    _check_resumable(config, state["config"])
-    if state.get("map_hashes") is not None:  # an older one is warned about by the run
-        _check_maps(config, state["map_hashes"], [
-            None if is_generated_level(spec)
-            else level_hash(load_map(spec, num_obstacles=config.env.num_obstacles))
-            for spec in config.maps.train])
-
-
-def _check_resumable(config: Config, saved: dict) -> None:
-    current = OmegaConf.create(plain_config(config))
-    # A checkpoint from before an env key or the generated-level keys existed ran with
-    # their defaults.
-    pools = OmegaConf.masked_copy(OmegaConf.structured(MapsConfig),
-                                  ["pool_size", "generator_seed", "buildings"])
-    saved = OmegaConf.merge({"env": OmegaConf.to_container(OmegaConf.structured(EnvConfig),
-                                                           enum_to_str=True),
-                             "maps": OmegaConf.to_container(pools, enum_to_str=True)},
-                            OmegaConf.create(saved))
-    for key in RESUME_KEYS:
-        now, then = OmegaConf.select(current, key), OmegaConf.select(saved, key)
-        if now != then:
-            raise ConfigError(f"resume: {key} is {_plain(then)!r} in the checkpoint, "
-                              f"{_plain(now)!r} now")
-
-
-def _plain(value):
-    return OmegaConf.to_container(value) if OmegaConf.is_config(value) else value
 
 
 def _names(levels) -> str:
