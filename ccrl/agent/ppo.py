@@ -36,8 +36,8 @@ log = logging.getLogger(__name__)
 
 
 @dataclass
-class PPOSettings:
-    """The keys of :class:`PPODrAC`; the defaults are the paper's (docs/DESIGN.md)."""
+class PPOKeys:
+    """The keys of every PPO learner here; the defaults are the paper's (docs/DESIGN.md)."""
 
     epochs: int = bounded(10, ge=1, help="PPO epochs over each rollout")
     minibatches: int = bounded(8, ge=1, help="Minibatches per epoch; must divide "
@@ -54,6 +54,12 @@ class PPOSettings:
     bootstrap_truncation: bool = described(
         True, "Bootstrap the value at the step limit; false treats it as terminal, as "
               "the authors' code does")
+
+
+@dataclass
+class PPOSettings(PPOKeys):
+    """The keys of :class:`PPODrAC`: PPO's and the DrAC term's."""
+
     drac_coeff: float = bounded(0.1, ge=0.0, help="Weight of the DrAC rotation term; 0 "
                                                   "turns it off")
     # Faster updates after a compile of some seconds (again when a stage changes the

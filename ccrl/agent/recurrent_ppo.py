@@ -62,7 +62,7 @@ from torchrl.modules import (
 
 from ccrl.agent.losses import PPODrACLoss, make_advantage, total_loss
 from ccrl.agent.models import AUX_KEY, FEATURES_KEY, MAP_KEY, make_agent, orthogonal_init
-from ccrl.agent.ppo import PPODrAC, model_arguments
+from ccrl.agent.ppo import PPODrAC, PPOKeys, model_arguments
 from ccrl.settings import bounded, described
 
 #: The encoder's output, the cell's input.
@@ -82,24 +82,12 @@ CELLS = {Cell.gru: GRUModule, Cell.lstm: LSTMModule}
 
 
 @dataclass
-class RecurrentPPOSettings:
-    """The keys of :class:`RecurrentPPO`; the PPO ones default to the paper's."""
+class RecurrentPPOSettings(PPOKeys):
+    """The keys of :class:`RecurrentPPO`: PPO's, minibatches counted in env sequences, and
+    the recurrent cell's."""
 
-    epochs: int = bounded(10, ge=1, help="PPO epochs over each rollout")
     minibatches: int = bounded(4, ge=1, help="Minibatches per epoch, each of whole env "
                                              "sequences; must divide env.num_envs_per_map")
-    gamma: float = bounded(0.995, ge=0.0, le=1.0, help="Discount factor")
-    lmbda: float = bounded(0.95, ge=0.0, le=1.0, help="GAE lambda")
-    clip_epsilon: float = bounded(0.2, gt=0.0, help="PPO clip range of the probability "
-                                                    "ratio")
-    entropy_coeff: float = bounded(0.01, ge=0.0, help="Weight of the entropy bonus")
-    critic_coeff: float = bounded(1.0, ge=0.0, help="Weight of 0.5 * MSE(value, target)")
-    normalize_advantage: bool = described(True, "Normalise the advantages of each "
-                                                "minibatch")
-    max_grad_norm: float = bounded(0.5, gt=0.0, help="Gradient norm clip")
-    bootstrap_truncation: bool = described(
-        True, "Bootstrap the value at the step limit; false treats it as terminal, as "
-              "the authors' code does")
     hidden_size: int = bounded(64, ge=1, help="Width of the recurrent cell's state")
     cell: Cell = described(Cell.gru, "Recurrent cell: gru or lstm")
 

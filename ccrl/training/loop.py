@@ -293,7 +293,7 @@ def _restore(config: Config, state: dict | None, learner: Learner, curriculum: C
     except (RuntimeError, KeyError) as error:
         detail = str(error).strip().splitlines()[-1].strip()
         raise ConfigError(f"resume: {config.resume} holds weights of another model than "
-                          f"model.* and env.* give ({detail})") from None
+                          f"model.*, env.* and algorithm.learner.* give ({detail})") from None
     learner.load_state_dict(state["learner"])
     curriculum.load_state_dict(state["curriculum"])
     counters.update(state["counters"])
