@@ -8,7 +8,7 @@ from torchrl.envs import ExplorationType, set_exploration_type
 
 from ccrl.agent.learner import learner_node, make_acting
 from ccrl.agent.models import AUX_SIZE, MAP_SHAPE, NUM_ACTIONS
-from ccrl.agent.ppo import PPODrAC
+from ccrl.agent.ppo import PPODrAC, compiles
 from ccrl.experiments.evaluate import checkpoint_subjects
 from ccrl.settings import ConfigError
 from ccrl.training.checkpoint import load_checkpoint
@@ -20,7 +20,7 @@ from ccrl.training.plugins import untrusted_code
 TOY_LEARNER = '''
 from dataclasses import dataclass
 
-from ccrl.agent.ppo import PPODrAC, PPOSettings
+from ccrl.agent.ppo import PPODrAC, compiles, PPOSettings
 from ccrl.settings import bounded
 
 UPDATES = []
@@ -34,9 +34,9 @@ class ScaledSettings(PPOSettings):
 class ScaledPPO(PPODrAC):
     Settings = ScaledSettings
 
-    def __init__(self, agent, settings, *, optim, device="cpu"):
+    def __init__(self, agent, settings, *, optim, **kwargs):
         super().__init__(agent, settings, optim={**optim, "lr": optim["lr"] * settings.lr_scale},
-                         device=device)
+                         **kwargs)
 
     def update(self, rollout):
         UPDATES.append(rollout.numel())
@@ -116,3 +116,12 @@ def test_training_resume_and_evaluation_run_a_learner_of_ones_own(toy_learner, t
     assert toy_learner.UPDATES == [8, 16, 16]
     [subject] = checkpoint_subjects(str(tmp_path / "run"), "cpu", trust_code=True)
     assert subject.algorithm == "ccppo" and subject.env_transforms() == []
+
+
+def test_the_loss_compiles_where_it_pays_auto_on_cuda_only():
+    assert compiles("auto", "cpu") is False and compiles("auto", "cuda") is True
+    assert compiles(True, "cpu") is True and compiles("false", "cuda") is False
+    assert load_config().algorithm.learner["compile"] == "auto"
+    with pytest.raises(ConfigError, match="algorithm.learner.compile must be true, false or "
+                                          "auto, got 'sometimes'"):
+        load_config(["algorithm.learner.compile=sometimes"])

@@ -163,3 +163,47 @@ def test_compiled_heads_give_the_eager_losses():
     got = compiled(batch)
     for key in ("loss_objective", "loss_critic", "loss_entropy", "loss_drac"):
         torch.testing.assert_close(got[key], expected[key], rtol=1e-4, atol=1e-5)
+
+
+def _recorded_draws(compile_heads: bool, rollout):
+    """The rotations and minibatches of one update with its own generator, and whether
+    torch's global generator came out as it went in."""
+    torch.manual_seed(0)
+    agent = make_agent()
+    generator = torch.Generator().manual_seed(7)
+    loss = PPODrACLoss(agent, generator=generator)
+    if compile_heads:
+        loss.heads_loss = torch.compile(loss.heads_loss)
+    rotations, minibatches = [], []
+    encode = loss.encoder.module.forward_with_rotation
+
+    def recording(map_obs, aux_obs, k):
+        rotations.append(k)
+        minibatches.append(aux_obs.sum().item())
+        return encode(map_obs, aux_obs, k)
+
+    loss.encoder.module.forward_with_rotation = recording
+    update = PPOUpdate(loss, make_advantage(agent, gamma=0.99, lmbda=0.95),
+                       torch.optim.AdamW(agent.parameters(), lr=1e-3), epochs=2,
+                       minibatches=4, generator=generator)
+    before = torch.get_rng_state()
+    update(rollout.clone())
+    return rotations, minibatches, torch.equal(before, torch.get_rng_state())
+
+
+def test_the_update_draws_from_its_own_generator_and_leaves_the_global_one_alone():
+    rollout = _rollout(4, 16, make_agent())
+    rotations, minibatches, untouched = _recorded_draws(False, rollout)
+    assert untouched and len(rotations) == 8 and set(rotations) <= {1, 2, 3}
+    # The same generator seed gives the same draws, whatever torch's global seed.
+    torch.manual_seed(123)
+    assert _recorded_draws(False, rollout)[:2] == (rotations, minibatches)
+
+
+@pytest.mark.slow
+def test_compiled_and_eager_updates_take_the_same_steps():
+    rollout = _rollout(4, 16, make_agent())
+    eager = _recorded_draws(False, rollout)
+    compiled = _recorded_draws(True, rollout)
+    assert compiled[0] == eager[0] and compiled[2] and eager[2]
+    assert compiled[1] == pytest.approx(eager[1], rel=1e-6)

@@ -48,9 +48,11 @@ DEFAULT_TARGET = "ccrl.agent.ppo.PPODrAC"
 class Learner(Protocol):
     """An update rule and the network it trains.
 
-    Built as ``cls(agent, settings, optim=..., device=...)`` from the network of
+    Built as ``cls(agent, settings, optim=..., device=..., seed=...)`` from the network of
     :meth:`make_agent`; ``optim`` holds the ``optim.*`` keys (``lr``, ``eps``,
-    ``weight_decay``). The training loop collects with :meth:`acting_policy` of
+    ``weight_decay``); ``seed`` seeds the learner's own random draws (minibatches, data
+    augmentation), which the update takes from its own generator and checkpoints in
+    :meth:`state_dict`, leaving torch's global one to the acting policy. The training loop collects with :meth:`acting_policy` of
     :attr:`agent` in envs wrapped with :meth:`env_transforms`, calls :meth:`update` once per
     rollout, and checkpoints :attr:`agent`'s weights beside :meth:`state_dict`.
     """
@@ -158,11 +160,12 @@ def learner_node(node: Mapping[str, Any]) -> dict:
 
 def make_learner(node: Mapping[str, Any], *, model: Mapping[str, Any],
                  sizes: Mapping[str, Any], optim: Mapping[str, Any],
-                 device: str | torch.device = "cpu") -> Learner:
-    """The learner a node names, with a new network on ``device``."""
+                 device: str | torch.device = "cpu", seed: int = 0) -> Learner:
+    """The learner a node names, with a new network on ``device`` and its own draws seeded
+    with ``seed``."""
     cls, settings = learner_settings(node)
     agent = cls.make_agent(settings, model, sizes).to(device)
-    return cls(agent, settings, optim=optim, device=device)
+    return cls(agent, settings, optim=optim, device=device, seed=seed)
 
 
 @dataclasses.dataclass

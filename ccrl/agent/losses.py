@@ -8,7 +8,8 @@ are the two heads alone; the DrAC term compares the heads on the two halves (``d
 
     coeff * ( KL(pi(.|s) detached || pi(.|rot_k(s))) + 0.5 * (V(s) detached - V(rot_k(s)))^2 )
 
-with one ``k`` in {1, 2, 3} drawn per minibatch from torch's global generator.
+with one ``k`` in {1, 2, 3} drawn per minibatch from the loss's own generator (``generator``;
+torch's global one if None), so that nothing else a run draws moves it.
 
 Example:
     >>> import torch
@@ -50,6 +51,7 @@ class PPODrACLoss(nn.Module):
         clip_epsilon, entropy_coeff, normalize_advantage: as in ``ClipPPOLoss``.
         critic_coeff: weight of ``0.5 * MSE(V, value_target)``.
         drac_coeff: weight of the DrAC term; 0 turns it off (and the rotated forward pass).
+        generator: where the rotations are drawn from (None: torch's global generator).
 
     Reads ``map_obs``, ``aux_obs``, ``action``, ``action_log_prob``, ``advantage`` and
     ``value_target`` from a flat minibatch; returns ``loss_objective``, ``loss_critic``,
@@ -67,8 +69,10 @@ class PPODrACLoss(nn.Module):
         critic_coeff: float = 1.0,
         normalize_advantage: bool = True,
         drac_coeff: float = 0.1,
+        generator: torch.Generator | None = None,
     ):
         super().__init__()
+        self.generator = generator
         self.encoder = agent.module[0]
         self.policy_head = agent.get_policy_head()
         self.value_head = agent.get_value_head()
@@ -95,7 +99,7 @@ class PPODrACLoss(nn.Module):
         map_obs, aux_obs = batch.get(MAP_KEY), batch.get(AUX_KEY)
         if not self.drac_coeff:
             return self.encoder.module(map_obs, aux_obs)
-        k = int(torch.randint(1, 4, ()))
+        k = int(torch.randint(1, 4, (), generator=self.generator))
         return self.encoder.module.forward_with_rotation(map_obs, aux_obs, k)
 
     def heads_loss(self, batch: TensorDictBase, features: torch.Tensor) -> TensorDictBase:
@@ -153,6 +157,11 @@ class PPOUpdate:
     The rollout is ``[..., time]`` (any leading env shape); its size may change from call
     to call (a curriculum stage adds envs), the minibatch size follows it. Returns the mean
     of every loss output over the update, plus ``grad_norm``, as floats.
+
+    The minibatches are drawn from ``generator`` (None: torch's global generator), and the
+    update leaves torch's global generator as it found it: a compiled loss draws from it
+    where the eager one does not, and the actions collected next draw from it too, so a
+    run takes the same steps whether or not its loss is compiled.
     """
 
     def __init__(
@@ -164,8 +173,10 @@ class PPOUpdate:
         epochs: int = 10,
         minibatches: int = 8,
         max_grad_norm: float = 0.5,
+        generator: torch.Generator | None = None,
     ):
         self.loss, self.advantage, self.optimizer = loss, advantage, optimizer
+        self.generator = generator
         self.epochs, self.minibatches, self.max_grad_norm = epochs, minibatches, max_grad_norm
         self.parameters = [p for group in optimizer.param_groups for p in group["params"]]
         self.buffer: TensorDictReplayBuffer | None = None
@@ -177,10 +188,18 @@ class PPOUpdate:
                 sampler=SamplerWithoutReplacement(),
                 batch_size=size // self.minibatches,
             )
+            if self.generator is not None:
+                self.buffer.set_rng(self.generator)
         self.buffer.empty()
         return self.buffer
 
     def __call__(self, rollout: TensorDictBase) -> dict[str, float]:
+        if self.generator is None:
+            return self._update(rollout)
+        with torch.random.fork_rng(devices=_accelerators(rollout.device)):
+            return self._update(rollout)
+
+    def _update(self, rollout: TensorDictBase) -> dict[str, float]:
         with torch.no_grad():
             rollout = self.advantage(rollout)
         transitions = rollout.reshape(-1).select(*TRAIN_KEYS)
@@ -202,3 +221,8 @@ class PPOUpdate:
                     torch._foreach_add_(sums, values)
                 steps += 1
         return {name: float(total) / steps for name, total in zip(names, sums)}
+
+
+def _accelerators(device: torch.device | None) -> list[int]:
+    """The CUDA devices whose generators :func:`torch.random.fork_rng` must keep too."""
+    return [device.index or 0] if device is not None and device.type == "cuda" else []

@@ -10,7 +10,7 @@ Example:
     >>> from ccrl.agent.learner import make_learner
     >>> from ccrl.agent.models import AUX_SIZE, MAP_SHAPE, NUM_ACTIONS
     >>> learner = make_learner(
-    ...     {"_target_": "ccrl.agent.ppo.PPODrAC", "compile": False},
+    ...     {"_target_": "ccrl.agent.ppo.PPODrAC"},
     ...     model={}, optim={"lr": 3e-4, "eps": 1e-5, "weight_decay": 1e-3},
     ...     sizes={"map_shape": MAP_SHAPE, "aux_size": AUX_SIZE, "num_actions": NUM_ACTIONS})
     >>> type(learner.loss.ppo).__name__, learner.optimizer.defaults["lr"]
@@ -56,10 +56,12 @@ class PPOSettings:
               "the authors' code does")
     drac_coeff: float = bounded(0.1, ge=0.0, help="Weight of the DrAC rotation term; 0 "
                                                   "turns it off")
-    # Faster updates after a compile of some seconds (again when a stage changes the
-    # minibatch size); without a C++ compiler the loss runs eagerly.
-    compile: bool = described(True, "torch.compile the loss after the encoder (heads, "
-                                    "ClipPPOLoss, DrAC)")
+    # On the CPUs measured (docs/PERFORMANCE.md, "Learner") the compiled loss learned fewer
+    # transitions per CPU-second than the eager one and took seconds to compile before the
+    # first update (over a minute on a loaded machine): auto compiles on CUDA only.
+    compile: str = described("auto", "torch.compile the loss after the encoder (heads, "
+                                     "ClipPPOLoss, DrAC): true, false, or auto (on CUDA "
+                                     "only)")
 
 
 def model_arguments(model: Mapping[str, Any]) -> dict:
@@ -74,6 +76,21 @@ def model_arguments(model: Mapping[str, Any]) -> dict:
     return arguments
 
 
+def _compile_setting(value: Any) -> bool | str | None:
+    """``compile`` as True, False or "auto" (a config gives a bool or a string); None if it
+    is none of them."""
+    text = str(value).lower()
+    return {"true": True, "false": False, "auto": "auto"}.get(text)
+
+
+def compiles(setting: Any, device: str | torch.device) -> bool:
+    """Whether the loss is compiled: ``compile`` true, or auto on a CUDA device."""
+    chosen = _compile_setting(setting)
+    if chosen == "auto":
+        return torch.device(device).type == "cuda"
+    return bool(chosen)
+
+
 class PPODrAC:
     """Clipped PPO plus DrAC on the paper's actor-critic: GAE once per rollout, then
     ``epochs`` passes of ``minibatches`` shuffled minibatches (:class:`PPOUpdate`)."""
@@ -81,8 +98,10 @@ class PPODrAC:
     Settings = PPOSettings
 
     def __init__(self, agent, settings: PPOSettings, *, optim: Mapping[str, Any],
-                 device: str | torch.device = "cpu"):
+                 device: str | torch.device = "cpu", seed: int = 0):
         self.agent, self.optim = agent, dict(optim)
+        # The update's own draws (minibatches, DrAC rotations): nothing else moves them.
+        self.generator = torch.Generator().manual_seed(seed)
         self.loss = PPODrACLoss(
             agent,
             clip_epsilon=settings.clip_epsilon,
@@ -90,9 +109,10 @@ class PPODrAC:
             critic_coeff=settings.critic_coeff,
             normalize_advantage=settings.normalize_advantage,
             drac_coeff=settings.drac_coeff,
+            generator=self.generator,
         )
-        self.compiles = settings.compile
-        if settings.compile:
+        self.compiles = compiles(settings.compile, device)
+        if self.compiles:
             # Where compiling fails (no C++ compiler, say) run eagerly rather than stop.
             torch._dynamo.config.suppress_errors = True
             self.loss.heads_loss = torch.compile(self.loss.heads_loss)
@@ -110,6 +130,7 @@ class PPODrAC:
             epochs=settings.epochs,
             minibatches=settings.minibatches,
             max_grad_norm=settings.max_grad_norm,
+            generator=self.generator,
         )
 
     @classmethod
@@ -127,6 +148,8 @@ class PPODrAC:
 
     @classmethod
     def check(cls, settings: PPOSettings, *, rollout_steps: int, copies: int) -> None:
+        if _compile_setting(settings.compile) is None:
+            raise ValueError(f"compile must be true, false or auto, got {settings.compile!r}")
         frames = rollout_steps * copies
         if frames % settings.minibatches:
             raise ValueError(
@@ -141,10 +164,13 @@ class PPODrAC:
         return self.ppo_update.parameters
 
     def state_dict(self) -> dict:
-        return {"optimizer": self.optimizer.state_dict()}
+        return {"optimizer": self.optimizer.state_dict(),
+                "generator": self.generator.get_state()}
 
     def load_state_dict(self, state: dict) -> None:
         self.optimizer.load_state_dict(state["optimizer"])
+        if "generator" in state:  # a checkpoint from before the update had its own
+            self.generator.set_state(state["generator"])
         # The saved state brings back the old hyperparameters: the config's win.
         for group in self.optimizer.param_groups:
             for key in ("lr", "eps", "weight_decay"):

@@ -41,7 +41,8 @@ def add_learner_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser
     parser.add_argument("--epochs", type=int, default=10)
     parser.add_argument("--minibatches", type=int, default=8)
     parser.add_argument("--no-drac", action="store_true", help="leave the DrAC term out")
-    parser.add_argument("--no-compile", action="store_true", help="eager loss (algorithm.learner.compile=false)")
+    parser.add_argument("--compile", default="auto", choices=["auto", "true", "false"],
+                        help="compile the loss (algorithm.learner.compile; auto: on CUDA only)")
     parser.add_argument("--precision", default="float32", choices=["float32", "bfloat16"],
                         help="map encoder precision (model.precision)")
     parser.add_argument("--rounds", type=int, default=7, help="timed updates per learner")
@@ -147,7 +148,7 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
     config = load_config([
         f"algorithm.learner.epochs={args.epochs}",
         f"algorithm.learner.minibatches={args.minibatches}",
-        f"algorithm.learner.compile={not args.no_compile}", f"model.precision={args.precision}",
+        f"algorithm.learner.compile={args.compile}", f"model.precision={args.precision}",
         *(["algorithm.learner.drac_coeff=0"] if args.no_drac else []),
     ])
     learner = make_learner_for(config)
@@ -181,7 +182,7 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
         "epochs": args.epochs,
         "minibatches": args.minibatches,
         "drac": not args.no_drac,
-        "compile": not args.no_compile,
+        "compile": learner.compiles,
         "precision": args.precision,
         "rounds": args.rounds,
         "threads": torch.get_num_threads(),

@@ -89,8 +89,9 @@ from ccrl.training.stage_envs import StageEnvs
 
 log = logging.getLogger(__name__)
 
-#: Seed streams: training envs and evaluation envs, each re-seeded per evaluation index.
-TRAIN_STREAM, EVAL_STREAM = 0, 1
+#: Seed streams: training envs and evaluation envs, each re-seeded per evaluation index,
+#: and the learner's own draws (minibatches, DrAC rotations).
+TRAIN_STREAM, EVAL_STREAM, LEARNER_STREAM = 0, 1, 2
 #: Config keys a resumed run must share with its checkpoint.
 RESUME_KEYS = (
     "seed", "algorithm.schedule", "algorithm.name", "algorithm.learner._target_", "maps.train", "maps.pool_size",
@@ -298,7 +299,7 @@ def make_learner_for(config: Config, first_level: Level | None = None) -> Learne
     ``first_level`` if loaded already, as ``env.*`` configure it)."""
     return make_learner(config.algorithm.learner, model=vars(config.model),
                         sizes=env_sizes(config, first_level), optim=vars(config.optim),
-                        device=config.device)
+                        device=config.device, seed=derive_seed(config.seed, LEARNER_STREAM))
 
 
 def env_sizes(config: Config, first_level: Level | None = None) -> dict:
