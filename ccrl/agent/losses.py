@@ -154,6 +154,9 @@ class PPOUpdate:
     """One PPO update on a rollout: GAE once, then ``epochs`` passes over ``minibatches``
     shuffled minibatches, each one optimiser step with the gradient norm clipped.
 
+    A minibatch holds flat transitions (``[B]``), or with ``sequences`` whole env sequences
+    (``[B, time]``, for a recurrent loss); ``keys`` are what it keeps of the rollout.
+
     The rollout is ``[..., time]`` (any leading env shape); its size may change from call
     to call (a curriculum stage adds envs), the minibatch size follows it. Returns the mean
     of every loss output over the update, plus ``grad_norm``, as floats.
@@ -174,9 +177,11 @@ class PPOUpdate:
         minibatches: int = 8,
         max_grad_norm: float = 0.5,
         generator: torch.Generator | None = None,
+        keys: tuple[str, ...] = TRAIN_KEYS,
+        sequences: bool = False,
     ):
         self.loss, self.advantage, self.optimizer = loss, advantage, optimizer
-        self.generator = generator
+        self.generator, self.keys, self.sequences = generator, keys, sequences
         self.epochs, self.minibatches, self.max_grad_norm = epochs, minibatches, max_grad_norm
         self.parameters = [p for group in optimizer.param_groups for p in group["params"]]
         self.buffer: TensorDictReplayBuffer | None = None
@@ -202,9 +207,10 @@ class PPOUpdate:
     def _update(self, rollout: TensorDictBase) -> dict[str, float]:
         with torch.no_grad():
             rollout = self.advantage(rollout)
-        transitions = rollout.reshape(-1).select(*TRAIN_KEYS)
-        buffer = self._buffer_for(transitions.numel())
-        buffer.extend(transitions)
+        kept = rollout.select(*self.keys)
+        items = kept.reshape(-1, kept.shape[-1]) if self.sequences else kept.reshape(-1)
+        buffer = self._buffer_for(items.shape[0])
+        buffer.extend(items)
         names, sums, steps = None, None, 0
         for _ in range(self.epochs):
             for batch in buffer:

@@ -49,7 +49,6 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
-from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
 from torchrl.envs import InitTracker, Transform
 from torchrl.modules import (
     ActorValueOperator,
@@ -60,7 +59,7 @@ from torchrl.modules import (
     set_recurrent_mode,
 )
 
-from ccrl.agent.losses import PPODrACLoss, make_advantage, total_loss
+from ccrl.agent.losses import PPODrACLoss, PPOUpdate, make_advantage
 from ccrl.agent.models import AUX_KEY, FEATURES_KEY, MAP_KEY, make_agent, orthogonal_init
 from ccrl.agent.ppo import PPODrAC, PPOKeys, model_arguments
 from ccrl.settings import bounded, described
@@ -153,10 +152,11 @@ class RecurrentPPO:
     compiles = False
 
     def __init__(self, agent: ActorValueOperator, settings: RecurrentPPOSettings, *,
-                 optim: Mapping[str, Any], device: str | torch.device = "cpu"):
+                 optim: Mapping[str, Any], device: str | torch.device = "cpu", seed: int = 0):
         self.agent, self.optim = agent, dict(optim)
         self.epochs, self.minibatches = settings.epochs, settings.minibatches
-        self.max_grad_norm = settings.max_grad_norm
+        # The update's own draws (the minibatches' sequences): nothing else moves them.
+        self.generator = torch.Generator().manual_seed(seed)
         self.loss = SequenceLoss(
             agent,
             clip_epsilon=settings.clip_epsilon,
@@ -180,10 +180,12 @@ class RecurrentPPO:
         )
         self.state_keys = [key for key in recurrent_cell(agent).in_keys[1:]
                            if key != IS_INIT_KEY]
-        #: What a minibatch needs of a rollout.
-        self.train_keys = (MAP_KEY, AUX_KEY, IS_INIT_KEY, *self.state_keys, "action",
-                           "action_log_prob", "advantage", "value_target")
-        self.buffer: TensorDictReplayBuffer | None = None
+        self.ppo_update = PPOUpdate(
+            self.loss, self.advantage, self.optimizer, epochs=settings.epochs,
+            minibatches=settings.minibatches, max_grad_norm=settings.max_grad_norm,
+            generator=self.generator, sequences=True,
+            keys=(MAP_KEY, AUX_KEY, IS_INIT_KEY, *self.state_keys, "action",
+                  "action_log_prob", "advantage", "value_target"))
 
     @classmethod
     def make_agent(cls, settings: RecurrentPPOSettings, model: Mapping[str, Any],
@@ -211,45 +213,18 @@ class RecurrentPPO:
                 f"minibatches ({settings.minibatches}) must divide the env copies of a level "
                 f"(env.num_envs_per_map = {copies}): a minibatch holds whole env sequences")
 
-    def _buffer_for(self, sequences: int) -> TensorDictReplayBuffer:
-        if self.buffer is None or self.buffer.storage.max_size != sequences:
-            self.buffer = TensorDictReplayBuffer(
-                storage=LazyTensorStorage(sequences),
-                sampler=SamplerWithoutReplacement(),
-                batch_size=sequences // self.minibatches,
-            )
-        self.buffer.empty()
-        return self.buffer
-
     def update(self, rollout: TensorDictBase) -> dict[str, float]:
-        """One update from a ``[levels, copies, time]`` rollout (any leading env shape);
-        the mean of every loss output over its minibatches, plus ``grad_norm``."""
-        with torch.no_grad(), set_recurrent_mode(True):
-            rollout = self.advantage(rollout)
-        sequences = rollout.select(*self.train_keys).reshape(-1, rollout.shape[-1])
-        buffer = self._buffer_for(sequences.shape[0])
-        buffer.extend(sequences)  # one item per env sequence: minibatches [n, time]
-        names, sums, steps = None, None, 0
-        for _ in range(self.epochs):
-            for batch in buffer:
-                losses = self.loss(batch)
-                self.optimizer.zero_grad(set_to_none=True)
-                total_loss(losses).backward()
-                grad_norm = nn.utils.clip_grad_norm_(self.parameters, self.max_grad_norm)
-                self.optimizer.step()
-                values = [value.detach() for value in losses.values()] + [grad_norm]
-                if sums is None:
-                    names, sums = [*losses.keys(), "grad_norm"], values
-                else:
-                    torch._foreach_add_(sums, values)
-                steps += 1
-        return {name: float(total) / steps for name, total in zip(names, sums)}
+        """One update from a ``[levels, copies, time]`` rollout (any leading env shape),
+        minibatches of whole env sequences (:class:`~ccrl.agent.losses.PPOUpdate`); the
+        mean of every loss output over its minibatches, plus ``grad_norm``."""
+        with set_recurrent_mode(True):
+            return self.ppo_update(rollout)
 
     @property
     def parameters(self) -> list[torch.Tensor]:
-        return [p for group in self.optimizer.param_groups for p in group["params"]]
+        return self.ppo_update.parameters
 
-    # The optimiser's state; on resume the config's lr, eps and weight_decay win, as for
-    # PPO + DrAC.
+    # The optimiser's and the generator's states; on resume the config's lr, eps and
+    # weight_decay win, as for PPO + DrAC.
     state_dict = PPODrAC.state_dict
     load_state_dict = PPODrAC.load_state_dict
