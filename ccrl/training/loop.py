@@ -85,8 +85,9 @@ from ccrl.training.stage_envs import StageEnvs
 
 log = logging.getLogger(__name__)
 
-#: Seed streams: training envs and evaluation envs, each re-seeded per evaluation index.
-TRAIN_STREAM, EVAL_STREAM = 0, 1
+#: Seed streams: training envs and evaluation envs, each re-seeded per evaluation index,
+#: and the learner's own draws (minibatches, DrAC rotations).
+TRAIN_STREAM, EVAL_STREAM, LEARNER_STREAM = 0, 1, 2
 def train(config: Config, run_dir: str | Path,
           on_start: Callable[[], None] | None = None) -> dict:
     """Runs (or resumes) one training run, writing its outputs into ``run_dir``; returns
@@ -260,7 +261,7 @@ def make_learner_for(config: Config, first_level: Level | None = None) -> Learne
     ``first_level`` if loaded already, as ``env.*`` configure it)."""
     return make_learner(config.algorithm.learner, model=vars(config.model),
                         sizes=env_sizes(config, first_level), optim=vars(config.optim),
-                        device=config.device)
+                        device=config.device, seed=derive_seed(config.seed, LEARNER_STREAM))
 
 
 def env_sizes(config: Config, first_level: Level | None = None) -> dict:
