@@ -49,7 +49,6 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
-from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
 from torchrl.envs import InitTracker, Transform
 from torchrl.modules import (
     ActorValueOperator,
@@ -60,9 +59,9 @@ from torchrl.modules import (
     set_recurrent_mode,
 )
 
-from ccrl.agent.losses import PPODrACLoss, make_advantage, total_loss
+from ccrl.agent.losses import PPODrACLoss, PPOUpdate, make_advantage
 from ccrl.agent.models import AUX_KEY, FEATURES_KEY, MAP_KEY, make_agent, orthogonal_init
-from ccrl.agent.ppo import PPODrAC, model_arguments
+from ccrl.agent.ppo import PPODrAC, PPOKeys, model_arguments
 from ccrl.settings import bounded, described
 
 #: The encoder's output, the cell's input.
@@ -82,24 +81,12 @@ CELLS = {Cell.gru: GRUModule, Cell.lstm: LSTMModule}
 
 
 @dataclass
-class RecurrentPPOSettings:
-    """The keys of :class:`RecurrentPPO`; the PPO ones default to the paper's."""
+class RecurrentPPOSettings(PPOKeys):
+    """The keys of :class:`RecurrentPPO`: PPO's, minibatches counted in env sequences, and
+    the recurrent cell's."""
 
-    epochs: int = bounded(10, ge=1, help="PPO epochs over each rollout")
     minibatches: int = bounded(4, ge=1, help="Minibatches per epoch, each of whole env "
                                              "sequences; must divide env.num_envs_per_map")
-    gamma: float = bounded(0.995, ge=0.0, le=1.0, help="Discount factor")
-    lmbda: float = bounded(0.95, ge=0.0, le=1.0, help="GAE lambda")
-    clip_epsilon: float = bounded(0.2, gt=0.0, help="PPO clip range of the probability "
-                                                    "ratio")
-    entropy_coeff: float = bounded(0.01, ge=0.0, help="Weight of the entropy bonus")
-    critic_coeff: float = bounded(1.0, ge=0.0, help="Weight of 0.5 * MSE(value, target)")
-    normalize_advantage: bool = described(True, "Normalise the advantages of each "
-                                                "minibatch")
-    max_grad_norm: float = bounded(0.5, gt=0.0, help="Gradient norm clip")
-    bootstrap_truncation: bool = described(
-        True, "Bootstrap the value at the step limit; false treats it as terminal, as "
-              "the authors' code does")
     hidden_size: int = bounded(64, ge=1, help="Width of the recurrent cell's state")
     cell: Cell = described(Cell.gru, "Recurrent cell: gru or lstm")
 
@@ -165,10 +152,11 @@ class RecurrentPPO:
     compiles = False
 
     def __init__(self, agent: ActorValueOperator, settings: RecurrentPPOSettings, *,
-                 optim: Mapping[str, Any], device: str | torch.device = "cpu"):
+                 optim: Mapping[str, Any], device: str | torch.device = "cpu", seed: int = 0):
         self.agent, self.optim = agent, dict(optim)
         self.epochs, self.minibatches = settings.epochs, settings.minibatches
-        self.max_grad_norm = settings.max_grad_norm
+        # The update's own draws (the minibatches' sequences): nothing else moves them.
+        self.generator = torch.Generator().manual_seed(seed)
         self.loss = SequenceLoss(
             agent,
             clip_epsilon=settings.clip_epsilon,
@@ -192,10 +180,12 @@ class RecurrentPPO:
         )
         self.state_keys = [key for key in recurrent_cell(agent).in_keys[1:]
                            if key != IS_INIT_KEY]
-        #: What a minibatch needs of a rollout.
-        self.train_keys = (MAP_KEY, AUX_KEY, IS_INIT_KEY, *self.state_keys, "action",
-                           "action_log_prob", "advantage", "value_target")
-        self.buffer: TensorDictReplayBuffer | None = None
+        self.ppo_update = PPOUpdate(
+            self.loss, self.advantage, self.optimizer, epochs=settings.epochs,
+            minibatches=settings.minibatches, max_grad_norm=settings.max_grad_norm,
+            generator=self.generator, sequences=True,
+            keys=(MAP_KEY, AUX_KEY, IS_INIT_KEY, *self.state_keys, "action",
+                  "action_log_prob", "advantage", "value_target"))
 
     @classmethod
     def make_agent(cls, settings: RecurrentPPOSettings, model: Mapping[str, Any],
@@ -223,45 +213,18 @@ class RecurrentPPO:
                 f"minibatches ({settings.minibatches}) must divide the env copies of a level "
                 f"(env.num_envs_per_map = {copies}): a minibatch holds whole env sequences")
 
-    def _buffer_for(self, sequences: int) -> TensorDictReplayBuffer:
-        if self.buffer is None or self.buffer.storage.max_size != sequences:
-            self.buffer = TensorDictReplayBuffer(
-                storage=LazyTensorStorage(sequences),
-                sampler=SamplerWithoutReplacement(),
-                batch_size=sequences // self.minibatches,
-            )
-        self.buffer.empty()
-        return self.buffer
-
     def update(self, rollout: TensorDictBase) -> dict[str, float]:
-        """One update from a ``[levels, copies, time]`` rollout (any leading env shape);
-        the mean of every loss output over its minibatches, plus ``grad_norm``."""
-        with torch.no_grad(), set_recurrent_mode(True):
-            rollout = self.advantage(rollout)
-        sequences = rollout.select(*self.train_keys).reshape(-1, rollout.shape[-1])
-        buffer = self._buffer_for(sequences.shape[0])
-        buffer.extend(sequences)  # one item per env sequence: minibatches [n, time]
-        names, sums, steps = None, None, 0
-        for _ in range(self.epochs):
-            for batch in buffer:
-                losses = self.loss(batch)
-                self.optimizer.zero_grad(set_to_none=True)
-                total_loss(losses).backward()
-                grad_norm = nn.utils.clip_grad_norm_(self.parameters, self.max_grad_norm)
-                self.optimizer.step()
-                values = [value.detach() for value in losses.values()] + [grad_norm]
-                if sums is None:
-                    names, sums = [*losses.keys(), "grad_norm"], values
-                else:
-                    torch._foreach_add_(sums, values)
-                steps += 1
-        return {name: float(total) / steps for name, total in zip(names, sums)}
+        """One update from a ``[levels, copies, time]`` rollout (any leading env shape),
+        minibatches of whole env sequences (:class:`~ccrl.agent.losses.PPOUpdate`); the
+        mean of every loss output over its minibatches, plus ``grad_norm``."""
+        with set_recurrent_mode(True):
+            return self.ppo_update(rollout)
 
     @property
     def parameters(self) -> list[torch.Tensor]:
-        return [p for group in self.optimizer.param_groups for p in group["params"]]
+        return self.ppo_update.parameters
 
-    # The optimiser's state; on resume the config's lr, eps and weight_decay win, as for
-    # PPO + DrAC.
+    # The optimiser's and the generator's states; on resume the config's lr, eps and
+    # weight_decay win, as for PPO + DrAC.
     state_dict = PPODrAC.state_dict
     load_state_dict = PPODrAC.load_state_dict
