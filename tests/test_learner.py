@@ -118,8 +118,12 @@ def test_training_resume_and_evaluation_run_a_learner_of_ones_own(toy_learner, t
     assert subject.algorithm == "ccppo" and subject.env_transforms() == []
 
 
-def test_the_loss_compiles_where_it_pays_auto_on_cuda_only():
-    assert compiles("auto", "cpu") is False and compiles("auto", "cuda") is True
+def test_the_loss_compiles_where_inductor_can_unless_told(monkeypatch):
+    assert compiles("auto", "cuda") is True
+    monkeypatch.setattr("shutil.which", lambda name: None)  # no C++ compiler: eager
+    assert compiles("auto", "cpu") is False
+    monkeypatch.setattr("shutil.which", lambda name: "/usr/bin/" + name)
+    assert compiles("auto", "cpu") is True
     assert compiles(True, "cpu") is True and compiles("false", "cuda") is False
     assert load_config().algorithm.learner["compile"] == "auto"
     with pytest.raises(ConfigError, match="algorithm.learner.compile must be true, false or "

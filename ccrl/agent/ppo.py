@@ -20,6 +20,7 @@ Example:
 from __future__ import annotations
 
 import logging
+import shutil
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -62,12 +63,13 @@ class PPOSettings(PPOKeys):
 
     drac_coeff: float = bounded(0.1, ge=0.0, help="Weight of the DrAC rotation term; 0 "
                                                   "turns it off")
-    # On the CPUs measured (docs/PERFORMANCE.md, "Learner") the compiled loss learned fewer
-    # transitions per CPU-second than the eager one and took seconds to compile before the
-    # first update (over a minute on a loaded machine): auto compiles on CUDA only.
+    # Measured on a 2-core CPU (docs/PERFORMANCE.md, "Learner"): the compiled loss updates
+    # about 1.16x faster idle and as fast under load, after a compile of some seconds
+    # before the first update (again when a stage changes the minibatch size). auto
+    # compiles where inductor can: on CUDA, and on the CPU with a C++ compiler.
     compile: str = described("auto", "torch.compile the loss after the encoder (heads, "
-                                     "ClipPPOLoss, DrAC): true, false, or auto (on CUDA "
-                                     "only)")
+                                     "ClipPPOLoss, DrAC): true, false, or auto (on CUDA, "
+                                     "and on the CPU when a C++ compiler is installed)")
 
 
 def model_arguments(model: Mapping[str, Any]) -> dict:
@@ -90,11 +92,18 @@ def _compile_setting(value: Any) -> bool | str | None:
 
 
 def compiles(setting: Any, device: str | torch.device) -> bool:
-    """Whether the loss is compiled: ``compile`` true, or auto on a CUDA device."""
+    """Whether the loss is compiled: ``compile`` true, or auto on a CUDA device or on a
+    CPU with a C++ compiler (inductor's CPU code needs one; without it a compile would
+    fail and run eagerly after a wasted attempt)."""
     chosen = _compile_setting(setting)
     if chosen == "auto":
-        return torch.device(device).type == "cuda"
+        kind = torch.device(device).type
+        return kind == "cuda" or (kind == "cpu" and _has_cxx_compiler())
     return bool(chosen)
+
+
+def _has_cxx_compiler() -> bool:
+    return any(shutil.which(name) for name in ("c++", "g++", "clang++"))
 
 
 class PPODrAC:
