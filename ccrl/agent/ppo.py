@@ -64,7 +64,7 @@ class PPOSettings(PPOKeys):
     drac_coeff: float = bounded(0.1, ge=0.0, help="Weight of the DrAC rotation term; 0 "
                                                   "turns it off")
     # Measured on a 2-core CPU (docs/PERFORMANCE.md, "Learner"): the compiled loss updates
-    # about 1.16x faster idle and as fast under load, after a compile of some seconds
+    # about 1.2x faster idle and as fast under load, after a compile of some seconds
     # before the first update (again when a stage changes the minibatch size). auto
     # compiles where inductor can: on CUDA, and on the CPU with a C++ compiler.
     compile: str = described("auto", "torch.compile the loss after the encoder (heads, "
