@@ -331,7 +331,7 @@ def _learn(learner: Learner, data: TensorDictBase, report: Report, vector_step: 
     started = time.perf_counter()
     compiling = learner.compiles and "first_update" not in report.seconds
     if compiling:
-        message = "compiling the update for the first update (once per process)"
+        message = "compiling the loss for the first update (once per process)"
         log.info(message)
         report.bar.set_postfix_str(message)
     try:
