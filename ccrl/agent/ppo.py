@@ -84,6 +84,13 @@ def model_arguments(model: Mapping[str, Any]) -> dict:
     return arguments
 
 
+def loss_coefficients(settings: PPOKeys) -> dict:
+    """The clipped-PPO loss's keyword arguments of :class:`PPOKeys` (every PPO learner's)."""
+    return {"clip_epsilon": settings.clip_epsilon, "entropy_coeff": settings.entropy_coeff,
+            "critic_coeff": settings.critic_coeff,
+            "normalize_advantage": settings.normalize_advantage}
+
+
 def _compile_setting(value: Any) -> bool | str | None:
     """``compile`` as True, False or "auto" (a config gives a bool or a string); None if it
     is none of them."""
@@ -117,15 +124,8 @@ class PPODrAC:
         self.agent, self.optim = agent, dict(optim)
         # The update's own draws (minibatches, DrAC rotations): nothing else moves them.
         self.generator = torch.Generator().manual_seed(seed)
-        self.loss = PPODrACLoss(
-            agent,
-            clip_epsilon=settings.clip_epsilon,
-            entropy_coeff=settings.entropy_coeff,
-            critic_coeff=settings.critic_coeff,
-            normalize_advantage=settings.normalize_advantage,
-            drac_coeff=settings.drac_coeff,
-            generator=self.generator,
-        )
+        self.loss = PPODrACLoss(agent, **loss_coefficients(settings),
+                                drac_coeff=settings.drac_coeff, generator=self.generator)
         self.compiles = compiles(settings.compile, device)
         if self.compiles:
             # Where compiling fails (no C++ compiler, say) run eagerly rather than stop.

@@ -61,7 +61,7 @@ from torchrl.modules import (
 
 from ccrl.agent.losses import PPODrACLoss, PPOUpdate, make_advantage
 from ccrl.agent.models import AUX_KEY, FEATURES_KEY, MAP_KEY, make_agent, orthogonal_init
-from ccrl.agent.ppo import PPODrAC, PPOKeys, model_arguments
+from ccrl.agent.ppo import PPODrAC, PPOKeys, loss_coefficients, model_arguments
 from ccrl.settings import bounded, described
 
 #: The encoder's output, the cell's input.
@@ -157,13 +157,7 @@ class RecurrentPPO:
         self.epochs, self.minibatches = settings.epochs, settings.minibatches
         # The update's own draws (the minibatches' sequences): nothing else moves them.
         self.generator = torch.Generator().manual_seed(seed)
-        self.loss = SequenceLoss(
-            agent,
-            clip_epsilon=settings.clip_epsilon,
-            entropy_coeff=settings.entropy_coeff,
-            critic_coeff=settings.critic_coeff,
-            normalize_advantage=settings.normalize_advantage,
-        )
+        self.loss = SequenceLoss(agent, **loss_coefficients(settings))
         # GAE in recurrent mode, as PPO + DrAC builds it (unshifted): TorchRL calls the value
         # network once on the steps and once on their "next" steps, each a [..., time]
         # sequence. The steps' pass starts from the stored state and restarts from the
