@@ -10,6 +10,11 @@ then ``--epochs`` x ``--minibatches`` optimiser steps with the DrAC term.
 * ``plain``: the same network and update written in plain PyTorch the usual way (NCHW
   convolutions, separate forward passes for the clean and the rotated minibatch, a Python
   GAE loop), standing in for the authors' learner.
+* ``ceiling`` (with ``--ceiling``): ccrl's own network doing only the update's kernel work:
+  the two value passes of GAE, then per minibatch the forward pass (clean and rotated with
+  DrAC) and the backward pass of a trivial loss, with no loss terms, no optimiser, no
+  TensorDict and no replay buffer. What the update cannot beat on this machine without
+  faster kernels; ``of_ceiling`` is the update's rate as a fraction of it.
 
 The rounds alternate between the two so that a busy machine slows both alike; the main
 figures are medians over the rounds (``speedup``: the median of the per-round ratios;
@@ -20,6 +25,7 @@ printed is one JSON object.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import statistics
@@ -49,6 +55,8 @@ def add_learner_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser
     parser.add_argument("--threads", type=int, default=0,
                         help="torch threads (0: what ccrl-train's update uses by default)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--ceiling", action="store_true",
+                        help="also time the network's forward and backward passes alone")
     return parser
 
 
@@ -126,6 +134,38 @@ def plain_update(net, optimizer, data, *, epochs, minibatches, drac, gamma=0.995
             optimizer.step()
 
 
+# -- the kernel ceiling ----------------------------------------------------------------
+def network_passes(agent, data, *, epochs: int, minibatches: int, drac: bool,
+                   generator: torch.Generator) -> None:
+    """The forward and backward passes of one update of ``agent`` on ``data``, alone.
+
+    The same passes as :class:`ccrl.agent.losses.PPOUpdate` makes, on the same modules
+    (layout and precision included): the critic on every state and every next state, then
+    ``epochs`` x ``minibatches`` minibatches through the encoder (clean and rotated halves
+    with ``drac``) and both heads, backwards from the sum of their outputs.
+    """
+    encoder = agent.module[0].module
+    actor = next(m for m in agent.get_policy_head().modules() if isinstance(m, nn.Linear))
+    critic = agent.get_value_head().module
+    map_obs, aux_obs = data["map_obs"].flatten(0, 1), data["aux_obs"].flatten(0, 1)
+    with torch.no_grad():
+        for maps, aux in ((map_obs, aux_obs),
+                          (data["next", "map_obs"].flatten(0, 1),
+                           data["next", "aux_obs"].flatten(0, 1))):
+            critic(encoder(maps, aux))
+    size = map_obs.shape[0]
+    for _ in range(epochs):
+        order = torch.randperm(size, generator=generator)
+        for index in order[: size // minibatches * minibatches].split(size // minibatches):
+            if drac:
+                k = int(torch.randint(1, 4, (), generator=generator))
+                features = encoder.forward_with_rotation(map_obs[index], aux_obs[index], k)
+            else:
+                features = encoder(map_obs[index], aux_obs[index])
+            (actor(features).sum() + critic(features).sum()).backward()
+            agent.zero_grad(set_to_none=True)
+
+
 # -- the measurement -------------------------------------------------------------------
 def _rollout(args, agent):
     from ccrl.env.builders import make_env
@@ -161,6 +201,13 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
         "plain": lambda: plain_update(net, optimizer, data, epochs=args.epochs,
                                       minibatches=args.minibatches, drac=not args.no_drac),
     }
+    if args.ceiling:
+        # A copy, so that the passes' gradients never touch the learner's network.
+        passes_agent, generator = copy.deepcopy(learner.agent), torch.Generator()
+        generator.manual_seed(args.seed)
+        learners["ceiling"] = lambda: network_passes(
+            passes_agent, data, epochs=args.epochs, minibatches=args.minibatches,
+            drac=not args.no_drac, generator=generator)
     seconds = {name: [] for name in learners}
     for round_ in range(args.rounds + 1):  # round 0 warms up (and compiles)
         for name, learn in learners.items():
@@ -187,6 +234,10 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
         "rounds": args.rounds,
         "threads": torch.get_num_threads(),
     }
+    if args.ceiling:
+        result["ceiling_transitions_per_s"] = round(rate["ceiling"], 1)
+        result["of_ceiling"] = round(statistics.median(
+            ceiling / ours for ours, ceiling in zip(seconds["ccrl"], seconds["ceiling"])), 3)
     return result
 
 

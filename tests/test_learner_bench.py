@@ -1,0 +1,49 @@
+"""The learner benchmark's kernel ceiling: the update's passes, and nothing else."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from ccrl.agent.models import make_agent
+from ccrl.cli.learner_bench import network_passes
+
+
+def _rollout(envs=2, steps=16):
+    def states():
+        return {"map_obs": torch.randint(0, 256, (envs, steps, 2, 24, 24), dtype=torch.uint8),
+                "aux_obs": torch.rand(envs, steps, 32)}
+
+    return TensorDict({**states(), "next": states()}, batch_size=[envs, steps])
+
+
+@pytest.mark.parametrize("drac", [False, True])
+def test_the_ceiling_makes_the_updates_passes_and_leaves_no_gradient(drac):
+    agent = make_agent()
+    encoder = agent.module[0].module
+    calls = {"forward": 0, "rotated": 0}
+    encoder.register_forward_hook(lambda *_: calls.__setitem__("forward", calls["forward"] + 1))
+    rotated = encoder.forward_with_rotation
+
+    def counted(*args):
+        calls["rotated"] += 1
+        return rotated(*args)
+
+    encoder.forward_with_rotation = counted
+    weights = [p.detach().clone() for p in agent.parameters()]
+    network_passes(agent, _rollout(), epochs=3, minibatches=4, drac=drac,
+                   generator=torch.Generator().manual_seed(0))
+    # GAE's two value passes (states, next states), then one pass per minibatch.
+    assert calls["forward"] == 2 + (0 if drac else 3 * 4)
+    assert calls["rotated"] == (3 * 4 if drac else 0)
+    assert all(p.grad is None for p in agent.parameters())
+    assert all(torch.equal(p, w) for p, w in zip(agent.parameters(), weights))
+
+
+def test_the_ceiling_backpropagates_through_every_parameter():
+    agent = make_agent()
+    seen = set()
+    for name, parameter in agent.named_parameters():
+        parameter.register_hook(lambda grad, name=name: seen.add(name))
+    network_passes(agent, _rollout(), epochs=1, minibatches=2, drac=True,
+                   generator=torch.Generator().manual_seed(0))
+    assert seen == {name for name, _ in agent.named_parameters()}
