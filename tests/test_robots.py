@@ -277,8 +277,8 @@ def test_the_picture_shows_every_robot(num_robots):
 
 # -- bad input -------------------------------------------------------------------------------------
 @pytest.mark.parametrize("kwargs, message", [
-    ({"num_robots": 0}, "num_robots must be an integer >= 1, got 0"),
-    ({"num_robots": 1.5}, "num_robots must be an integer >= 1, got 1.5"),
+    ({"num_robots": 0}, "env.num_robots must be an integer >= 1, got 0"),
+    ({"num_robots": 1.5}, "env.num_robots must be an integer >= 1, got 1.5"),
     ({"num_robots": 2, "odometry_slip": 0.1}, "odometry_slip=0.1 models one robot's odometry"),
 ])
 def test_bad_team_arguments_are_one_line_errors_naming_them(kwargs, message):

@@ -21,7 +21,12 @@ have no robot axis (``position`` [N, 2]); a backend works on views with ``R = 1`
 The robots of a copy move at once: every collision is decided from the poses before the
 step, and a forward move collides when its target cell is not free, when a teammate stands
 on it, or when a teammate moves into it too; a colliding robot stays where it is. Beams see
-the building only: a teammate neither stops a beam nor shows in the known map.
+the building only: a teammate neither stops a beam nor shows in the known map. A team's
+backend also writes the env's ``teammate_collision`` bool [N, R] (a collision into a free
+cell: a teammate's) and each robot's marks, ``seen_by`` bool [N, R, H, W], ``new_cells``
+long [N, R] (the cells of the scan unknown before it) and ``overlap_cells`` long [N]
+(cells of the episode marked by two or more robots); the env clears the marks of the
+copies it restarts.
 
 The env allocates them once and never rebinds them, so a backend may keep views of them
 (the numba one keeps numpy views). The readings written here are what the beams measured;
@@ -147,7 +152,10 @@ class TorchDynamics(Dynamics):
         truth = env.ground_truth[copy[:, None], target[..., 0], target[..., 1]]
         collision = forward & (truth != FREE)
         if env.num_robots > 1:
-            collision |= teammate_collisions(position, target, forward)
+            # Into a free cell: a teammate's.
+            env.teammate_collision.copy_(teammate_collisions(position, target, forward)
+                                         & (truth == FREE))
+            collision |= env.teammate_collision
         position.copy_(torch.where(collision.unsqueeze(-1), position, target))
         orientation.copy_(turned(orientation, action))
         env.step_count += 1
@@ -163,7 +171,8 @@ class TorchDynamics(Dynamics):
                 group = copies[of_this_size[maps]]
                 if group.numel():
                     self._scan_within(group, height, width)
-        elif copies.numel() == env.num_envs:  # every copy (a step): no gather and scatter back
+        elif copies.numel() == env.num_envs and env.num_robots == 1:
+            # Every copy (a step): no gather and scatter back.
             self.readings.copy_(env.lidar.scan(env.ground_truth, env.known, self.position,
                                                self.orientation))
             env.known_cells.copy_((env.known != UNKNOWN).flatten(1).sum(-1))
@@ -176,11 +185,33 @@ class TorchDynamics(Dynamics):
         The counts and boxes of the window are the copy's own: no cell beyond it is known."""
         env = self.env
         known = env.known[copies, :height, :width]
+        marks = None
+        if env.num_robots > 1:
+            marks = torch.zeros(len(copies), env.num_robots, height, width, dtype=torch.bool,
+                                device=env.device)
+            unknown_before = known == UNKNOWN
         self.readings[copies] = env.lidar.scan(env.ground_truth[copies, :height, :width], known,
-                                               self.position[copies], self.orientation[copies])
+                                               self.position[copies], self.orientation[copies],
+                                               marks)
         env.known[copies, :height, :width] = known
         env.known_cells[copies] = (known != UNKNOWN).flatten(1).sum(-1)
         env.explored_box[copies] = explored_box(known)
+        if marks is not None:
+            self._record_marks(copies, marks, unknown_before)
+
+    def _record_marks(self, copies: torch.Tensor, marks: torch.Tensor,
+                      unknown_before: torch.Tensor) -> None:
+        """A team's marks of one scan of ``copies`` (``marks`` bool [n, R, h, w], the
+        cells each robot's beams met in the top-left ``h`` x ``w``; ``unknown_before`` bool
+        [n, h, w]) into ``new_cells``, ``overlap_cells`` and ``seen_by``."""
+        env = self.env
+        height, width = marks.shape[-2:]
+        seen = env.seen_by[copies, :, :height, :width]
+        env.new_cells[copies] = (marks & unknown_before[:, None]).flatten(2).sum(-1)
+        robots = seen.sum(1)
+        now = robots + (marks & ~seen).sum(1)
+        env.overlap_cells[copies] += ((robots < 2) & (now >= 2)).flatten(1).sum(-1)
+        env.seen_by[copies, :, :height, :width] = seen | marks
 
 
 def teammate_collisions(position: torch.Tensor, target: torch.Tensor,
@@ -214,6 +245,10 @@ class NumbaDynamics(Dynamics):
         self.trail, self.map_index = self.trail.numpy(), env.map_index.numpy()
         self.extents = env.maps.extent.numpy()
         self.rays = env.lidar.table.kernel_arguments()
+        if env.num_robots > 1:
+            self.marks = (env.seen_by.numpy(), env.new_cells.numpy(), env.overlap_cells.numpy())
+            self.teammate_collision = env.teammate_collision.numpy()
+            self.pending = kernels.pending_cells(env.num_robots, self.rays)
 
     def start_episodes(self, copies: torch.Tensor, episodes: EpisodeGenerator,
                        generator: torch.Generator) -> None:
@@ -232,17 +267,23 @@ class NumbaDynamics(Dynamics):
 
     def advance(self, action: torch.Tensor) -> torch.Tensor:
         collision = torch.empty(action.shape, dtype=torch.bool)
-        kernels.advance(
-            action.numpy(), self.ground_truth, self.known, self.position, self.orientation,
-            self.step_count, self.trail, self.rays, self.readings, self.known_cells, self.box,
-            self.map_index, self.extents, collision.numpy(),
-        )
+        arguments = (action.numpy(), self.ground_truth, self.known, self.position,
+                     self.orientation, self.step_count, self.trail, self.rays, self.readings,
+                     self.known_cells, self.box, self.map_index, self.extents, collision.numpy())
+        if self.env.num_robots == 1:
+            kernels.advance(*arguments)
+        else:
+            kernels.advance_team(*arguments, self.teammate_collision, self.marks, self.pending)
         return collision
 
     def scan(self, copies: torch.Tensor) -> None:
-        kernels.scan_copies(copies.numpy(), self.ground_truth, self.known, self.position,
-                            self.orientation, self.rays, self.readings, self.known_cells,
-                            self.box, self.map_index, self.extents)
+        arguments = (copies.numpy(), self.ground_truth, self.known, self.position,
+                     self.orientation, self.rays, self.readings, self.known_cells, self.box,
+                     self.map_index, self.extents)
+        if self.env.num_robots == 1:
+            kernels.scan_copies(*arguments)
+        else:
+            kernels.scan_team_copies(*arguments, self.marks, self.pending)
 
 
 #: The backends by the name ``ExplorationEnv(backend=...)`` takes.

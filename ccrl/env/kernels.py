@@ -14,7 +14,10 @@ The per-robot arrays always carry the robot axis, ``[N, R, ...]`` (``position`` 
 ``orientation`` and ``actions`` and ``collision`` [N, R], ``readings`` [N, R, B],
 ``trail`` [N, R, T, 2]; a one-robot env passes views with ``R = 1``); the known map,
 its count and box are the copy's, shared by its robots. The loops over robots are inside
-the kernels.
+the kernels. A team's kernels (:func:`advance_team`, :func:`scan_team_copies`) also keep
+each robot's marks: ``seen_by`` bool [N, R, H, W] (cells its beams met this episode),
+``new_cells`` long [N, R] (of the last scan) and ``overlap_cells`` long [N], counted up
+when a cell's second robot marks it, so no step looks at a whole map.
 """
 
 from __future__ import annotations
@@ -32,8 +35,14 @@ _HEADING_COL = np.array([d_col for _, d_col in HEADINGS], dtype=np.int64)
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _scan_robot(n, i, ground_truth, known, position, orientation, rays, readings, known_cells,
-                box, map_index, extents):
-    """Scan from robot ``i`` of copy ``n`` into the copy's known map, count and box."""
+                box, map_index, extents, team, marks, pending, pending_count):
+    """Scan from robot ``i`` of copy ``n`` into the copy's known map, count and box.
+
+    ``team``: also record robot ``i``'s marks (:func:`_mark`) and, instead of writing each
+    newly seen cell into the known map, add it to ``pending`` (from ``pending_count`` on;
+    returns the new count), which :func:`_reveal_pending` writes once every robot of the
+    copy has scanned: so a cell that two robots reveal in one step is new to both. One
+    robot's scan (``team`` False) writes at once and returns 0."""
     offsets, groups, lengths, distances, free_distance, max_range, stop_on_unknown = rays
     row0, col0, o = position[n, i, 0], position[n, i, 1], orientation[n, i]
     height, width = extents[map_index[n], 0], extents[map_index[n], 1]
@@ -54,7 +63,11 @@ def _scan_robot(n, i, ground_truth, known, position, orientation, rays, readings
                 reading = distances[o, b, k - 1]
                 break
             truth = ground_truth[n, r, c]
-            if known[n, r, c] == UNKNOWN and truth != UNKNOWN:
+            if team:
+                if truth != UNKNOWN and _mark(n, i, r, c, known, marks):
+                    pending[pending_count, 0], pending[pending_count, 1] = r, c
+                    pending_count += 1
+            elif known[n, r, c] == UNKNOWN and truth != UNKNOWN:
                 known[n, r, c] = truth
                 new_cells += 1
                 top, bottom = min(top, r), max(bottom, r)
@@ -66,18 +79,95 @@ def _scan_robot(n, i, ground_truth, known, position, orientation, rays, readings
                 else:
                     reading = min(reading, distances[o, b, k])
         readings[n, i, b] = min(reading / max_range, 1.0)
-    known_cells[n] += new_cells
+    if not team:
+        known_cells[n] += new_cells
+        box[n, 0], box[n, 1], box[n, 2], box[n, 3] = top, left, bottom, right
+    return pending_count
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _mark(n, i, r, c, known, marks):
+    """Robot ``i``'s beam met cell ``(r, c)`` of copy ``n``: the first time this episode,
+    mark it as seen by ``i`` and count an overlap when ``i`` is its second robot. Returns
+    whether the cell is new to ``i`` this step (unknown before the step: a team's scans
+    write the known map after the step's last scan)."""
+    seen_by, new_cells, overlap_cells = marks
+    if seen_by[n, i, r, c]:
+        return False  # seen in an earlier step, or by another of i's beams in this one
+    seen_by[n, i, r, c] = True
+    robots = 0
+    for j in range(seen_by.shape[1]):
+        robots += seen_by[n, j, r, c]
+    if robots == 2:
+        overlap_cells[n] += 1
+    if known[n, r, c] != UNKNOWN:
+        return False
+    new_cells[n, i] += 1
+    return True
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _reveal_pending(n, ground_truth, known, known_cells, box, pending, pending_count):
+    """Write the cells a team's scans of copy ``n`` found (``pending[:pending_count]``, a
+    cell once per robot that found it) into its known map, count and box."""
+    top, left, bottom, right = box[n, 0], box[n, 1], box[n, 2], box[n, 3]
+    for p in range(pending_count):
+        r, c = pending[p, 0], pending[p, 1]
+        if known[n, r, c] == UNKNOWN:
+            known[n, r, c] = ground_truth[n, r, c]
+            known_cells[n] += 1
+            top, bottom = min(top, r), max(bottom, r)
+            left, right = min(left, c), max(right, c)
     box[n, 0], box[n, 1], box[n, 2], box[n, 3] = top, left, bottom, right
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _scan_team(n, ground_truth, known, position, orientation, rays, readings, known_cells, box,
+               map_index, extents, marks, pending):
+    """Scan from every robot of copy ``n`` of a team, recording each robot's marks: its
+    new cells of this step start from zero."""
+    pending_count = 0
+    for i in range(position.shape[1]):
+        marks[1][n, i] = 0
+        pending_count = _scan_robot(n, i, ground_truth, known, position, orientation, rays,
+                                    readings, known_cells, box, map_index, extents, True, marks,
+                                    pending, pending_count)
+    _reveal_pending(n, ground_truth, known, known_cells, box, pending, pending_count)
+
+
+def pending_cells(num_robots: int, rays) -> np.ndarray:
+    """The scratch list a team's scan of one copy fills (long [R * B * L, 2]: every cell
+    every beam of every robot can visit)."""
+    offsets = rays[0]
+    return np.empty((num_robots * offsets.shape[1] * offsets.shape[2], 2), dtype=np.int64)
+
+
+@numba.njit(cache=True, nogil=True)
+def _no_marks():
+    """Stand-ins for the marks of a team, which one robot's scan never touches."""
+    return (np.zeros((0, 0, 0, 0), dtype=np.bool_), np.zeros((0, 0), dtype=np.int64),
+            np.zeros(0, dtype=np.int64)), np.zeros((0, 2), dtype=np.int64)
 
 
 @numba.njit(cache=True, nogil=True, parallel=False)
 def scan_copies(copies, ground_truth, known, position, orientation, rays, readings, known_cells,
                 box, map_index, extents):
     """Scan from every robot of each copy listed in ``copies`` (fresh episodes)."""
+    marks, pending = _no_marks()
     for k in range(copies.shape[0]):
         for i in range(position.shape[1]):
             _scan_robot(copies[k], i, ground_truth, known, position, orientation, rays, readings,
-                        known_cells, box, map_index, extents)
+                        known_cells, box, map_index, extents, False, marks, pending, 0)
+
+
+@numba.njit(cache=True, nogil=True, parallel=False)
+def scan_team_copies(copies, ground_truth, known, position, orientation, rays, readings,
+                     known_cells, box, map_index, extents, marks, pending):
+    """:func:`scan_copies` for a team, recording the marks ``(seen_by, new_cells,
+    overlap_cells)`` (bool [N, R, H, W], long [N, R], long [N]) as a step's scan does."""
+    for k in range(copies.shape[0]):
+        _scan_team(copies[k], ground_truth, known, position, orientation, rays, readings,
+                   known_cells, box, map_index, extents, marks, pending)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -99,37 +189,61 @@ def _blocked(n, i, actions, ground_truth, position, orientation):
     return False
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _move(n, actions, ground_truth, position, orientation, step_count, trail, collision):
+    """Turn or move every robot of copy ``n`` at once (a move that collides,
+    :func:`_blocked`, leaves the robot in place) and record the trails."""
+    max_steps = trail.shape[2] - 1
+    robots = actions.shape[1]
+    # Every collision first, from the poses before the step: the moves are simultaneous.
+    for i in range(robots):
+        collision[n, i] = actions[n, i] == FORWARD and _blocked(
+            n, i, actions, ground_truth, position, orientation)
+    step_count[n] += 1
+    t = min(step_count[n], max_steps)
+    for i in range(robots):
+        o = orientation[n, i]
+        a = actions[n, i]
+        if a == FORWARD:
+            if not collision[n, i]:
+                position[n, i, 0] += _HEADING_ROW[o]
+                position[n, i, 1] += _HEADING_COL[o]
+        elif a == TURN_LEFT:
+            orientation[n, i] = (o + 3) % 4
+        elif a == TURN_RIGHT:
+            orientation[n, i] = (o + 1) % 4
+        trail[n, i, t, 0] = position[n, i, 0]
+        trail[n, i, t, 1] = position[n, i, 1]
+
+
 @numba.njit(cache=True, nogil=True, parallel=False)
 def advance(actions, ground_truth, known, position, orientation, step_count, trail, rays,
             readings, known_cells, box, map_index, extents, collision):
-    """One step of every copy, its robots all at once: turn or move (a move that collides,
-    :func:`_blocked`, leaves the robot in place), record the trails, then scan, robot by
-    robot, into the copy's one known map."""
-    max_steps = trail.shape[2] - 1
-    robots = actions.shape[1]
+    """One step of every copy, its robots all at once (:func:`_move`), then a scan, robot
+    by robot, into the copy's one known map (beams pass teammates: any order will do)."""
+    marks, pending = _no_marks()
     for n in range(actions.shape[0]):
-        # Every collision first, from the poses before the step: the moves are simultaneous.
-        for i in range(robots):
-            collision[n, i] = actions[n, i] == FORWARD and _blocked(
-                n, i, actions, ground_truth, position, orientation)
-        step_count[n] += 1
-        t = min(step_count[n], max_steps)
-        # Then each robot's move, trail and scan (beams pass teammates: any order will do).
-        for i in range(robots):
-            o = orientation[n, i]
-            a = actions[n, i]
-            if a == FORWARD:
-                if not collision[n, i]:
-                    position[n, i, 0] += _HEADING_ROW[o]
-                    position[n, i, 1] += _HEADING_COL[o]
-            elif a == TURN_LEFT:
-                orientation[n, i] = (o + 3) % 4
-            elif a == TURN_RIGHT:
-                orientation[n, i] = (o + 1) % 4
-            trail[n, i, t, 0] = position[n, i, 0]
-            trail[n, i, t, 1] = position[n, i, 1]
+        _move(n, actions, ground_truth, position, orientation, step_count, trail, collision)
+        for i in range(actions.shape[1]):
             _scan_robot(n, i, ground_truth, known, position, orientation, rays, readings,
-                        known_cells, box, map_index, extents)
+                        known_cells, box, map_index, extents, False, marks, pending, 0)
+
+
+@numba.njit(cache=True, nogil=True, parallel=False)
+def advance_team(actions, ground_truth, known, position, orientation, step_count, trail, rays,
+                 readings, known_cells, box, map_index, extents, collision, teammate_collision,
+                 marks, pending):
+    """:func:`advance` for a team: also each robot's teammate collision (a collision into
+    a free cell, so a teammate's) and its marks (:func:`scan_team_copies`)."""
+    for n in range(actions.shape[0]):
+        _move(n, actions, ground_truth, position, orientation, step_count, trail, collision)
+        for i in range(actions.shape[1]):
+            # A colliding robot stayed: its target is still ahead of it.
+            o = orientation[n, i]
+            teammate_collision[n, i] = collision[n, i] and ground_truth[
+                n, position[n, i, 0] + _HEADING_ROW[o], position[n, i, 1] + _HEADING_COL[o]] == FREE
+        _scan_team(n, ground_truth, known, position, orientation, rays, readings, known_cells,
+                   box, map_index, extents, marks, pending)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

@@ -62,7 +62,7 @@ from typing import ClassVar
 import numpy as np
 import torch
 
-from ccrl.env.maps import FREE, OCCUPIED
+from ccrl.env.maps import FREE, OCCUPIED, UNKNOWN
 from ccrl.settings import bounded, described
 
 # Two boundary crossings closer than this (in cells along the beam) are one corner crossing.
@@ -270,9 +270,9 @@ class LidarModel:
         return self.config.num_beams
 
     def scan(self, ground_truth: torch.Tensor, known: torch.Tensor, position: torch.Tensor,
-             orientation: torch.Tensor) -> torch.Tensor:
+             orientation: torch.Tensor, marks: torch.Tensor | None = None) -> torch.Tensor:
         """:func:`scan_torch` with this model's table."""
-        return scan_torch(self.table, ground_truth, known, position, orientation)
+        return scan_torch(self.table, ground_truth, known, position, orientation, marks)
 
     def observe(self, readings: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
         """What the robot reads, from what the beams measured: the config's ``range_noise``
@@ -366,13 +366,16 @@ def scan_torch(
     known: torch.Tensor,
     position: torch.Tensor,
     orientation: torch.Tensor,
+    marks: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Scan from every copy (or every robot of every copy) with batched indexing; updates
     ``known`` in place.
 
     ``ground_truth`` / ``known``: uint8 [N, H, W]; ``position`` long [N, 2] (row, col) or
     [N, R, 2], R robots marking their copy's one known map; ``orientation`` long [N] or
-    [N, R]. Returns the normalised readings, float32 [N, B] or [N, R, B].
+    [N, R]. ``marks`` (bool [N, R, H, W], for R robots): set where each robot's beams met a
+    cell of the building (the cells its scan marks, new or not). Returns the normalised
+    readings, float32 [N, B] or [N, R, B].
     """
     n, height, width = ground_truth.shape
     cells = position[..., None, None, :] + table.offsets_t[orientation]  # [N, (R,) B, L, 2]
@@ -391,6 +394,10 @@ def scan_torch(
     visible = (groups <= stop_group) & reached  # unblocked beams: every entry reached
     # Robots of one copy that see one cell write the same value: the union, in any order.
     known[copy.expand_as(rows)[visible], rows[visible], cols[visible]] = truth[visible]
+    if marks is not None:
+        met = visible & (truth != UNKNOWN)
+        robot = torch.arange(marks.shape[1], device=known.device).reshape(1, -1, 1, 1)
+        marks[copy.expand_as(rows)[met], robot.expand_as(rows)[met], rows[met], cols[met]] = True
 
     distances = table.distances_t[orientation]
     stopped_here = blocked & (groups == stop_group)

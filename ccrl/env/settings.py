@@ -29,6 +29,8 @@ import dataclasses
 from dataclasses import dataclass
 from enum import Enum
 
+import numpy as np
+
 from ccrl.env.episodes import EpisodeGenerator
 from ccrl.env.lidar import LidarConfig
 from ccrl.env.odometry import check_slip
@@ -42,6 +44,17 @@ class AgentMark(str, Enum):
 
     centre = "centre"
     paper = "paper"
+
+
+class RobotReward(str, Enum):
+    """What each robot of a team is rewarded for (:class:`~ccrl.env.rewards.PaperReward`);
+    a member equals its name as text."""
+
+    #: The team's reward, the paper's on the shared map's rate, to every robot.
+    team = "team"
+    #: The paper's shaping on the cells the robot's own beams revealed; the success bonus
+    #: to every robot, the collision penalty to those that collided.
+    own = "own"
 
 
 class Evaluation(Enum):
@@ -61,7 +74,7 @@ class EnvSettings:
     :class:`~ccrl.env.simulator.ExplorationEnv` reads all but ``agent_mark``,
     ``state_size``, ``mark_size`` and ``resize``, which
     :class:`~ccrl.env.transforms.SizeAdaptiveState` reads. ``lidar`` may be given as a
-    dict of its fields, ``agent_mark`` as its name.
+    dict of its fields, ``agent_mark`` and ``robot_reward`` as their names.
     """
 
     # Under env.* beside ccrl-train's train.max_steps (the run's budget) a bare
@@ -85,6 +98,13 @@ class EnvSettings:
         0.0, ge=0.0, le=1.0, help="Probability that a forward move is miscounted by a "
                                   "cell: the believed pose and map drift (0: exact pose)",
         resume=True, evaluation=Evaluation.SENSING)
+    num_robots: int = bounded(1, ge=1, help="Robots per env copy, sharing its known map "
+                                            "(1: the paper's robot; more: a team)",
+                              resume=True, evaluation=Evaluation.EPISODE)
+    robot_reward: RobotReward = described(
+        RobotReward.team, "A team's rewards: team (the team's to every robot) or own (each "
+                          "robot's shaping on the cells its own beams revealed)",
+        resume=True, evaluation=Evaluation.EPISODE)
 
     # Not settings, so no command has them as keys: objects no config file can hold (the
     # episode generator, the reward), the machine's choices, which leave every number as
@@ -111,6 +131,17 @@ class EnvSettings:
                              f"got {self.agent_mark!r}")
         object.__setattr__(self, "agent_mark", AgentMark(self.agent_mark))
         check_slip(self.odometry_slip)
+        robots = self.num_robots
+        if not isinstance(robots, (int, np.integer)) or isinstance(robots, bool) or robots < 1:
+            raise ValueError(f"env.num_robots must be an integer >= 1, got {robots!r}")
+        if robots > 1 and self.odometry_slip > 0:
+            raise ValueError(f"odometry_slip={self.odometry_slip} models one robot's odometry; "
+                             f"it needs env.num_robots=1, got env.num_robots={robots}")
+        if self.robot_reward not in tuple(RobotReward):
+            raise ValueError(f"env.robot_reward must be one of "
+                             f"{[reward.value for reward in RobotReward]}, "
+                             f"got {self.robot_reward!r}")
+        object.__setattr__(self, "robot_reward", RobotReward(self.robot_reward))
 
     def replace(self, **changes) -> EnvSettings:
         """These settings with some fields changed; an unknown name is a one-line error."""

@@ -116,7 +116,8 @@ def replace_rows(
 #: What an env of one map has besides its pool: that map, and its tensors unstacked.
 ONE_MAP_ATTRIBUTES = ("grid_map", "base_grid", "num_cells", "free_cells", "obstacle_cells")
 #: The entries of each robot, which an env of a team keeps under ``("agents", key)``.
-ROBOT_KEYS = ("position", "orientation", "lidar", "collision", "reward", "action")
+ROBOT_KEYS = ("position", "orientation", "lidar", "collision", "reward", "action",
+              "new_cells", "teammate_collision")
 #: The group of a team's per-robot entries (TorchRL's multi-agent convention).
 AGENTS = "agents"
 
@@ -162,12 +163,15 @@ class ExplorationEnv(EnvBase):
               ``RandomObstacles(num_obstacles)``.
             * ``reward``: the step reward and success rule, a
               :class:`~ccrl.env.rewards.Reward` or a function of the same signature;
-              default ``PaperReward(success_threshold)``.
+              default ``PaperReward(success_threshold, robot_reward)``.
+            * ``num_robots``: robots per copy, R; 1 (default) is the paper's robot and
+              keeps every key, shape and spec of a one-robot env. A team (R > 1) follows
+              TorchRL's multi-agent convention, below.
+            * ``robot_reward``: what a team's robots earn, ``"team"`` (default: each the
+              team's reward) or ``"own"`` (each the paper's shaping on the cells its own
+              beams revealed, :func:`~ccrl.env.rewards.own_rewards`). Builds the default
+              ``reward``; with one robot both are the paper's reward.
         seed: the seed of the env's generators (default 0).
-        num_robots: robots per copy, R; 1 (default) is the paper's robot and keeps every
-            key, shape and spec of a one-robot env. A team (R > 1) follows TorchRL's
-            multi-agent convention, below. Not a setting: the state transforms and the
-            commands are one robot's.
         native_autoreset: use TorchRL's native auto-reset route: ``step_and_maybe_reset`` (and
             so ``rollout`` and collectors) restarts the finished copies through
             :meth:`_reset_on_native_autoreset` instead of a masked ``reset`` call. ``"next"``
@@ -201,11 +205,24 @@ class ExplorationEnv(EnvBase):
     when its target cell is not free, when a teammate stands on it before the step, or when
     a teammate moves into it too; a colliding robot stays where it is, and any robot's
     collision ends the episode for the whole team, as one robot's does for it. Beams see
-    the building only, not the teammates. Every robot gets the team's reward, ``reward``
-    computed on the shared rate with the team's collision (any robot's). Start cells are
-    distinct free cells. Per-robot attributes gain the robot axis (``position`` long
+    the building only, not the teammates. With ``robot_reward="team"`` every robot gets
+    the team's reward, ``reward`` computed on the shared rate with the team's collision
+    (any robot's); with ``"own"`` each robot its own (a custom ``reward`` that returns [N]
+    gives the team's to every robot, one that returns [N, R] each robot's). Start cells
+    are distinct free cells. Per-robot attributes gain the robot axis (``position`` long
     [N, R, 2], ``orientation`` and ``trail`` [N, R, ...], ``readings`` [N, R, B]);
     ``step_count`` stays [N], as the robots step together. Odometry slip is one robot's.
+
+    A team has outputs of its own. ``("agents", "new_cells")`` long [N, R, 1]: the cells
+    of the shared map first revealed in this step (at a reset: by the first scans) that
+    the robot's beams marked, a cell two robots reveal at once counting for both;
+    ``("agents", "teammate_collision")`` bool [N, R, 1]: the robot's collision was with a
+    teammate (it moved into a teammate's cell, or two robots moved into one cell);
+    ``overlap_cells`` long [N] (root): the cells of the episode that the beams of two or
+    more robots marked, counted from the episode's first scans on. Their state tensors
+    are attributes: ``seen_by`` bool [N, R, H, W] (the cells each robot's beams marked
+    this episode), ``new_cells`` [N, R], ``overlap_cells`` [N], ``collision`` and
+    ``teammate_collision`` bool [N, R] (of the last step), which a reward per robot reads.
 
     ``settings`` is the :class:`~ccrl.env.settings.EnvSettings` it was built from; ``maps``
     is the pool (:class:`~ccrl.env.map_pool.MapPool`: names, sources, stacked tensors).
@@ -224,20 +241,14 @@ class ExplorationEnv(EnvBase):
         *,
         seed: int | None = None,
         native_autoreset: bool = False,
-        num_robots: int = 1,
         **changes,
     ):
-        # Every setting's default is EnvSettings'; the seed, the reset route and the team
-        # size are the env's.
+        # Every setting's default is EnvSettings' (which checks the team's); the seed and
+        # the reset route are the env's.
         settings = (settings or EnvSettings()).replace(**changes)
-        max_steps, backend = settings.max_steps, settings.backend
+        max_steps, backend, num_robots = settings.max_steps, settings.backend, settings.num_robots
         if not _is_int(num_envs) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        if not _is_int(num_robots) or num_robots < 1:
-            raise ValueError(f"num_robots must be an integer >= 1, got {num_robots!r}")
-        if num_robots > 1 and settings.odometry_slip > 0:
-            raise ValueError(f"odometry_slip={settings.odometry_slip} models one robot's "
-                             f"odometry; it needs num_robots=1, got num_robots={num_robots}")
         if not _is_int(max_steps) or max_steps < 1:
             raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
         device = check_device(settings.device)
@@ -266,8 +277,8 @@ class ExplorationEnv(EnvBase):
             self.episodes.check(grid_map, **team)
         if len(self.maps) == 1:
             self._init_one_map_tensors()
-        self.reward = (PaperReward(settings.success_threshold) if settings.reward is None
-                       else settings.reward)
+        self.reward = (PaperReward(settings.success_threshold, settings.robot_reward.value)
+                       if settings.reward is None else settings.reward)
         if backend == "auto":
             backend = "numba" if self.device.type == "cpu" else "torch"
         self.backend = backend
@@ -331,6 +342,19 @@ class ExplorationEnv(EnvBase):
         self.trail = torch.zeros(*robots, self.max_steps + 1, 2, dtype=torch.long,
                                  device=device)
         self.map_index = torch.zeros(n, dtype=torch.long, device=device)
+        if self.num_robots > 1:
+            self._init_team_state()
+
+    def _init_team_state(self):
+        """What only a team keeps: each robot's marks of the episode and of the last scan,
+        and its collisions of the last step (``docs/DESIGN.md``, "Grid and robot")."""
+        (n, robots), (height, width) = self.robot_shape, self.maps.shape
+        device = self.device
+        self.seen_by = torch.zeros(n, robots, height, width, dtype=torch.bool, device=device)
+        self.new_cells = torch.zeros(n, robots, dtype=torch.long, device=device)
+        self.overlap_cells = torch.zeros(n, dtype=torch.long, device=device)
+        self.collision = torch.zeros(n, robots, dtype=torch.bool, device=device)
+        self.teammate_collision = torch.zeros(n, robots, dtype=torch.bool, device=device)
 
     def _make_spec(self):
         n, (height, width) = self.num_envs, self.maps.shape
@@ -362,6 +386,14 @@ class ExplorationEnv(EnvBase):
             "map_index": Categorical(len(self.maps), shape=shape, dtype=torch.long,
                                      device=device),
             "collision": Categorical(2, shape=(*robots, 1), dtype=torch.bool, device=device),
+            **({} if self.num_robots == 1 else {
+                "new_cells": Bounded(0, height * width, shape=(*robots, 1), dtype=torch.long,
+                                     device=device),
+                "teammate_collision": Categorical(2, shape=(*robots, 1), dtype=torch.bool,
+                                                  device=device),
+                "overlap_cells": Bounded(0, height * width, shape=shape, dtype=torch.long,
+                                         device=device),
+            }),
         }, group), shape=shape, device=device)
         action = Categorical(NUM_ACTIONS, shape=robots, device=device)
         reward = Unbounded(shape=(*robots, 1), device=device)
@@ -406,8 +438,9 @@ class ExplorationEnv(EnvBase):
             self._start_episodes(copies)
         no = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
         no_collision = torch.zeros(*self.robot_shape, 1, dtype=torch.bool, device=self.device)
+        teammate = None if self.num_robots == 1 else no_collision.clone()
         return self._tensordict(
-            {**self._observation(no_collision, self._explore_rate()), "done": no,
+            {**self._observation(no_collision, self._explore_rate(), teammate), "done": no,
              "terminated": no, "truncated": no.clone()}
         )
 
@@ -420,6 +453,8 @@ class ExplorationEnv(EnvBase):
         known_before = self.known.clone() if self.odometry is not None else None
 
         collision = self.dynamics.advance(action)  # [N, R]
+        if self.num_robots > 1:
+            self.collision.copy_(collision)
         if self._observes:
             self.readings.copy_(self._observed(self.readings))
         # One robot's [N, 1] flags are already the output's shape.
@@ -433,23 +468,38 @@ class ExplorationEnv(EnvBase):
         reward, success = self.reward(previous_rate, rate, team_collision, self)
         terminated = team_collision | success
         truncated = ~terminated & (self.step_count >= self.max_steps)
-        reward = reward.float().unsqueeze(-1)
-        if self.num_robots > 1:  # the team's reward, to every robot
-            reward = reward.unsqueeze(1).repeat(1, self.num_robots, 1)
+        reward, teammate = reward.float(), None
+        if self.num_robots > 1:
+            reward = self._robots_rewards(reward)
             collision = collision.unsqueeze(-1)
+            teammate = self.teammate_collision.unsqueeze(-1).clone()
         return self._tensordict(
             {
-                **self._observation(collision, rate),
-                "reward": reward,
+                **self._observation(collision, rate, teammate),
+                "reward": reward.unsqueeze(-1),
                 "done": (terminated | truncated).unsqueeze(-1),
                 "terminated": terminated.unsqueeze(-1),
                 "truncated": truncated.unsqueeze(-1),
             }
         )
 
+    def _robots_rewards(self, reward: torch.Tensor) -> torch.Tensor:
+        """A team's reward as each robot's, [N, R]: a reward of shape [N] is the team's,
+        to every robot."""
+        if reward.shape == self.batch_size:
+            return reward.unsqueeze(1).repeat(1, self.num_robots)
+        if reward.shape != self.robot_shape:
+            raise ValueError(f"{type(self.reward).__name__} gave a reward of shape "
+                             f"{list(reward.shape)}; a team's is the team's [{self.num_envs}] "
+                             f"or each robot's {list(self.robot_shape)}")
+        return reward
+
     def _start_episodes(self, copies: torch.Tensor):
         """New episodes for the listed copies (long [n]): a map each from the pool, then
         obstacles and start pose on it, drawn by ``self.episodes``."""
+        if self.num_robots > 1:  # the marks are the episode's
+            self.seen_by[copies] = False
+            self.overlap_cells[copies] = 0
         maps = self.maps.draw(copies, self.rng)
         if self.maps.refills:
             self.dynamics.maps_changed()
@@ -481,14 +531,20 @@ class ExplorationEnv(EnvBase):
             "explored_box": self.explored_box,
             "map_index": self.map_index,
         }
+        if self.num_robots > 1:
+            entries.update(new_cells=self.new_cells.unsqueeze(-1),
+                           overlap_cells=self.overlap_cells)
         if self.odometry is not None:
             entries.update(known_map=self.odometry.known,
                            position=self.odometry.believed(self.position),
                            explored_box=self.odometry.explored_box)
         return entries
 
-    def _observation(self, collision: torch.Tensor, rate: torch.Tensor) -> dict:
+    def _observation(self, collision: torch.Tensor, rate: torch.Tensor,
+                     teammate_collision: torch.Tensor | None = None) -> dict:
         state = {key: value.clone() for key, value in self._state_entries().items()}
+        if teammate_collision is not None:
+            state["teammate_collision"] = teammate_collision
         return {**state, "explore_rate": rate.float(), "collision": collision}
 
     def _robots_grouped(self, entries: dict, group) -> dict:
@@ -522,6 +578,8 @@ class ExplorationEnv(EnvBase):
         no = torch.zeros(copies.numel(), *self.robot_shape[1:], 1, dtype=torch.bool,
                          device=self.device)
         entries = {**state, "explore_rate": self._explore_rate()[copies].float(), "collision": no}
+        if self.num_robots > 1:
+            entries["teammate_collision"] = no.clone()
         return self._tensordict(entries, copies.shape)
 
     # -- TorchRL's native auto-reset (native_autoreset=True) ----------------------------------
