@@ -32,11 +32,13 @@ from torchrl.envs import (
 
 from ccrl.env.map_pool import MapPool, MapSource, MapSpec
 from ccrl.env.settings import EnvSettings
-from ccrl.env.simulator import ExplorationEnv
+from ccrl.env.simulator import AGENTS, ExplorationEnv
 from ccrl.env.transforms import RandomRotation, SizeAdaptiveState
 
 #: Simulator keys only the state transform reads; dropped so rollouts stay small.
 RAW_STATE_KEYS = ("known_map", "lidar", "orientation", "explored_box")
+#: A team's (``num_robots`` > 1): its robots' under ``"agents"``.
+TEAM_RAW_STATE_KEYS = ("known_map", (AGENTS, "lidar"), (AGENTS, "orientation"), "explored_box")
 
 
 class NativeAutoResetEnv(TransformedEnv):
@@ -94,7 +96,9 @@ def make_env(
     **changes,
 ) -> TransformedEnv:
     """:class:`~ccrl.env.simulator.ExplorationEnv` with ``map_obs`` / ``aux_obs`` from
-    :class:`~ccrl.env.transforms.SizeAdaptiveState`, as ``settings`` say.
+    :class:`~ccrl.env.transforms.SizeAdaptiveState`, as ``settings`` say; with
+    ``settings.num_robots`` > 1 a team, each robot's state ``("agents", "map_obs")`` /
+    ``("agents", "aux_obs")``.
 
     ``map`` is one map or a pool of them (a sequence of maps, or a
     :class:`~ccrl.env.map_pool.MapPool`): one batch whose copies each play a map of the
@@ -118,7 +122,8 @@ def make_env(
     for transform in transforms[1:]:
         env.append_transform(transform)
     if not keep_raw:
-        env.append_transform(ExcludeTransform(*RAW_STATE_KEYS))
+        env.append_transform(ExcludeTransform(
+            *(RAW_STATE_KEYS if settings.num_robots == 1 else TEAM_RAW_STATE_KEYS)))
     return env
 
 

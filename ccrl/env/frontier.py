@@ -236,6 +236,10 @@ class FrontierPolicy(TensorDictModuleBase):
     out_keys = ["action"]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if "position" not in tensordict.keys() and "agents" in tensordict.keys():
+            raise ValueError("FrontierPolicy plans for one robot; these entries are a team's "
+                             "(env.num_robots > 1, robots under 'agents'): use "
+                             "env.num_robots=1")
         known = tensordict.get("known_map")
         batch = known.shape[:-2]
         actions = frontier_actions(

@@ -47,6 +47,10 @@ class ExplorationGymEnv(gym.Env):
         if frameskip != 1:
             raise ValueError(f"frameskip must be 1 (one action per step), got {frameskip!r}")
         self.render_mode = render_mode
+        if env_kwargs.get("num_robots", 1) != 1:
+            raise ValueError(f"{ENV_ID} is one robot's env: env.num_robots must be 1, got "
+                             f"{env_kwargs['num_robots']!r} (a team is ExplorationEnv's, "
+                             f"num_robots=R)")
         self._env = make_env(map, 1, **env_kwargs)
         specs = self._env.observation_spec
         map_shape = tuple(specs["map_obs"].shape[1:])

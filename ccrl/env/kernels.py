@@ -333,30 +333,88 @@ def _mark_index(offset, extent, size, paper):
     return _scaled_index(offset, extent, size)
 
 
+@numba.njit(cache=True, inline="always")
+def _explored_crop(n, known, box, centred, gem):
+    """``gem`` uint8 [H, W] <- copy ``n``'s explored box resized, 255 explored, 0 not."""
+    height, width = gem.shape
+    top, left = box[n, 0], box[n, 1]
+    box_h, box_w = box[n, 2] - top + 1, box[n, 3] - left + 1
+    gem_cols = np.empty(width, dtype=np.int64)
+    for j in range(width):
+        gem_cols[j] = left + _resize_index(j, box_w, width, centred)
+    for i in range(height):
+        src_r = top + _resize_index(i, box_h, height, centred)
+        for j in range(width):
+            gem[i, j] = 255 if known[n, src_r, gem_cols[j]] != UNKNOWN else 0
+
+
+@numba.njit(cache=True, inline="always")
+def _local_crop(n, known, row0, col0, lem):
+    """``lem`` uint8 [H, W] <- copy ``n``'s known map around ``(row0, col0)``."""
+    height, width = lem.shape
+    map_h, map_w = known.shape[1], known.shape[2]
+    for i in range(height):
+        lem_r = row0 - height // 2 + i
+        for j in range(width):
+            lem_c = col0 - width // 2 + j
+            inside = 0 <= lem_r < map_h and 0 <= lem_c < map_w
+            lem[i, j] = known[n, lem_r, lem_c] if inside else UNKNOWN
+
+
+@numba.njit(cache=True, inline="always")
+def _mark_corner(n, row, col, box, height, width, mark, paper_mark):
+    """Top-left output cell of the ``mark``-wide block that marks cell ``(row, col)`` of
+    copy ``n`` in its GEM (it may lie outside: the block is cut at the edges)."""
+    top, left = box[n, 0], box[n, 1]
+    box_h, box_w = box[n, 2] - top + 1, box[n, 3] - left + 1
+    return (_mark_index(row - top, box_h, height, paper_mark) - mark // 2,
+            _mark_index(col - left, box_w, width, paper_mark) - mark // 2)
+
+
+@numba.njit(cache=True, inline="always")
+def _fill_block(gem, corner_r, corner_c, mark, value):
+    height, width = gem.shape
+    for i in range(max(corner_r, 0), min(corner_r + mark, height)):
+        for j in range(max(corner_c, 0), min(corner_c + mark, width)):
+            gem[i, j] = value
+
+
 @numba.njit(cache=True, nogil=True, parallel=False)
 def size_adaptive_state(known, position, box, mark, centred, paper_mark, out):
     """``out`` uint8 [N, 2, H, W] <- GEM (channel 0) and LEM (channel 1) of every copy."""
     height, width = out.shape[2], out.shape[3]
-    map_h, map_w = known.shape[1], known.shape[2]
     for n in range(known.shape[0]):
-        row0, col0 = position[n, 0], position[n, 1]
-        top, left = box[n, 0], box[n, 1]
-        box_h, box_w = box[n, 2] - top + 1, box[n, 3] - left + 1
-        agent_r = _mark_index(row0 - top, box_h, height, paper_mark) - mark // 2
-        agent_c = _mark_index(col0 - left, box_w, width, paper_mark) - mark // 2
-        gem_cols = np.empty(width, dtype=np.int64)
-        for j in range(width):
-            gem_cols[j] = left + _resize_index(j, box_w, width, centred)
-        for i in range(height):
-            src_r = top + _resize_index(i, box_h, height, centred)
-            for j in range(width):
-                explored = known[n, src_r, gem_cols[j]] != UNKNOWN
-                out[n, 0, i, j] = 255 if explored else 0
-            lem_r = row0 - height // 2 + i
-            for j in range(width):
-                lem_c = col0 - width // 2 + j
-                inside = 0 <= lem_r < map_h and 0 <= lem_c < map_w
-                out[n, 1, i, j] = known[n, lem_r, lem_c] if inside else UNKNOWN
-        for i in range(max(agent_r, 0), min(agent_r + mark, height)):
-            for j in range(max(agent_c, 0), min(agent_c + mark, width)):
-                out[n, 0, i, j] = 128
+        _explored_crop(n, known, box, centred, out[n, 0])
+        _local_crop(n, known, position[n, 0], position[n, 1], out[n, 1])
+        corner_r, corner_c = _mark_corner(n, position[n, 0], position[n, 1], box, height, width,
+                                          mark, paper_mark)
+        _fill_block(out[n, 0], corner_r, corner_c, mark, 128)
+
+
+@numba.njit(cache=True, nogil=True, parallel=False)
+def size_adaptive_team_state(known, position, box, mark, centred, paper_mark, teammate_mark,
+                             out):
+    """``out`` uint8 [N, R, 2, H, W] <- each robot's GEM and LEM (``position`` [N, R, 2]):
+    the copy's GEM with the robot's own mark (128) over its teammates' (``teammate_mark``),
+    and the LEM around the robot with its teammates' cells marked."""
+    height, width = out.shape[3], out.shape[4]
+    robots = position.shape[1]
+    corners = np.empty((robots, 2), dtype=np.int64)
+    for n in range(known.shape[0]):
+        _explored_crop(n, known, box, centred, out[n, 0, 0])
+        for i in range(1, robots):
+            out[n, i, 0] = out[n, 0, 0]
+        for i in range(robots):
+            corners[i, 0], corners[i, 1] = _mark_corner(n, position[n, i, 0], position[n, i, 1],
+                                                        box, height, width, mark, paper_mark)
+        for i in range(robots):
+            for j in range(robots):
+                if j != i:
+                    _fill_block(out[n, i, 0], corners[j, 0], corners[j, 1], mark, teammate_mark)
+            _fill_block(out[n, i, 0], corners[i, 0], corners[i, 1], mark, 128)  # on top
+            _local_crop(n, known, position[n, i, 0], position[n, i, 1], out[n, i, 1])
+            for j in range(robots):
+                r = position[n, j, 0] - position[n, i, 0] + height // 2
+                c = position[n, j, 1] - position[n, i, 1] + width // 2
+                if j != i and 0 <= r < height and 0 <= c < width:
+                    out[n, i, 1, r, c] = teammate_mark

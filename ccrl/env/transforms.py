@@ -30,6 +30,9 @@ from ccrl.env.maps import UNKNOWN, explored_box
 from ccrl.env.simulator import AGENTS, ExplorationEnv
 
 EXPLORED, UNEXPLORED, AGENT_MARK = 255, 0, 128
+#: Where a team's robot sees its teammates, in its GEM (a block as its own mark) and its
+#: LEM (their cells): a value no map cell (0, 128, 255) and no own mark (128) takes.
+TEAMMATE_MARK = 64
 RESIZE_MODES = ("floor", "centred")
 #: Where the GEM marks the agent: under its cell's centre, or the authors' formula.
 AGENT_MARKS = ("centre", "paper")
@@ -47,17 +50,24 @@ def local_egocentric_map(
     ``known`` uint8 [..., Hm, Wm]; ``position`` long [..., 2] (row, col) -> uint8 [..., H, W].
     With the default even size the agent sits at index (12, 12) of the crop, as in the paper.
     """
-    height, width = size
     batch, (map_h, map_w) = known.shape[:-2], known.shape[-2:]
     flat = known.reshape(-1, map_h, map_w)
-    pos = position.reshape(-1, 2)
-    rows = pos[:, :1] - height // 2 + torch.arange(height, device=known.device)
-    cols = pos[:, 1:] - width // 2 + torch.arange(width, device=known.device)
+    copies = torch.arange(flat.shape[0], device=known.device)
+    return _local_crop(flat, copies, position.reshape(-1, 2), size).reshape(*batch, *size)
+
+
+def _local_crop(known: torch.Tensor, copies: torch.Tensor, position: torch.Tensor,
+                size: tuple[int, int]) -> torch.Tensor:
+    """uint8 [K, H, W]: the crops of ``known`` [M, Hm, Wm] at map ``copies[k]`` around
+    ``position[k]`` (long [K] and [K, 2])."""
+    height, width = size
+    map_h, map_w = known.shape[-2:]
+    rows = position[:, :1] - height // 2 + torch.arange(height, device=known.device)
+    cols = position[:, 1:] - width // 2 + torch.arange(width, device=known.device)
     inside = ((rows >= 0) & (rows < map_h))[:, :, None] & ((cols >= 0) & (cols < map_w))[:, None]
-    copy = torch.arange(flat.shape[0], device=known.device)[:, None, None]
-    crop = flat[copy, rows.clamp(0, map_h - 1)[:, :, None], cols.clamp(0, map_w - 1)[:, None]]
-    crop = torch.where(inside, crop, UNKNOWN)
-    return crop.reshape(*batch, height, width)
+    crop = known[copies[:, None, None], rows.clamp(0, map_h - 1)[:, :, None],
+                 cols.clamp(0, map_w - 1)[:, None]]
+    return torch.where(inside, crop, UNKNOWN)
 
 
 def _resize_indices(start: torch.Tensor, extent: torch.Tensor, size: int, mode: str):
@@ -114,10 +124,23 @@ def global_exploration_map(
     ``explored_box`` if at hand (else computed) -> uint8 [..., H, W].
     """
     _check_choices(resize, agent_mark)
+    batch = known.shape[:-2]
+    gem, in_mark = _explored_crop_and_marks(known, position.reshape(-1, 1, 2), size, mark,
+                                            resize, box, agent_mark)
+    gem = gem.masked_fill(in_mark[:, 0], AGENT_MARK)
+    return gem.reshape(*batch, *size)
+
+
+def _explored_crop_and_marks(known: torch.Tensor, position: torch.Tensor,
+                             size: tuple[int, int], mark: int, resize: str,
+                             box: torch.Tensor | None, agent_mark: str
+                             ) -> tuple[torch.Tensor, torch.Tensor]:
+    """The GEM of ``known`` [..., Hm, Wm] before marking, uint8 [M, H, W] (M copies, the
+    batch flattened), and where each of its robots' marks go, bool [M, R, H, W]
+    (``position`` long [M, R, 2])."""
     height, width = size
-    batch, (map_h, map_w) = known.shape[:-2], known.shape[-2:]
+    map_h, map_w = known.shape[-2:]
     explored = known.reshape(-1, map_h, map_w) != UNKNOWN
-    pos = position.reshape(-1, 2)
     box = (explored_box(known) if box is None else box).reshape(-1, 4)
     top, left = box[:, 0], box[:, 1]
     box_h, box_w = box[:, 2] - top + 1, box[:, 3] - left + 1
@@ -129,15 +152,59 @@ def global_exploration_map(
     gem = torch.where(gem, EXPLORED, UNEXPLORED).to(torch.uint8)
 
     mark_index = _paper_mark_index if agent_mark == "paper" else _scaled_index
-    agent_row = mark_index(pos[:, 0] - top, box_h, height)
-    agent_col = mark_index(pos[:, 1] - left, box_w, width)
-    near_row = (torch.arange(height, device=known.device) - agent_row[:, None] + mark // 2)
-    near_col = (torch.arange(width, device=known.device) - agent_col[:, None] + mark // 2)
-    in_mark = ((near_row >= 0) & (near_row < mark))[:, :, None] & (
+    agent_row = mark_index(position[..., 0] - top[:, None], box_h[:, None], height)
+    agent_col = mark_index(position[..., 1] - left[:, None], box_w[:, None], width)
+    near_row = (torch.arange(height, device=known.device) - agent_row[..., None] + mark // 2)
+    near_col = (torch.arange(width, device=known.device) - agent_col[..., None] + mark // 2)
+    in_mark = ((near_row >= 0) & (near_row < mark))[..., :, None] & (
         (near_col >= 0) & (near_col < mark)
-    )[:, None]
-    gem = gem.masked_fill(in_mark, AGENT_MARK)
-    return gem.reshape(*batch, height, width)
+    )[..., None, :]
+    return gem, in_mark
+
+
+def team_exploration_maps(
+    known: torch.Tensor,
+    position: torch.Tensor,
+    size: tuple[int, int] = (24, 24),
+    mark: int = 3,
+    resize: str = "floor",
+    box: torch.Tensor | None = None,
+    agent_mark: str = "centre",
+) -> torch.Tensor:
+    """Each robot's GEM of its team's shared map: :func:`global_exploration_map` with the
+    robot's own mark (128) and, under it, every teammate's (:data:`TEAMMATE_MARK`).
+
+    ``known`` uint8 [..., Hm, Wm]; ``position`` long [..., R, 2] -> uint8 [..., R, H, W].
+    """
+    _check_choices(resize, agent_mark)
+    batch, robots = known.shape[:-2], position.shape[-2]
+    gem, in_mark = _explored_crop_and_marks(known, position.reshape(-1, robots, 2), size,
+                                            mark, resize, box, agent_mark)
+    teammates = in_mark.sum(1, keepdim=True) > in_mark.long()  # another robot's block
+    gem = gem[:, None].masked_fill(teammates, TEAMMATE_MARK).masked_fill(in_mark, AGENT_MARK)
+    return gem.reshape(*batch, robots, *size)
+
+
+def team_local_maps(known: torch.Tensor, position: torch.Tensor,
+                    size: tuple[int, int] = (24, 24)) -> torch.Tensor:
+    """Each robot's LEM of its team's shared map (:func:`local_egocentric_map` around the
+    robot), its teammates' cells in it :data:`TEAMMATE_MARK`.
+
+    ``known`` uint8 [..., Hm, Wm]; ``position`` long [..., R, 2] -> uint8 [..., R, H, W].
+    """
+    height, width = size
+    batch, (map_h, map_w), robots = known.shape[:-2], known.shape[-2:], position.shape[-2]
+    flat, pos = known.reshape(-1, map_h, map_w), position.reshape(-1, robots, 2)
+    copies = torch.arange(flat.shape[0], device=known.device).repeat_interleave(robots)
+    lem = _local_crop(flat, copies, pos.reshape(-1, 2), size).reshape(-1, robots, *size)
+    # Teammate j in robot i's crop: [M, i, j, 2].
+    seen = pos[:, None] - pos[:, :, None] + pos.new_tensor([height // 2, width // 2])
+    inside = ((seen >= 0) & (seen < pos.new_tensor([height, width]))).all(-1)
+    inside &= ~torch.eye(robots, dtype=torch.bool, device=known.device)
+    copy, robot, teammate = inside.nonzero(as_tuple=True)
+    lem[copy, robot, seen[copy, robot, teammate, 0], seen[copy, robot, teammate, 1]] = (
+        TEAMMATE_MARK)
+    return lem.reshape(*batch, robots, *size)
 
 
 def _check_choices(resize: str, agent_mark: str) -> None:
@@ -197,21 +264,37 @@ def _size_adaptive_state_numba(known, position, box, size, mark, resize, agent_m
     return out
 
 
+def _team_state_numba(known, position, box, size, mark, resize, agent_mark) -> torch.Tensor:
+    """:func:`_size_adaptive_state_numba` for a team (``position`` [..., R, 2]): uint8
+    [..., R, 2, H, W], as :func:`team_exploration_maps` and :func:`team_local_maps`."""
+    from ccrl.env import kernels
+
+    batch, (map_h, map_w), robots = known.shape[:-2], known.shape[-2:], position.shape[-2]
+    out = torch.empty(*batch, robots, 2, *size, dtype=torch.uint8)
+    kernels.size_adaptive_team_state(
+        known.reshape(-1, map_h, map_w).numpy(), position.reshape(-1, robots, 2).numpy(),
+        box.reshape(-1, 4).numpy(), mark, resize == "centred", agent_mark == "paper",
+        TEAMMATE_MARK, out.reshape(-1, robots, 2, *size).numpy(),
+    )
+    return out
+
+
 # -- transforms ------------------------------------------------------------------------
 #: The simulator's keys the state is built from (``explored_box`` is optional).
 RAW_KEYS = ("known_map", "position", "orientation", "lidar")
 
 
 def _check_raw(known: torch.Tensor, position: torch.Tensor, orientation: torch.Tensor,
-               lidar: torch.Tensor) -> None:
+               lidar: torch.Tensor, robots: tuple[int, ...] = ()) -> None:
     """A one-line ValueError naming the first of the simulator's keys that does not fit
-    the others: ``known_map`` uint8 [*B, Hm, Wm], ``position`` long [*B, 2] inside it,
-    ``orientation`` long [*B] in 0..3, ``lidar`` [*B, beams]. The map builders would
-    otherwise read past the map, or mark the agent somewhere, without a word."""
+    the others: ``known_map`` uint8 [*B, Hm, Wm], ``position`` long [*B, *robots, 2]
+    inside it, ``orientation`` long [*B, *robots] in 0..3, ``lidar`` [*B, *robots,
+    beams] (``robots``: ``(R,)`` for a team). The map builders would otherwise read past
+    the map, or mark the agent somewhere, without a word."""
     if known.ndim < 2 or known.dtype != torch.uint8:
         raise ValueError(f"known_map must be uint8 [..., rows, cols], got {known.dtype} "
                          f"of shape {list(known.shape)}")
-    batch, (rows, cols) = known.shape[:-2], known.shape[-2:]
+    batch, (rows, cols) = (*known.shape[:-2], *robots), known.shape[-2:]
     expected = {"position": (position, (*batch, 2)), "orientation": (orientation, batch),
                 "lidar": (lidar, (*batch, lidar.shape[-1] if lidar.ndim else 0))}
     for key, (value, shape) in expected.items():
@@ -233,15 +316,6 @@ def _check_raw(known: torch.Tensor, position: torch.Tensor, orientation: torch.T
                      f"{orientation[turned][0].item()}")
 
 
-def _refuse_a_team(keys) -> None:
-    """A one-line ValueError for the entries of a team (``ExplorationEnv(num_robots > 1)``),
-    whose robots' keys sit under ``"agents"``: the size-adaptive state is one robot's."""
-    if AGENTS in keys:
-        raise ValueError("SizeAdaptiveState builds one robot's state; this env is a team's "
-                         "(ExplorationEnv num_robots > 1, robots under 'agents'): use "
-                         "num_robots=1")
-
-
 class SizeAdaptiveState(Transform):
     """Builds ``map_obs`` (uint8 [..., 2, H, W]: GEM, LEM) and ``aux_obs`` (float32
     [..., B + 1]: lidar, orientation / 4) from the simulator's ``known_map``,
@@ -249,6 +323,14 @@ class SizeAdaptiveState(Transform):
     spares a pass over the map). ``mark`` is the agent mark's width in cells, ``resize`` and
     ``agent_mark`` the GEM's rules (see :func:`global_exploration_map`;
     ``agent_mark="paper"`` makes the state equal the authors' pixel for pixel).
+
+    On a team's entries (``ExplorationEnv(num_robots=R > 1)``: ``position``,
+    ``orientation`` and ``lidar`` under ``"agents"``) it builds each robot's state, under
+    ``"agents"`` too: ``("agents", "map_obs")`` uint8 [..., R, 2, H, W] and
+    ``("agents", "aux_obs")`` float32 [..., R, B + 1]. A robot's GEM is the shared map's
+    with its own mark as one robot's and its teammates' marks (:data:`TEAMMATE_MARK`)
+    under it (:func:`team_exploration_maps`); its LEM is the shared map around it, its
+    teammates' cells :data:`TEAMMATE_MARK` (:func:`team_local_maps`).
 
     ``backend`` picks who builds the maps, with identical results: ``"numba"`` one compiled
     CPU pass, ``"torch"`` the functions of this module (any device), ``"auto"`` the
@@ -260,6 +342,10 @@ class SizeAdaptiveState(Transform):
         >>> from ccrl.env.simulator import ExplorationEnv
         >>> env = TransformedEnv(ExplorationEnv("tiny/box", num_envs=2), SizeAdaptiveState())
         >>> env.rollout(3, break_when_any_done=False)["map_obs"].shape
+        torch.Size([2, 3, 2, 24, 24])
+        >>> team = TransformedEnv(ExplorationEnv("tiny/box", 2, num_robots=3),
+        ...                       SizeAdaptiveState())
+        >>> team.reset()["agents", "map_obs"].shape
         torch.Size([2, 3, 2, 24, 24])
     """
 
@@ -300,36 +386,43 @@ class SizeAdaptiveState(Transform):
         return "numba" if box is not None and known.device.type == "cpu" else "torch"
 
     def build(self, tensordict: TensorDictBase) -> TensorDictBase:
-        missing = [key for key in RAW_KEYS if key not in tensordict.keys()]
+        # A team's robots' entries sit under "agents", the shared map at the root.
+        team = AGENTS in tensordict.keys() and "position" not in tensordict.keys()
+        robot = (lambda key: (AGENTS, key)) if team else (lambda key: key)
+        raw = ["known_map", *(robot(key) for key in RAW_KEYS[1:])]
+        missing = [key for key in raw if key not in tensordict.keys(include_nested=team)]
         if missing:
-            _refuse_a_team(tensordict.keys())
             raise KeyError(f"SizeAdaptiveState needs the simulator's {missing[0]!r} "
-                           f"(it reads {', '.join(RAW_KEYS)}); the env gives "
-                           f"{sorted(map(str, tensordict.keys()))}")
-        known, position = tensordict.get("known_map"), tensordict.get("position")
+                           f"(it reads {', '.join(map(str, raw))}); the env gives "
+                           f"{sorted(map(str, tensordict.keys(True)))}")
+        known, position = tensordict.get("known_map"), tensordict.get(robot("position"))
+        orientation, lidar = tensordict.get(robot("orientation")), tensordict.get(robot("lidar"))
         # The simulator's own state fits by construction; checking it cost ~2% of a step.
         if not isinstance(getattr(self.container, "base_env", None), ExplorationEnv):
-            _check_raw(known, position, tensordict.get("orientation"), tensordict.get("lidar"))
+            _check_raw(known, position, orientation, lidar,
+                       tuple(position.shape[-2:-1]) if team else ())
         box = tensordict.get("explored_box", None)
         if self._chosen_backend(known, box) == "numba":
             if known.device.type != "cpu":
                 raise ValueError(f"SizeAdaptiveState backend 'numba' runs on the CPU only, "
                                  f"got known_map on {known.device}")
             box = explored_box(known) if box is None else box
-            maps = _size_adaptive_state_numba(known, position, box, self.size, self.mark,
-                                              self.resize, self.agent_mark)
+            build_maps = _team_state_numba if team else _size_adaptive_state_numba
+            maps = build_maps(known, position, box, self.size, self.mark, self.resize,
+                              self.agent_mark)
         else:
+            exploration, local = ((team_exploration_maps, team_local_maps) if team
+                                  else (global_exploration_map, local_egocentric_map))
             maps = torch.stack(
                 [
-                    global_exploration_map(known, position, self.size, self.mark, self.resize,
-                                           box, self.agent_mark),
-                    local_egocentric_map(known, position, self.size),
+                    exploration(known, position, self.size, self.mark, self.resize, box,
+                                self.agent_mark),
+                    local(known, position, self.size),
                 ],
                 dim=-3,
             )
-        tensordict.set(self.map_key, maps)
-        aux = auxiliary_vector(tensordict.get("lidar"), tensordict.get("orientation"))
-        tensordict.set(self.aux_key, aux)
+        tensordict.set(robot(self.map_key), maps)
+        tensordict.set(robot(self.aux_key), auxiliary_vector(lidar, orientation))
         return tensordict
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -344,13 +437,17 @@ class SizeAdaptiveState(Transform):
     _reset_on_native_autoreset = _reset
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        _refuse_a_team(observation_spec.keys())
-        batch, device = observation_spec.shape, observation_spec.device
-        num_beams = observation_spec["lidar"].shape[-1]
-        observation_spec[self.map_key] = Bounded(
+        team = AGENTS in observation_spec.keys() and "position" not in observation_spec.keys()
+        specs = observation_spec[AGENTS] if team else observation_spec
+        if team:  # TorchRL checks the keys a transform declares against the specs
+            self.in_keys = ["known_map", *((AGENTS, key) for key in RAW_KEYS[1:])]
+            self.out_keys = [(AGENTS, self.map_key), (AGENTS, self.aux_key)]
+        batch, device = specs.shape, specs.device
+        num_beams = specs["lidar"].shape[-1]
+        specs[self.map_key] = Bounded(
             0, 255, shape=(*batch, 2, *self.size), dtype=torch.uint8, device=device
         )
-        observation_spec[self.aux_key] = Bounded(
+        specs[self.aux_key] = Bounded(
             0.0, 1.0, shape=(*batch, num_beams + 1), dtype=torch.float32, device=device
         )
         return observation_spec
@@ -359,8 +456,9 @@ class SizeAdaptiveState(Transform):
 class RandomRotation(Transform):
     """DrAC-style rotation augmentation of ``map_obs`` / ``aux_obs`` by k*90 deg clockwise.
 
-    ``per="sample"`` draws k in ``{0, 1, 2, 3}`` for every element of the batch,
-    ``per="batch"`` one k for the whole call. Works as an env transform (observations
+    ``per="sample"`` draws k in ``{0, 1, 2, 3}`` for every element of the batch (every
+    robot of a team: its state sits under ``("agents", map_key)``, found when the root has
+    none), ``per="batch"`` one k for the whole call. Works as an env transform (observations
     rotated at every step and reset), on replay-buffer samples (``rb.append_transform``)
     or called directly on a TensorDict inside a loss; see :func:`rotate_state` for a fixed k.
 
@@ -388,16 +486,23 @@ class RandomRotation(Transform):
         if seed is not None:
             self.generator.manual_seed(seed)
 
+    def _keys(self, tensordict: TensorDictBase) -> tuple:
+        """The state's keys in ``tensordict``: at the root, else a team's under "agents"."""
+        if self.map_key in tensordict.keys() or AGENTS not in tensordict.keys():
+            return self.map_key, self.aux_key
+        return (AGENTS, self.map_key), (AGENTS, self.aux_key)
+
     def rotate(self, tensordict: TensorDictBase) -> TensorDictBase:
-        maps, aux = tensordict.get(self.map_key), tensordict.get(self.aux_key)
+        map_key, aux_key = self._keys(tensordict)
+        maps, aux = tensordict.get(map_key), tensordict.get(aux_key)
         batch = aux.shape[:-1]
         if self.per == "batch":
             k = int(torch.randint(0, 4, (), generator=self.generator))
         else:
             k = torch.randint(0, 4, batch, generator=self.generator)
         maps, aux = rotate_state(maps, aux, k)
-        tensordict.set(self.map_key, maps)
-        tensordict.set(self.aux_key, aux)
+        tensordict.set(map_key, maps)
+        tensordict.set(aux_key, aux)
         return tensordict
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -417,16 +522,20 @@ class RandomRotation(Transform):
         copies' ones used, so the generator's stream does not depend on the protocol."""
         if self.per == "batch":
             return self.rotate(tensordict_reset)
-        k = torch.randint(0, 4, tensordict.batch_size, generator=self.generator)
+        map_key, aux_key = self._keys(tensordict_reset)
+        aux = tensordict_reset.get(aux_key)
+        robots = aux.shape[len(tensordict_reset.batch_size):-1]  # () for one robot
+        k = torch.randint(0, 4, (*tensordict.batch_size, *robots), generator=self.generator)
         restarted = tensordict.get("_reset").reshape(tensordict.batch_size)
-        maps, aux = rotate_state(tensordict_reset.get(self.map_key),
-                                 tensordict_reset.get(self.aux_key), k[restarted])
-        tensordict_reset.set(self.map_key, maps)
-        tensordict_reset.set(self.aux_key, aux)
+        maps, aux = rotate_state(tensordict_reset.get(map_key), aux, k[restarted])
+        tensordict_reset.set(map_key, maps)
+        tensordict_reset.set(aux_key, aux)
         return tensordict_reset
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        shape = observation_spec[self.map_key].shape
+        keys = self._keys(observation_spec)
+        self.in_keys = self.out_keys = list(keys)  # a team's, where TorchRL checks them
+        shape = observation_spec[keys[0]].shape
         if shape[-1] != shape[-2]:
             raise ValueError(f"RandomRotation needs square maps, got {self.map_key} {shape}")
         return observation_spec
