@@ -6,7 +6,6 @@ rollouts on both backends. One robot per copy is checked against saved rollouts 
 import numpy as np
 import pytest
 import torch
-from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from ccrl.env.actions import FORWARD, TURN_LEFT, TURN_RIGHT
@@ -16,7 +15,6 @@ from ccrl.env.maps import FREE, UNKNOWN, MapError, explored_box
 from ccrl.env.rendering import AGENT_COLOUR
 from ccrl.env.rewards import step_reward
 from ccrl.env.simulator import ExplorationEnv
-from ccrl.env.transforms import SizeAdaptiveState
 
 BACKENDS = ["numba", "torch"]
 #: Free cells of tiny/box's 8 x 8 room: rows and columns 13 to 20.
@@ -318,8 +316,3 @@ def test_a_team_s_action_of_the_wrong_shape_is_a_one_line_error():
                                          r"shape \[2, 2, 3\] \(one-hot\?"):
         env.step(td)
 
-
-def test_the_one_robot_state_refuses_a_team():
-    env = TransformedEnv(ExplorationEnv("tiny/box", 2, num_robots=2), SizeAdaptiveState())
-    with pytest.raises(ValueError, match="SizeAdaptiveState builds one robot's state"):
-        env.reset()

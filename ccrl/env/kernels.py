@@ -38,12 +38,13 @@ def _scan_robot(n, i, ground_truth, known, position, orientation, rays, readings
                 box, map_index, extents, team, marks, pending, pending_count):
     """Scan from robot ``i`` of copy ``n`` into the copy's known map, count and box.
 
-    ``team``: also record robot ``i``'s marks (:func:`_mark`) and, instead of writing each
-    newly seen cell into the known map, add it to ``pending`` (from ``pending_count`` on;
+    ``team``: also record robot ``i``'s marks (:func:`_first_mark`) and, instead of writing
+    each newly seen cell into the known map, add it to ``pending`` (from ``pending_count`` on;
     returns the new count), which :func:`_reveal_pending` writes once every robot of the
     copy has scanned: so a cell that two robots reveal in one step is new to both. One
     robot's scan (``team`` False) writes at once and returns 0."""
     offsets, groups, lengths, distances, free_distance, max_range, stop_on_unknown = rays
+    seen_by, robots_new_cells, overlap_cells = marks
     row0, col0, o = position[n, i, 0], position[n, i, 1], orientation[n, i]
     height, width = extents[map_index[n], 0], extents[map_index[n], 1]
     new_cells = 0
@@ -64,7 +65,11 @@ def _scan_robot(n, i, ground_truth, known, position, orientation, rays, readings
                 break
             truth = ground_truth[n, r, c]
             if team:
-                if truth != UNKNOWN and _mark(n, i, r, c, known, marks):
+                # The test inline, the rest once per cell and robot: a call at every cell
+                # costs the array arguments' reference counts, 20x the scan.
+                if (truth != UNKNOWN and not seen_by[n, i, r, c]
+                        and _first_mark(n, i, r, c, known, seen_by, robots_new_cells,
+                                        overlap_cells)):
                     pending[pending_count, 0], pending[pending_count, 1] = r, c
                     pending_count += 1
             elif known[n, r, c] == UNKNOWN and truth != UNKNOWN:
@@ -86,14 +91,11 @@ def _scan_robot(n, i, ground_truth, known, position, orientation, rays, readings
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _mark(n, i, r, c, known, marks):
-    """Robot ``i``'s beam met cell ``(r, c)`` of copy ``n``: the first time this episode,
-    mark it as seen by ``i`` and count an overlap when ``i`` is its second robot. Returns
-    whether the cell is new to ``i`` this step (unknown before the step: a team's scans
-    write the known map after the step's last scan)."""
-    seen_by, new_cells, overlap_cells = marks
-    if seen_by[n, i, r, c]:
-        return False  # seen in an earlier step, or by another of i's beams in this one
+def _first_mark(n, i, r, c, known, seen_by, new_cells, overlap_cells):
+    """Robot ``i``'s beam met cell ``(r, c)`` of copy ``n`` for the first time this
+    episode: mark it as seen by ``i`` and count an overlap when ``i`` is its second robot.
+    Returns whether the cell is new to ``i`` this step (unknown before the step: a team's
+    scans write the known map after the step's last scan)."""
     seen_by[n, i, r, c] = True
     robots = 0
     for j in range(seen_by.shape[1]):
