@@ -64,6 +64,10 @@ class Learner(Protocol):
     agent: torch.nn.Module
     #: Whether the first update compiles (the loop announces it, or it would look hung).
     compiles: bool
+    #: Whether it trains teams (``env.num_robots`` >= 2, the robots' entries under
+    #: ``"agents"``) rather than one robot; a class without it trains one robot
+    #: (:func:`check_team_size`).
+    teams: ClassVar[bool]
 
     @classmethod
     def make_agent(cls, settings: Any, model: Mapping[str, Any], sizes: Mapping[str, Any]
@@ -124,6 +128,34 @@ def learner_class(target: str) -> type:
                           "Settings dataclass, make_agent, acting_policy, env_transforms, "
                           "check, update, state_dict and load_state_dict: ccrl.agent.learner)")
     return found
+
+
+#: Learners that train teams, for the message that sends a team to one.
+TEAM_LEARNERS = "algorithm/learner=mappo or algorithm/learner=ippo"
+
+
+def check_team_size(cls: type, num_robots: int) -> None:
+    """ValueError (one line, naming ``env.num_robots`` and ``algorithm.learner``) unless the
+    learner class ``cls`` trains teams of ``num_robots`` robots: one robot for a class
+    whose :attr:`~Learner.teams` is false or missing, two or more for one whose is true.
+
+    Example:
+        >>> from ccrl.agent.ppo import PPODrAC
+        >>> check_team_size(PPODrAC, 1)
+        >>> check_team_size(PPODrAC, 2)
+        Traceback (most recent call last):
+        ...
+        ValueError: env.num_robots=2: algorithm.learner ccrl.agent.ppo.PPODrAC trains one robot; use algorithm/learner=mappo or algorithm/learner=ippo for a team
+    """
+    name = f"{cls.__module__}.{cls.__qualname__}"
+    if getattr(cls, "teams", False):
+        if num_robots < 2:
+            raise ValueError(f"env.num_robots={num_robots}: {KEY} {name} trains teams of 2 or "
+                             "more robots; set env.num_robots>=2, or use "
+                             "algorithm/learner=ppo for one robot")
+    elif num_robots != 1:
+        raise ValueError(f"env.num_robots={num_robots}: {KEY} {name} trains one robot; use "
+                         f"{TEAM_LEARNERS} for a team")
 
 
 def learner_settings(node: Mapping[str, Any]) -> tuple[type, Any]:

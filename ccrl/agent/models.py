@@ -45,6 +45,7 @@ from torchrl.data import Composite, TensorSpec
 from torchrl.envs.utils import exploration_type
 from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperator
 
+from ccrl.env.simulator import AGENTS
 from ccrl.env.transforms import rotate_state
 
 MAP_KEY, AUX_KEY, FEATURES_KEY = "map_obs", "aux_obs", "features"
@@ -58,11 +59,21 @@ AUX_SIZE = 32
 def sizes_from_specs(observation_spec: Composite, action_spec: TensorSpec) -> dict:
     """``map_shape``, ``aux_size`` and ``num_actions`` of :func:`make_agent` read from an
     env's specs, as TorchRL's PPO example sizes its networks: a sensor with more beams or
-    a larger state needs no change here."""
+    a larger state needs no change here. A team's env (its states and actions under
+    ``"agents"``, ``[N, R, ...]``) adds ``num_robots``, R, for the team learners of
+    :mod:`ccrl.agent.mappo`."""
+    if MAP_KEY in observation_spec.keys():
+        return {
+            "map_shape": tuple(observation_spec[MAP_KEY].shape[-3:]),
+            "aux_size": observation_spec[AUX_KEY].shape[-1],
+            "num_actions": action_spec.space.n,
+        }
+    robots = observation_spec[AGENTS]
     return {
-        "map_shape": tuple(observation_spec[MAP_KEY].shape[-3:]),
-        "aux_size": observation_spec[AUX_KEY].shape[-1],
-        "num_actions": action_spec.space.n,
+        "map_shape": tuple(robots[MAP_KEY].shape[-3:]),
+        "aux_size": robots[AUX_KEY].shape[-1],
+        "num_actions": action_spec[AGENTS, "action"].space.n,
+        "num_robots": robots.shape[-1],
     }
 
 

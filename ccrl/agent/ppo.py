@@ -118,6 +118,8 @@ class PPODrAC:
     ``epochs`` passes of ``minibatches`` shuffled minibatches (:class:`PPOUpdate`)."""
 
     Settings = PPOSettings
+    #: One robot (env.num_robots=1); teams train with ccrl.agent.mappo.
+    teams = False
 
     def __init__(self, agent, settings: PPOSettings, *, optim: Mapping[str, Any],
                  device: str | torch.device = "cpu", seed: int = 0):

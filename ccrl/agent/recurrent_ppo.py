@@ -149,6 +149,8 @@ class RecurrentPPO:
     step with the gradient norm clipped. The first update compiles nothing."""
 
     Settings = RecurrentPPOSettings
+    #: One robot (env.num_robots=1); teams train with ccrl.agent.mappo.
+    teams = False
     compiles = False
 
     def __init__(self, agent: ActorValueOperator, settings: RecurrentPPOSettings, *,

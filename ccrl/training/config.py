@@ -38,7 +38,12 @@ from hydra.core.config_store import ConfigStore
 from hydra.errors import MissingConfigException
 from omegaconf import DictConfig, OmegaConf
 
-from ccrl.agent.learner import DEFAULT_TARGET, learner_node, learner_settings
+from ccrl.agent.learner import (
+    DEFAULT_TARGET,
+    check_team_size,
+    learner_node,
+    learner_settings,
+)
 from ccrl.agent.models import MAP_ENCODERS, SENSOR_ENCODERS, resolve
 from ccrl.env import simulator
 from ccrl.env.buildings import is_generated_level, parse_level
@@ -412,6 +417,10 @@ def _check_rules(config: Config) -> None:
                   copies=config.env.num_envs_per_map)
     except ValueError as error:
         raise ConfigError(f"algorithm.learner.{error}") from None
+    try:
+        check_team_size(cls, getattr(config.env, "num_robots", 1))
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
     check_device(config.device)
 
 

@@ -14,7 +14,8 @@ carry over. The run ends at
 
 Evaluation: ``eval.episodes`` copies of each evaluated level (success threshold
 ``eval.success_threshold``, 1.0), sampled actions, one episode per copy; a level's
-exploration rate and return are the means over its copies.
+exploration rate and return are the means over its copies (a team's return: the mean
+over its robots' returns; its exploration rate is the shared map's).
 
 Reproducibility: every env stream is seeded from ``(seed, purpose, evaluation index)``,
 the checkpoint holds the RNG states, and with ``train.restart_envs_at_eval`` (default)
@@ -46,6 +47,7 @@ from ccrl.agent.learner import Learner, make_learner
 from ccrl.agent.models import sizes_from_specs
 from ccrl.env.builders import make_env
 from ccrl.env.episodes import in_first_episode
+from ccrl.env.simulator import AGENTS
 from ccrl.env.video import FrameRecorder, first_copy_of_each_env
 from ccrl.threads import ThreadPlan
 from ccrl.training.checkpoint import (
@@ -371,7 +373,7 @@ def evaluate(env: EnvBase, policy, max_steps: int, video: bool = False
     """One episode on every copy of a ``[levels, copies]`` env with sampled actions.
 
     Returns, per level (``[levels]``), the mean final exploration rate, the mean episode
-    return and the mean episode length; with ``video``, ``"videos"``: the frames of each
+    return (a team's: the mean over its robots) and the mean episode length; with ``video``, ``"videos"``: the frames of each
     level's first copy's episode (:mod:`ccrl.env.video`; rendering draws no
     random numbers).
     """
@@ -383,7 +385,7 @@ def evaluate(env: EnvBase, policy, max_steps: int, video: bool = False
                               auto_cast_to_device=True,
                               **({} if recorder is None else recorder.rollout_kwargs(env)))
     in_episode = in_first_episode(rollout["next", "done"].squeeze(-1))
-    returns = rollout["next", "reward"].squeeze(-1).masked_fill(~in_episode, 0.0).sum(-1)
+    returns = step_rewards(rollout).squeeze(-1).masked_fill(~in_episode, 0.0).sum(-1)
     steps = in_episode.sum(-1)
     rates = rollout["next", "explore_rate"].gather(-1, (steps - 1).unsqueeze(-1)).squeeze(-1)
     result = {
@@ -395,6 +397,14 @@ def evaluate(env: EnvBase, policy, max_steps: int, video: bool = False
         recorder(env)  # the frame after the last step
         result["videos"] = recorder.episodes(steps[:, 0].numpy())
     return result
+
+
+def step_rewards(rollout: TensorDictBase) -> torch.Tensor:
+    """The reward of each step, ``[..., time, 1]``: the robot's, or a team's mean over its
+    robots (``("next", "agents", "reward")``, ``[..., time, R, 1]``)."""
+    if ("next", "reward") in rollout.keys(include_nested=True):
+        return rollout["next", "reward"]
+    return rollout["next", AGENTS, "reward"].mean(-2)
 
 
 def evaluate_stage(config, eval_env, policy, curriculum, counters) -> dict:

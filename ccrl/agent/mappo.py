@@ -1,0 +1,262 @@
+"""PPO for a team of robots as :class:`~ccrl.agent.learner.Learner` s: MAPPO (a centralised
+critic) and IPPO (each robot's own critic), every part shared over the robots.
+
+``algorithm/learner=mappo`` or ``algorithm/learner=ippo`` selects one for a team
+(``env.num_robots`` >= 2); their keys (``algorithm.learner.*``, :class:`TeamPPOSettings`) are
+PPO's (:class:`~ccrl.agent.ppo.PPOKeys`). The network, one set of weights for every robot::
+
+    ("agents", "map_obs"), ("agents", "aux_obs")  [N, R, ...]
+        -> the paper's encoder, per robot (ccrl.agent.models.make_agent's)  -> ("agents", "features")
+    features -> actor: a linear per robot (MultiAgentMLP, shared)           -> ("agents", "logits")
+    features -> critic: MultiAgentMLP(centralized=True) for MAPPO, every robot's value from
+                all the robots' features; centralized=False for IPPO, from its own
+                                                                            -> ("agents", "state_value")
+
+The acting policy writes ``("agents", "action")`` and ``("agents", "action_log_prob")``
+``[N, R]``: it samples under ``ExplorationType.RANDOM`` and takes the most likely action
+under ``DETERMINISTIC``. The update is TorchRL's ``ClipPPOLoss`` with its keys set to the
+``"agents"`` group, and ``GAE`` per robot on ``("next", "agents", "reward")`` after the
+team's ``done`` / ``terminated`` (``[N, 1]`` at the root) are expanded to every robot
+(``[N, R, 1]``), as TorchRL's MAPPO example does. A minibatch holds whole team steps (every
+robot of a transition, which the centralised critic needs), drawn from the learner's own
+generator (:class:`~ccrl.agent.losses.PPOUpdate`). With ``share_params`` the centralised
+critic gives every robot the same value: under ``env.robot_reward=team`` every robot's
+return is the same too. There is no DrAC term and nothing is compiled.
+
+Example:
+    >>> from ccrl.agent.learner import make_learner
+    >>> from ccrl.agent.models import AUX_SIZE, MAP_SHAPE, NUM_ACTIONS
+    >>> learner = make_learner(
+    ...     {"_target_": "ccrl.agent.mappo.MAPPO"},
+    ...     model={}, optim={"lr": 3e-4, "eps": 1e-5, "weight_decay": 1e-3},
+    ...     sizes={"map_shape": MAP_SHAPE, "aux_size": AUX_SIZE, "num_actions": NUM_ACTIONS,
+    ...            "num_robots": 2})
+    >>> critic = learner.agent.get_value_head().module
+    >>> type(critic).__name__, critic.centralized, critic.n_agents
+    ('MultiAgentMLP', True, 2)
+    >>> learner.loss.ppo.tensor_keys.action
+    ('agents', 'action')
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
+from torch import nn
+from torchrl.envs import Transform
+from torchrl.modules import ActorValueOperator, MultiAgentMLP, ProbabilisticActor, ValueOperator
+from torchrl.objectives import ClipPPOLoss
+
+from ccrl.agent.losses import PPOUpdate, make_advantage
+from ccrl.agent.models import AUX_KEY, FEATURES_KEY, MAP_KEY, make_agent
+from ccrl.agent.ppo import PPODrAC, PPOKeys, loss_coefficients, model_arguments
+from ccrl.env.simulator import AGENTS
+
+#: ClipPPOLoss's and GAE's keys, set to the robots' entries.
+TEAM_KEYS = {
+    "action": (AGENTS, "action"),
+    "sample_log_prob": (AGENTS, "action_log_prob"),
+    "value": (AGENTS, "state_value"),
+    "advantage": (AGENTS, "advantage"),
+    "value_target": (AGENTS, "value_target"),
+    "reward": (AGENTS, "reward"),
+    "done": (AGENTS, "done"),
+    "terminated": (AGENTS, "terminated"),
+}
+#: What a minibatch needs of a rollout.
+TRAIN_KEYS = ((AGENTS, MAP_KEY), (AGENTS, AUX_KEY), TEAM_KEYS["action"],
+              TEAM_KEYS["sample_log_prob"], TEAM_KEYS["advantage"], TEAM_KEYS["value_target"])
+
+
+@dataclass
+class TeamPPOSettings(PPOKeys):
+    """The keys of :class:`MAPPO` and :class:`IPPO`: PPO's; ``minibatches`` split a
+    rollout's team steps."""
+
+
+def make_team_agent(model: Mapping[str, Any], sizes: Mapping[str, Any], *,
+                    centralized: bool) -> ActorValueOperator:
+    """The actor-critic of the module docstring for teams of ``sizes["num_robots"]``:
+    ``agent.module[0]`` the encoder, then the policy head (``("agents", "logits")``,
+    ``("agents", "action")``, ``("agents", "action_log_prob")``) and the value head
+    (``("agents", "state_value")``, ``[*B, R, 1]``). Initialised as
+    :func:`~ccrl.agent.models.make_agent` does (orthogonal, gain 0.01 for the actor, 1.0
+    for the critic, zero biases)."""
+    num_robots = sizes["num_robots"]
+    one_robot = {key: value for key, value in sizes.items() if key != "num_robots"}
+    # The paper's encoder exactly as the one-robot agent builds it (model.* keys,
+    # precision, initialisation); that agent's heads are dropped.
+    encoder = make_agent(**model_arguments(model), **one_robot).module[0].module
+    # depth 0: one linear layer, as the paper's heads.
+    actor = MultiAgentMLP(encoder.out_features, sizes["num_actions"], num_robots,
+                          centralized=False, share_params=True, depth=0)
+    critic = MultiAgentMLP(encoder.out_features, 1, num_robots, centralized=centralized,
+                           share_params=True, depth=0)
+    _orthogonal_params(actor, 0.01)
+    _orthogonal_params(critic, 1.0)
+    common = TensorDictModule(encoder, in_keys=[(AGENTS, MAP_KEY), (AGENTS, AUX_KEY)],
+                              out_keys=[(AGENTS, FEATURES_KEY)])
+    policy_head = ProbabilisticActor(
+        TensorDictModule(actor, in_keys=[(AGENTS, FEATURES_KEY)], out_keys=[(AGENTS, "logits")]),
+        in_keys={"logits": (AGENTS, "logits")},
+        out_keys=[TEAM_KEYS["action"]],
+        distribution_class=torch.distributions.Categorical,
+        return_log_prob=True,
+        log_prob_key=TEAM_KEYS["sample_log_prob"],
+    )
+    value_head = ValueOperator(critic, in_keys=[(AGENTS, FEATURES_KEY)],
+                               out_keys=[TEAM_KEYS["value"]])
+    return ActorValueOperator(common, policy_head, value_head)
+
+
+def _orthogonal_params(net: MultiAgentMLP, gain: float) -> None:
+    """Orthogonal weights with ``gain`` and zero biases in a shared-parameter
+    :class:`~torchrl.modules.MultiAgentMLP` (its layers' tensors live in ``net.params``)."""
+    with torch.no_grad():
+        for key, value in net.params.items(include_nested=True, leaves_only=True):
+            if key[-1] == "weight":
+                nn.init.orthogonal_(value, gain)
+            elif key[-1] == "bias":
+                value.zero_()
+
+
+def expand_team_done(rollout: TensorDictBase) -> TensorDictBase:
+    """``rollout`` with the team's ``("next", "done")`` and ``("next", "terminated")``
+    (``[..., 1]``) copied to every robot as ``("next", "agents", KEY)`` (``[..., R, 1]``),
+    where GAE per robot reads them."""
+    shape = rollout.get(("next", *TEAM_KEYS["reward"])).shape
+    for key in ("done", "terminated"):
+        rollout.set(("next", AGENTS, key), rollout.get(("next", key)).unsqueeze(-1).expand(shape))
+    return rollout
+
+
+class TeamAdvantage(nn.Module):
+    """TorchRL's ``GAE`` per robot (:func:`~ccrl.agent.losses.make_advantage` with the
+    team keys) on a rollout whose team ``done`` is first expanded to the robots."""
+
+    def __init__(self, agent: ActorValueOperator, *, gamma: float, lmbda: float,
+                 bootstrap_truncation: bool):
+        super().__init__()
+        self.gae = make_advantage(agent, gamma=gamma, lmbda=lmbda)
+        self.gae.set_keys(**{key: TEAM_KEYS[key] for key in (
+            "advantage", "value_target", "value", "reward", "done", "terminated")})
+        if not bootstrap_truncation:
+            self.gae.set_keys(terminated=TEAM_KEYS["done"])
+
+    def forward(self, rollout: TensorDictBase) -> TensorDictBase:
+        return self.gae(expand_team_done(rollout))
+
+
+class TeamPPOLoss(nn.Module):
+    """``ClipPPOLoss`` on the team keys: the encoder runs once on a ``[B]`` minibatch of
+    team steps, the heads and the losses take the robots' features ``[B, R, F]``. Every
+    statistic is a mean over the minibatch's robot steps (a per-robot diagnostic, the mean
+    over the robots)."""
+
+    def __init__(self, agent: ActorValueOperator, *, clip_epsilon: float,
+                 entropy_coeff: float, critic_coeff: float, normalize_advantage: bool):
+        super().__init__()
+        self.encoder = agent.module[0]
+        self.ppo = ClipPPOLoss(
+            agent.get_policy_head(), agent.get_value_head(),
+            clip_epsilon=clip_epsilon, entropy_coeff=entropy_coeff,
+            # TorchRL's "l2" is the plain squared error; the paper's value loss is half of it.
+            critic_coeff=0.5 * critic_coeff, loss_critic_type="l2",
+            normalize_advantage=normalize_advantage, functional=False,
+            # Each robot's advantages standardised over the minibatch, as TorchRL advises
+            # for multi-agent losses.
+            normalize_advantage_exclude_dims=(-2,),
+        )
+        self.ppo.set_keys(**{key: TEAM_KEYS[key] for key in (
+            "action", "sample_log_prob", "value", "advantage", "value_target", "reward",
+            "done", "terminated")})
+
+    def forward(self, batch: TensorDictBase) -> TensorDictBase:
+        losses = self.ppo(self.encoder(batch.copy()))
+        # ClipPPOLoss gives some diagnostics per robot (explained_variance, ESS): their
+        # means, so that every entry is one number.
+        return losses.apply(lambda value: value.mean() if value.ndim else value)
+
+
+class MAPPO:
+    """Clipped PPO for a team, the critic centralised: GAE per robot once per rollout, then
+    ``epochs`` passes of ``minibatches`` shuffled minibatches of team steps, each one AdamW
+    step with the gradient norm clipped."""
+
+    Settings = TeamPPOSettings
+    #: It trains teams (env.num_robots >= 2), not one robot.
+    teams = True
+    compiles = False
+    #: Every robot's value from all the robots' features.
+    centralized_critic = True
+
+    def __init__(self, agent: ActorValueOperator, settings: TeamPPOSettings, *,
+                 optim: Mapping[str, Any], device: str | torch.device = "cpu", seed: int = 0):
+        self.agent, self.optim = agent, dict(optim)
+        # The update's own draws (the minibatches): nothing else moves them.
+        self.generator = torch.Generator().manual_seed(seed)
+        self.loss = TeamPPOLoss(agent, **loss_coefficients(settings))
+        self.advantage = TeamAdvantage(agent, gamma=settings.gamma, lmbda=settings.lmbda,
+                                       bootstrap_truncation=settings.bootstrap_truncation)
+        self.optimizer = torch.optim.AdamW(
+            agent.parameters(), lr=optim["lr"], eps=optim["eps"],
+            weight_decay=optim["weight_decay"],
+            fused=torch.device(device).type in ("cpu", "cuda"),
+        )
+        self.ppo_update = PPOUpdate(
+            self.loss, self.advantage, self.optimizer, epochs=settings.epochs,
+            minibatches=settings.minibatches, max_grad_norm=settings.max_grad_norm,
+            generator=self.generator, keys=TRAIN_KEYS)
+
+    @classmethod
+    def make_agent(cls, settings: TeamPPOSettings, model: Mapping[str, Any],
+                   sizes: Mapping[str, Any]) -> ActorValueOperator:
+        if sizes.get("num_robots", 1) < 2:
+            raise ValueError(f"{cls.__name__} needs a team's sizes (num_robots >= 2), got "
+                             f"{dict(sizes)}")
+        return make_team_agent(model, sizes, centralized=cls.centralized_critic)
+
+    @classmethod
+    def acting_policy(cls, agent: ActorValueOperator) -> TensorDictModuleBase:
+        """Encoder and actor head: writes ``("agents", "action")`` and
+        ``("agents", "action_log_prob")`` (plus the features and logits)."""
+        return agent.get_policy_operator()
+
+    @classmethod
+    def env_transforms(cls, agent: ActorValueOperator) -> list[Transform]:
+        return []
+
+    @classmethod
+    def check(cls, settings: TeamPPOSettings, *, rollout_steps: int, copies: int) -> None:
+        frames = rollout_steps * copies
+        if frames % settings.minibatches:
+            raise ValueError(
+                f"minibatches ({settings.minibatches}) must divide the team steps of a "
+                f"rollout per map (train.rollout_steps x env.num_envs_per_map = {frames})")
+
+    def update(self, rollout: TensorDictBase) -> dict[str, float]:
+        """One update from a ``[..., time]`` rollout of team steps; the mean of every loss
+        output over its minibatches, plus ``grad_norm``."""
+        return self.ppo_update(rollout)
+
+    @property
+    def parameters(self) -> list[torch.Tensor]:
+        return self.ppo_update.parameters
+
+    # The optimiser's and the generator's states; on resume the config's lr, eps and
+    # weight_decay win, as for PPO + DrAC.
+    state_dict = PPODrAC.state_dict
+    load_state_dict = PPODrAC.load_state_dict
+
+
+class IPPO(MAPPO):
+    """:class:`MAPPO` with each robot's own critic: its value from its own features only
+    (the weights still shared over the robots)."""
+
+    centralized_critic = False
+
