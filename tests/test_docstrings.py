@@ -9,6 +9,7 @@ MODULES = ["ccrl.settings", "ccrl.env.actions", "ccrl.env.lidar", "ccrl.env.epis
            "ccrl.env.rewards", "ccrl.env.settings",
            "ccrl.env.simulator", "ccrl.env.transforms", "ccrl.env.builders", "ccrl.env.gym",
            "ccrl.agent.models", "ccrl.agent.losses", "ccrl.agent.recurrent_ppo",
+           "ccrl.agent.learner", "ccrl.agent.mappo",
            "ccrl.agent.published", "ccrl.training.curriculum", "ccrl.training.formats",
            "ccrl.training.config", "ccrl.env.frontier", "ccrl.env.buildings",
            "ccrl.experiments.metrics", "ccrl.experiments.claims",
