@@ -56,6 +56,7 @@ from ccrl.agent.losses import PPOUpdate, make_advantage
 from ccrl.agent.models import AUX_KEY, FEATURES_KEY, MAP_KEY, make_agent
 from ccrl.agent.ppo import PPODrAC, PPOKeys, loss_coefficients, model_arguments
 from ccrl.env.simulator import AGENTS
+from ccrl.settings import bounded
 
 #: ClipPPOLoss's and GAE's keys, set to the robots' entries.
 TEAM_KEYS = {
@@ -76,7 +77,11 @@ TRAIN_KEYS = ((AGENTS, MAP_KEY), (AGENTS, AUX_KEY), TEAM_KEYS["action"],
 @dataclass
 class TeamPPOSettings(PPOKeys):
     """The keys of :class:`MAPPO` and :class:`IPPO`: PPO's; ``minibatches`` split a
-    rollout's team steps."""
+    rollout's team steps (every robot of a step in one minibatch)."""
+
+    minibatches: int = bounded(8, ge=1, help="Minibatches of team steps per epoch; must "
+                                             "divide train.rollout_steps x "
+                                             "env.num_envs_per_map")
 
 
 def make_team_agent(model: Mapping[str, Any], sizes: Mapping[str, Any], *,
