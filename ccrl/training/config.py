@@ -418,7 +418,7 @@ def _check_rules(config: Config) -> None:
     except ValueError as error:
         raise ConfigError(f"algorithm.learner.{error}") from None
     try:
-        check_team_size(cls, getattr(config.env, "num_robots", 1))
+        check_team_size(cls, config.env.num_robots)
     except ValueError as error:
         raise ConfigError(str(error)) from None
     check_device(config.device)
