@@ -7,7 +7,6 @@ import csv
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.envs import ExplorationType, set_exploration_type
 
 from ccrl.env.builders import make_parallel_env
 from ccrl.training.checkpoint import load_checkpoint
@@ -121,22 +120,22 @@ def test_a_resume_with_another_team_size_is_refused_in_one_line(tmp_path):
 
 
 #: A 2-robot team on the tiny corridor, episodes short enough that a random team leaves
-#: much of it unseen.
+#: part of it unseen: it scores about 0.77 there, a team trained for 2048 steps about 0.9.
 LEARNING = [*TEAM, "maps.train=[tiny/corridor]", "seed=1", "logger=none", "progress=false",
-            "algorithm=ppo", "env.num_envs_per_map=8", "env.max_episode_steps=20",
+            "algorithm=ppo", "env.num_envs_per_map=8", "env.max_episode_steps=30",
             "train.rollout_steps=32", "eval.every=64", "eval.episodes=16",
             "algorithm.learner.minibatches=4", "optim.lr=1e-3"]
+#: Between what a random team and a trained one reach.
+THRESHOLD = 0.85
 
 
 def _random_team_rate(config) -> float:
-    """The mean exploration rate of an untrained team on the config's map (its evaluation
-    episodes, sampled actions)."""
+    """The mean exploration rate of an untrained team on the config's map over 64 episodes
+    (sampled actions, as the loop evaluates)."""
     learner = make_learner_for(config)
     env = make_parallel_env(config.maps.train, 64, config.env.settings(), num_workers=0,
                             seed=0)
-    with set_exploration_type(ExplorationType.RANDOM):
-        result = evaluate(env, learner.acting_policy(learner.agent),
-                          config.env.max_episode_steps)
+    result = evaluate(env, learner.acting_policy(learner.agent), config.env.max_episode_steps)
     return float(result["explore_rate"].mean())
 
 
@@ -146,9 +145,5 @@ def test_a_mappo_team_learns_to_explore_the_tiny_corridor(tmp_path):
     untrained = _random_team_rate(config)
     train(config, tmp_path)
     rates = [float(row["explore_rate"]) for row in _metrics(tmp_path)]
-    learned = sum(rates[-3:]) / 3
+    learned = sum(rates[-4:]) / 4  # the last four evaluations, 16 episodes each
     assert untrained < THRESHOLD < learned, (untrained, rates)
-
-
-#: Between what a random 2-robot team and a trained one reach in 20 steps of the corridor.
-THRESHOLD = 0.9
