@@ -6,11 +6,11 @@ critic) and IPPO (each robot's own critic), every part shared over the robots.
 PPO's (:class:`~ccrl.agent.ppo.PPOKeys`). The network, one set of weights for every robot::
 
     ("agents", "map_obs"), ("agents", "aux_obs")  [N, R, ...]
-        -> the paper's encoder, per robot (ccrl.agent.models.make_agent's)  -> ("agents", "features")
-    features -> actor: a linear per robot (MultiAgentMLP, shared)           -> ("agents", "logits")
-    features -> critic: MultiAgentMLP(centralized=True) for MAPPO, every robot's value from
-                all the robots' features; centralized=False for IPPO, from its own
-                                                                            -> ("agents", "state_value")
+        -> the paper's encoder, per robot (make_agent's)    -> ("agents", "features")
+    features -> actor: one linear layer per robot           -> ("agents", "logits")
+    features -> critic: MAPPO: each robot's value from all the robots' features
+                (MultiAgentMLP, centralized=True); IPPO: from its own (centralized=False)
+                                                            -> ("agents", "state_value")
 
 The acting policy writes ``("agents", "action")`` and ``("agents", "action_log_prob")``
 ``[N, R]``: it samples under ``ExplorationType.RANDOM`` and takes the most likely action

@@ -373,9 +373,9 @@ def evaluate(env: EnvBase, policy, max_steps: int, video: bool = False
     """One episode on every copy of a ``[levels, copies]`` env with sampled actions.
 
     Returns, per level (``[levels]``), the mean final exploration rate, the mean episode
-    return (a team's: the mean over its robots) and the mean episode length; with ``video``, ``"videos"``: the frames of each
-    level's first copy's episode (:mod:`ccrl.env.video`; rendering draws no
-    random numbers).
+    return (a team's: the mean over its robots) and the mean episode length; with
+    ``video``, ``"videos"``: the frames of each level's first copy's episode
+    (:mod:`ccrl.env.video`; rendering draws no random numbers).
     """
     recorder = FrameRecorder(first_copy_of_each_env) if video else None
     with set_exploration_type(ExplorationType.RANDOM):
