@@ -52,9 +52,7 @@ from ccrl.env.frontier import (
     _search,
 )
 from ccrl.env.maps import FREE, UNKNOWN
-
-#: The group of a team's per-robot entries (:data:`ccrl.env.simulator.AGENTS`).
-AGENTS = "agents"
+from ccrl.env.simulator import AGENTS
 
 
 @numba.njit(cache=True, nogil=True)
