@@ -18,8 +18,8 @@ PACKAGE = Path(ccrl.__file__).parent
 LAYERS = ("env", "agent", "training", "experiments", "cli")
 #: Inside ccrl.env, lowest first.
 ENV_ORDER = ("maps", "map_pool", "actions", "lidar", "kernels", "rendering", "episodes", "rewards",
-             "dynamics", "odometry", "settings", "simulator", "transforms", "builders", "frontier", "team_frontier",
-             "buildings", "building_stream", "gym", "video")
+             "dynamics", "odometry", "settings", "simulator", "transforms", "builders", "frontier",
+             "team_frontier", "buildings", "building_stream", "gym", "video")
 #: Inside ccrl.env.maps, lowest first; the package's ``__init__`` sits above all of them.
 MAPS_ORDER = ("grid", "checks", "formats", "resampling", "loading")
 
