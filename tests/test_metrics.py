@@ -13,6 +13,7 @@ from ccrl.experiments.metrics import (
     mean_std,
     steps_to_reach,
     summarise,
+    team_episode_metrics,
     transitions_to_reach,
 )
 
@@ -151,3 +152,41 @@ def test_mean_std_of_only_nan_is_nan_without_warnings():
     with np.errstate(all="raise"):
         mean, std = mean_std([np.nan, np.nan])
     assert math.isnan(mean) and math.isnan(std)
+
+
+# -- a team's episodes -------------------------------------------------------------------
+def test_team_metrics_count_each_robot_s_moves_overlap_and_collisions_between_robots():
+    # Two copies, two robots, four steps. Copy 0 ends at step 3 with robot 1 moving into
+    # robot 0 (a teammate collision); copy 1 runs to the end without one.
+    actions = np.array([[[FORWARD, FORWARD], [LEFT, FORWARD], [FORWARD, FORWARD], [FORWARD, FORWARD]],
+                        [[FORWARD, RIGHT], [FORWARD, FORWARD], [FORWARD, LEFT], [RIGHT, RIGHT]]])
+    collision = np.zeros((2, 4, 2), dtype=bool)
+    collision[0, 2, 1] = True
+    teammate = collision.copy()
+    rates = np.array([[0.3, 0.4, 0.5, 0.5], [0.4, 0.6, 0.9, 0.96]])
+    done = np.zeros((2, 4), dtype=bool)
+    done[0, 2] = done[1, 3] = True
+    overlap = np.array([[0, 2, 5, 5], [0, 0, 9, 10]])
+    known = np.array([[40, 50, 50, 50], [50, 60, 90, 100]])
+    metrics = team_episode_metrics(np.array([0.2, 0.3]), rates, actions, collision, teammate,
+                                   overlap, known, done)
+    assert metrics["path_length_robot_0"].tolist() == [2, 3]
+    assert metrics["path_length_robot_1"].tolist() == [2, 1]  # robot 1's third move collided
+    assert metrics["path_length"].tolist() == [4, 4]
+    assert metrics["collision"].tolist() == [1, 0]
+    assert metrics["teammate_collision"].tolist() == [1, 0]
+    assert metrics["overlap"].tolist() == [0.1, 0.1]
+    assert metrics["length"].tolist() == [3, 4]
+    assert metrics["steps_95"][1] == 4 and np.isnan(metrics["steps_95"][0])
+    row = summarise(metrics)
+    assert row["path_length_robot_0_mean"] == 2.5 and row["overlap_mean"] == pytest.approx(0.1)
+    assert row["teammate_collision_rate"] == 0.5 and row["collision_rate"] == 0.5
+
+
+def test_a_collision_with_a_wall_is_not_one_between_robots():
+    actions = np.full((1, 2, 2), FORWARD)
+    collision = np.array([[[False, False], [True, False]]])
+    metrics = team_episode_metrics(np.array([0.1]), np.array([[0.2, 0.2]]), actions, collision,
+                                   np.zeros_like(collision), np.zeros((1, 2), int),
+                                   np.full((1, 2), 10), np.array([[False, True]]))
+    assert metrics["collision"].tolist() == [1] and metrics["teammate_collision"].tolist() == [0]

@@ -16,6 +16,10 @@ UNSEEN_COLOURS = {FREE: (225, 225, 235), OCCUPIED: (150, 150, 160), UNKNOWN: (12
 OBSTACLE_COLOUR = (40, 90, 220)
 TRAIL_COLOUR = (230, 60, 60)
 AGENT_COLOUR = (140, 0, 0)
+#: Each robot's trajectory colour in a team (robot ``i``: ``[i % len]``), also the frame
+#: around its square (its cell); robot 0's is the one robot's.
+TRAIL_COLOURS = (TRAIL_COLOUR, (40, 170, 70), (245, 150, 20), (160, 70, 200), (0, 170, 170),
+                 (220, 60, 170), (150, 100, 40), (120, 120, 0))
 
 
 def map_to_rgb(grid: np.ndarray, colours=KNOWN_COLOURS) -> np.ndarray:
@@ -42,15 +46,19 @@ def render_exploration(
 
     ``trail`` is long [T, 2] (row, col), the robot's cells from the episode start to now,
     or [R, T, 2] for a team of R; ``orientation`` 0..3 as in :mod:`ccrl.env.actions`, one
-    per robot.
+    per robot. Robot ``i``'s trajectory and the frame around its square are drawn in
+    ``TRAIL_COLOURS[i]`` (later robots' trajectories over earlier ones').
     """
     seen = known != UNKNOWN
     rgb = np.where(seen[..., None], map_to_rgb(known), map_to_rgb(ground_truth, UNSEEN_COLOURS))
     obstacles = (ground_truth == OCCUPIED) & (base_grid != OCCUPIED)
     rgb[obstacles] = OBSTACLE_COLOUR
     trails = np.asarray(trail).reshape(-1, *np.shape(trail)[-2:])
-    for cells in trails:
-        rgb[cells[:, 0], cells[:, 1]] = TRAIL_COLOUR
+    colours = [TRAIL_COLOURS[robot % len(TRAIL_COLOURS)] for robot in range(len(trails))]
+    for cells, colour in zip(trails, colours):
+        rgb[cells[:, 0], cells[:, 1]] = colour
+    for cells, colour in zip(trails, colours):  # a teammate's trajectory may cross its cell
+        rgb[cells[-1, 0], cells[-1, 1]] = colour
     image = upscale(rgb, scale)
 
     for cells, heading in zip(trails, np.atleast_1d(orientation)):

@@ -32,6 +32,8 @@ from ccrl.env.episodes import in_first_episode
 
 #: The paper's exploration-steps threshold, with Explore-Bench's 0.90 and 0.99 beside it.
 REACH_THRESHOLDS = {"90": 0.90, "95": 0.95, "99": 0.99}
+#: A team's metric of robot ``i``'s path length is ``path_length_robot_<i>``.
+ROBOT_PATH_LENGTH = "path_length_robot_"
 #: The paper's smoothing factor for training curves and Table I (its equation (5)).
 EMA_TAU = 0.9
 #: Table I's criterion: the EMA of a level's evaluation exploration rate reaches this.
@@ -143,6 +145,50 @@ def episode_metrics(
     return metrics
 
 
+def team_episode_metrics(
+    initial_rate: np.ndarray,
+    rates: np.ndarray,
+    actions: np.ndarray,
+    collision: np.ndarray,
+    teammate_collision: np.ndarray,
+    overlap_cells: np.ndarray,
+    known_cells: np.ndarray,
+    done: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """Per-episode metrics of a team of R robots sharing one map, over N copies.
+
+    Args:
+        initial_rate, rates, done: as in :func:`episode_metrics` (the shared map's rate).
+        actions: int [N, T, R], each robot's action at each step.
+        collision: bool [N, T, R], the robot's move collided (with a wall, an obstacle or
+            a teammate); any robot's collision ends the team's episode.
+        teammate_collision: bool [N, T, R], that collision was with a teammate.
+        overlap_cells: int [N, T], cells of the episode marked by two robots or more.
+        known_cells: int [N, T], known cells of the shared map.
+
+    Returns :func:`episode_metrics`'s arrays [N] for the team (``collision``: any robot's
+    ended the episode; ``path_length``: the cells all robots travelled), then
+    ``path_length_robot_<i>`` (:data:`ROBOT_PATH_LENGTH`) per robot, ``overlap``
+    (overlap cells at the episode's end as a fraction of the known cells then) and
+    ``teammate_collision`` (1.0 if a collision between robots ended the episode).
+    """
+    actions = np.asarray(actions)
+    collision = np.asarray(collision, dtype=bool)
+    lengths = episode_lengths(done)
+    metrics = episode_metrics(initial_rate, rates, actions[..., 0], collision.any(-1), done)
+    copies, last = np.arange(len(lengths)), lengths - 1
+    in_episode = np.arange(actions.shape[1])[None, :, None] < lengths[:, None, None]
+    moved = ((actions == FORWARD) & ~collision & in_episode).sum(1).astype(np.float64)
+    metrics["path_length"] = moved.sum(-1)
+    for robot in range(actions.shape[-1]):
+        metrics[f"{ROBOT_PATH_LENGTH}{robot}"] = moved[:, robot]
+    known = np.asarray(known_cells)[copies, last].astype(np.float64)
+    metrics["overlap"] = np.asarray(overlap_cells)[copies, last] / np.maximum(known, 1.0)
+    metrics["teammate_collision"] = np.asarray(teammate_collision, dtype=bool)[
+        copies, last].any(-1).astype(np.float64)
+    return metrics
+
+
 def mean_std(values: Sequence[float]) -> tuple[float, float]:
     """Mean and population std of the non-NaN values; (NaN, NaN) when there are none."""
     values = np.asarray(values, dtype=np.float64)
@@ -157,7 +203,9 @@ def summarise(metrics: Mapping[str, Sequence[float]]) -> dict[str, float | int]:
 
     ``<name>_mean`` / ``<name>_std`` for the exploration rate, steps and path length
     (steps over the episodes that reached the threshold), ``reached_<thr>`` counts,
-    ``collision_rate`` (fraction of episodes ended by a collision) and ``episodes``.
+    ``collision_rate`` (fraction of episodes ended by a collision) and ``episodes``; of a
+    team's (:func:`team_episode_metrics`) also ``path_length_robot_<i>_mean`` / ``_std``,
+    ``overlap_mean`` / ``_std`` and ``teammate_collision_rate``.
     """
     row: dict[str, float | int] = {"episodes": len(metrics["explore_rate"])}
     for name in ("explore_rate", *(f"steps_{t}" for t in REACH_THRESHOLDS), "path_length"):
@@ -166,6 +214,13 @@ def summarise(metrics: Mapping[str, Sequence[float]]) -> dict[str, float | int]:
         row[f"reached_{name}"] = int(np.count_nonzero(~np.isnan(np.asarray(
             metrics[f"steps_{name}"], dtype=np.float64))))
     row["collision_rate"] = float(np.mean(metrics["collision"])) if row["episodes"] else float("nan")
+    # A team's (team_episode_metrics): each robot's path, overlap, collisions between robots.
+    for name in (name for name in metrics if name.startswith(ROBOT_PATH_LENGTH)):
+        row[f"{name}_mean"], row[f"{name}_std"] = mean_std(metrics[name])
+    if "overlap" in metrics:
+        row["overlap_mean"], row["overlap_std"] = mean_std(metrics["overlap"])
+        row["teammate_collision_rate"] = (float(np.mean(metrics["teammate_collision"]))
+                                          if row["episodes"] else float("nan"))
     return row
 
 

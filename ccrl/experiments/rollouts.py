@@ -23,10 +23,12 @@ from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from ccrl.agent.learner import with_transforms
 from ccrl.env.builders import make_env
 from ccrl.env.map_pool import MapPool
+from ccrl.env.maps import UNKNOWN
 from ccrl.env.settings import EnvSettings, Evaluation, evaluated_as
+from ccrl.env.simulator import AGENTS
 from ccrl.env.video import FrameRecorder
 from ccrl.experiments.evaluation_config import EpisodesConfig
-from ccrl.experiments.metrics import episode_metrics
+from ccrl.experiments.metrics import episode_metrics, team_episode_metrics
 from ccrl.experiments.subjects import Subject
 from ccrl.settings import settings_fields
 
@@ -63,8 +65,21 @@ def run_episodes(env: EnvBase, policy: Callable, max_steps: int,
 
 
 def rollout_metrics(rollout: TensorDictBase) -> dict[str, np.ndarray]:
-    """:func:`ccrl.experiments.metrics.episode_metrics` of a :func:`run_episodes` rollout."""
+    """:func:`ccrl.experiments.metrics.episode_metrics` of a :func:`run_episodes` rollout,
+    :func:`~ccrl.experiments.metrics.team_episode_metrics` of a team's (its robots' entries
+    under ``"agents"``; the known map kept, ``make_eval_env`` keeps it)."""
     following = rollout["next"]
+    if AGENTS in rollout.keys():
+        return team_episode_metrics(
+            initial_rate=rollout["explore_rate"][:, 0].numpy(),
+            rates=following["explore_rate"].numpy(),
+            actions=rollout[AGENTS, "action"].numpy(),
+            collision=following[AGENTS, "collision"].squeeze(-1).numpy(),
+            teammate_collision=following[AGENTS, "teammate_collision"].squeeze(-1).numpy(),
+            overlap_cells=following["overlap_cells"].numpy(),
+            known_cells=(following["known_map"] != UNKNOWN).flatten(-2).sum(-1).numpy(),
+            done=following["done"].squeeze(-1).numpy(),
+        )
     return episode_metrics(
         initial_rate=rollout["explore_rate"][:, 0].numpy(),
         rates=following["explore_rate"].numpy(),
