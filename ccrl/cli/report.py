@@ -38,6 +38,8 @@ def _parser() -> argparse.ArgumentParser:
     chooser.add_argument("--mapping-policy", choices=["frontier", "random"],
                          help="draw a baseline's episode instead")
     chooser.add_argument("--no-mapping", action="store_true", help="skip the mapping pictures")
+    mapping.add_argument("--mapping-robots", type=int, default=1, metavar="R",
+                         help="robots of --mapping-policy's team (default 1)")
     mapping.add_argument("--maps", nargs="+", metavar="MAP",
                          help="maps to draw (default: the drawn policy's training maps, from "
                          "its checkpoint's config, and the maps of the evaluation results "

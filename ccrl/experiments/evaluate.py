@@ -92,14 +92,14 @@ from ccrl.env.video import FrameRecorder, first_copies, write_episode_videos
 from ccrl.experiments.evaluation_config import EvaluateConfig, PolicyKind, check_config
 from ccrl.experiments.metrics import building_spread, summarise
 from ccrl.experiments.results_store import (
-    EPISODE_METRICS,
     ID_COLUMNS,
     RESULTS_CSV,
+    episode_columns,
     evaluation_protocol,
     protocol_clash,
     write_results,
 )
-from ccrl.experiments.rollouts import evaluate_on_map
+from ccrl.experiments.rollouts import evaluate_on_map, team_size
 from ccrl.experiments.subjects import Subject, baseline, checkpoint_subjects
 from ccrl.experiments.tables import format_table
 from ccrl.settings import ConfigError
@@ -150,9 +150,12 @@ def evaluate(subjects: list[Subject], config: EvaluateConfig,
                         if config.video and video_dir else None)
             metrics, rollout, _ = evaluate_on_map(subject, test, config.eval, config.seed,
                                                   recorder)
+            robots = team_size(rollout)
             ids = {"policy": subject.name, "algorithm": subject.algorithm,
                    "seed": subject.seed, "checkpoint": subject.checkpoint,
                    "map": test.name if isinstance(test, MapPool) else test,
+                   # A team's rows say its size; one robot's are as they always were.
+                   **({"num_robots": robots} if robots > 1 else {}),
                    "eval_seed": config.seed, "protocol": evaluation_protocol(config)}
             if recorder is not None:
                 write_episode_videos(video_dir, subject.name, ids["map"],
@@ -167,7 +170,8 @@ def evaluate(subjects: list[Subject], config: EvaluateConfig,
             results.append({**ids, **row})
             episodes += [{**ids, "episode": index,
                           **({"building": buildings[index]} if buildings else {}),
-                          **{name: float(metrics[name][index]) for name in EPISODE_METRICS}}
+                          **{name: float(metrics[name][index])
+                             for name in episode_columns(metrics)}}
                          for index in range(len(metrics["explore_rate"]))]
         if num_sets >= 2:
             results.append(_all_sets_row(results[-1], pooled, config.maps.benchmark_seed))
@@ -182,7 +186,8 @@ def _all_sets_row(last: dict, pooled: list[tuple[dict, np.ndarray, int]],
                for name in pooled[0][0]}
     offsets = np.cumsum([0] + [size for _, _, size in pooled])
     played = np.concatenate([maps + offset for (_, maps, _), offset in zip(pooled, offsets)])
-    ids = {key: last[key] for key in (*ID_COLUMNS, "eval_seed", "protocol")}
+    ids = {key: last[key] for key in (*ID_COLUMNS, "num_robots", "eval_seed", "protocol")
+           if key in last}
     return {**ids, "map": ALL_SETS, **summarise(metrics), "benchmark_seed": benchmark_seed,
             **building_spread(metrics["explore_rate"], played, int(offsets[-1])),
             "sets": len(pooled)}

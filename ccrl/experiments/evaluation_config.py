@@ -4,8 +4,8 @@ it), and the rules between them (:func:`check_config`).
 
 The env's settings come from :class:`~ccrl.env.settings.EnvSettings`, as their tags say:
 those of the test's episodes are ``eval.*`` keys (:func:`episodes_config`), those a policy
-senses with are optional ``env.*`` keys, unset meaning as it was trained
-(:func:`sensing_overrides`).
+senses with, and its team size ``env.num_robots`` (:data:`POLICY_OWN`), are optional
+``env.*`` keys, unset meaning as it was trained (:func:`sensing_overrides`).
 
 Example:
     >>> config = EvaluateConfig(policy=PolicyKind.frontier)
@@ -58,17 +58,36 @@ class PolicyKind(Enum):
 AS_TRAINED = "null: the checkpoint's"
 
 
+#: Settings tagged :attr:`~ccrl.env.settings.Evaluation.EPISODE` that ccrl-evaluate takes
+#: as the policy's own, like its sensing: a policy acts for the team it was trained for, so
+#: a team checkpoint evaluates with its own team size unless ``env.num_robots`` sets one
+#: (the baselines: 1 unless set).
+POLICY_OWN = ("num_robots",)
+
+
+def test_setting(spec) -> bool:
+    """Whether a setting's field is the test's, an ``eval.*`` key alike for every policy."""
+    return evaluated_as(Evaluation.EPISODE)(spec) and spec.name not in POLICY_OWN
+
+
+def policy_setting(spec) -> bool:
+    """Whether a setting's field is the policy's own, an optional ``env.*`` key: its
+    sensing and :data:`POLICY_OWN`."""
+    return evaluated_as(Evaluation.SENSING)(spec) or spec.name in POLICY_OWN
+
+
 def episodes_config(settings: type = EnvSettings, name: str = "EpisodesConfig",
                     module: str = __name__) -> type:
     """``eval.*``: the test's episodes, the same for every policy: how many, the settings
-    of ``settings`` tagged :attr:`~ccrl.env.settings.Evaluation.EPISODE` under their own
-    names (``eval.max_steps``: ccrl-evaluate has no run budget to mistake it for), success
-    at full exploration, and whether actions are sampled."""
+    of ``settings`` tagged :attr:`~ccrl.env.settings.Evaluation.EPISODE` but those of
+    :data:`POLICY_OWN` (:func:`test_setting`) under their own names (``eval.max_steps``:
+    ccrl-evaluate has no run budget to mistake it for), success at full exploration, and
+    whether actions are sampled."""
     return keys_class(name, module, [
         ("episodes", int, bounded(20, ge=1, le=MAX_ENV_COPIES, help="Copies per map, one "
                                   "episode each (the paper: 20 per training seed)")),
-        *key_fields(settings, evaluated_as(Evaluation.EPISODE),
-                    defaults={"success_threshold": 1.0}, renamed=False),
+        *key_fields(settings, test_setting, defaults={"success_threshold": 1.0},
+                    renamed=False),
         ("greedy", bool, described(False, "The most likely action instead of a sample "
                                           "(learned policies only)")),
     ], doc="``eval.*``: the test's episodes, the same for every policy "
@@ -78,11 +97,12 @@ def episodes_config(settings: type = EnvSettings, name: str = "EpisodesConfig",
 def sensing_overrides(settings: type = EnvSettings, name: str = "EvalEnvConfig",
                       module: str = __name__) -> type:
     """``env.*``: the sensor and state a policy sees, every setting of ``settings`` tagged
-    :attr:`~ccrl.env.settings.Evaluation.SENSING`, each optional. Unset (null) keys: a
-    checkpoint's own settings, or ccrl's defaults for the baselines; a set key overrides
-    the checkpoint's (logged)."""
+    :attr:`~ccrl.env.settings.Evaluation.SENSING`, and its team size (:data:`POLICY_OWN`,
+    :func:`policy_setting`), each optional. Unset (null) keys: a checkpoint's own
+    settings, or ccrl's defaults for the baselines; a set key overrides the checkpoint's
+    (logged)."""
     return keys_class(name, module, optional_key_fields(
-        settings, evaluated_as(Evaluation.SENSING), nested={"lidar": SensorOverrides},
+        settings, policy_setting, nested={"lidar": SensorOverrides},
         note=AS_TRAINED), doc="``env.*``: the sensor and state a policy sees; unset keys keep "
                               "its own (:func:`sensing_overrides`).")
 

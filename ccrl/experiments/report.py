@@ -3,6 +3,7 @@
     ccrl-report outputs/multirun/SWEEP
     ccrl-report outputs/multirun/SWEEP --curve-seed 11 --mapping-checkpoint RUN --maps test/t3_maze
     ccrl-report outputs/multirun/SWEEP --mapping-policy frontier
+    ccrl-report outputs/multirun/SWEEP --mapping-policy frontier --mapping-robots 2
 
 ``DIR`` holds training runs (any directory below it with ``metrics.csv``; the config, with
 the algorithm and seed, comes from its checkpoint, see :func:`read_config`) and,
@@ -27,7 +28,9 @@ row, bar or panel per group (:func:`group_runs`). Written to ``DIR/report/``:
     seeds against the transitions sampled on the level.
 ``generalization.md`` / ``.csv``
     When evaluation results exist: per test map and algorithm (episodes of all seeds
-    pooled), the final exploration rate, steps to 0.95 and 0.99, path length, collisions.
+    pooled), the final exploration rate, steps to 0.95 and 0.99, path length, collisions;
+    with a team's results, also each robot's path, the overlap and the collisions between
+    robots (a team is its own algorithm: ``frontier env.num_robots=2``, or its learner's).
 ``generalization.png``
     Fig. 5, when evaluation results exist: final exploration rate and steps to 0.95 per
     test map and algorithm (episodes of all seeds pooled), mean with std error bars; a
@@ -38,8 +41,10 @@ row, bar or panel per group (:func:`group_runs`). Written to ``DIR/report/``:
     differences of means with 95 % bootstrap intervals and a verdict per row.
 ``mapping_<map>.png``
     Fig. 6: one episode of a chosen checkpoint (default: the first CCPPO run's) or baseline
-    on each map (default: :func:`default_mapping_maps`, the policy's own training and test
-    maps): the known map, the trajectory and the random obstacles.
+    (``--mapping-robots R``: a team of R) on each map (default:
+    :func:`default_mapping_maps`, the policy's own training and test maps): the known map,
+    the trajectory and the random obstacles; a team's robots each with their trajectory in
+    their own colour (:data:`~ccrl.env.rendering.TRAIL_COLOURS`).
 
 Means and standard deviations are numpy's (population std, ``ddof=0``).
 """
@@ -67,6 +72,7 @@ from ccrl.env.rendering import (
     AGENT_COLOUR,
     OBSTACLE_COLOUR,
     TRAIL_COLOUR,
+    TRAIL_COLOURS,
     UNSEEN_COLOURS,
 )
 from ccrl.env.video import write_video_index
@@ -76,9 +82,10 @@ from ccrl.experiments.claims import (
     claims_table,
     level_names,
 )
-from ccrl.experiments.evaluation_config import EpisodesConfig, PolicyKind
+from ccrl.experiments.evaluation_config import EpisodesConfig, EvalEnvConfig, PolicyKind
 from ccrl.experiments.metrics import (
     EMA_TAU,
+    ROBOT_PATH_LENGTH,
     SAMPLE_EFFICIENCY_THRESHOLD,
     ema,
     mean_std,
@@ -86,14 +93,20 @@ from ccrl.experiments.metrics import (
     transitions_to_reach,
 )
 from ccrl.experiments.results_store import (
-    EPISODE_METRICS,
     EPISODES_CSV,
+    episode_columns,
     read_results,
     write_csv,
 )
 from ccrl.experiments.rollouts import evaluate_on_map
 from ccrl.experiments.subjects import baseline, checkpoint_subjects
-from ccrl.experiments.tables import mean_std_text, steps_text
+from ccrl.experiments.tables import (
+    TEAM_HEADERS,
+    is_team_row,
+    mean_std_text,
+    steps_text,
+    team_cells,
+)
 from ccrl.training.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
 from ccrl.training.formats import upgrade_config
 from ccrl.training.config import TEST_MAPS, Config, plain_config
@@ -633,7 +646,11 @@ def generalization_table(episodes: list[dict]) -> list[dict]:
             rows = [r for r in episodes if r["algorithm"] == algorithm and r["map"] == name]
             if not rows:
                 continue
-            pooled = {key: [float(r[key]) for r in rows] for key in EPISODE_METRICS}
+            # A team's metrics where every episode has them (one robot's rows, beside a
+            # team's in one file, have them empty).
+            columns = [key for key in episode_columns(rows[0])
+                       if all(r.get(key) not in (None, "") for r in rows)]
+            pooled = {key: [float(r[key]) for r in rows] for key in columns}
             seeds = {r.get("seed", "") for r in rows} - {""}
             table.append({"algorithm": algorithm, "map": name, "seeds": len(seeds),
                           **summarise(pooled)})
@@ -642,19 +659,25 @@ def generalization_table(episodes: list[dict]) -> list[dict]:
 
 def write_generalization(table: list[dict], out_dir: Path) -> None:
     write_csv(out_dir / "generalization.csv", table)
+    teams = any(is_team_row(row) for row in table)
     lines = [
         "# Generalisation to the test maps (the paper's Fig. 5)", "",
         "Per test map and algorithm, over the episodes of all its seeds pooled: final "
         "exploration rate, steps to 0.95 (the paper's exploration steps) and to 0.99 over "
         "the episodes that reached them (reached / episodes), path length in cells and the "
-        "fraction of episodes ended by a collision.", "",
+        "fraction of episodes ended by a collision."
+        + (" For a team: exploration of the shared map, the path length of all its robots "
+           "together, then each robot's mean path, the overlap (cells two robots or more "
+           "saw, as a fraction of the known cells at the episode's end) and the fraction of "
+           "episodes ended by a collision between robots." if teams else ""), "",
         *markdown_table(
             ["map", "algorithm", "seeds", "exploration rate", "steps to 0.95",
-             "steps to 0.99", "path length", "collisions"],
+             "steps to 0.99", "path length", "collisions", *(TEAM_HEADERS if teams else [])],
             ([Path(row["map"]).name, display_name(row["algorithm"]), row["seeds"] or "-",
               mean_std_text(row, "explore_rate", 3), steps_text(row, "95"),
               steps_text(row, "99"), mean_std_text(row, "path_length", 1),
-              f"{row['collision_rate']:.2f}"] for row in table)),
+              f"{row['collision_rate']:.2f}", *(team_cells(row) if teams else [])]
+             for row in table)),
     ]
     (out_dir / "generalization.md").write_text("\n".join(lines) + "\n")
 
@@ -774,10 +797,19 @@ def plot_mapping(subject, map_spec: str, out: Path, *, seed: int, max_steps: int
     ax = figure.subplots()
     ax.imshow(picture, interpolation="nearest")
     ax.set_axis_off()
+    robots = simulator.num_robots
     ended = "collision" if metrics["collision"][0] else f"{steps} steps"
     who = display_name(subject.algorithm) + (f" (seed {subject.seed})" if subject.seed != "" else "")
+    path = (f"path {int(metrics['path_length'][0])} cells" if robots == 1 else
+            "paths " + " + ".join(str(int(metrics[f"{ROBOT_PATH_LENGTH}{robot}"][0]))
+                                  for robot in range(robots)) + " cells, overlap "
+            f"{metrics['overlap'][0]:.3f}")
     ax.set_title(f"Fig. 6: {who} on {map_spec}\nexploration rate {rate:.3f} at the "
-                 f"end of the episode ({ended}, path {int(metrics['path_length'][0])} cells)")
+                 f"end of the episode ({ended}, {path})")
+    trajectories = ([Patch(facecolor=np.array(TRAIL_COLOUR) / 255, label="trajectory")]
+                    if robots == 1 else
+                    [Patch(facecolor=np.array(TRAIL_COLOURS[robot % len(TRAIL_COLOURS)]) / 255,
+                           label=f"robot {robot}'s trajectory") for robot in range(robots)])
     swatches = [
         Patch(facecolor="white", edgecolor="0.5", label="known free"),
         Patch(facecolor="black", label="known wall"),
@@ -785,8 +817,10 @@ def plot_mapping(subject, map_spec: str, out: Path, *, seed: int, max_steps: int
               label="free, not yet seen"),
         Patch(facecolor=np.array(UNSEEN_COLOURS[255]) / 255, label="wall, not yet seen"),
         Patch(facecolor=np.array(OBSTACLE_COLOUR) / 255, label="random obstacle"),
-        Patch(facecolor=np.array(TRAIL_COLOUR) / 255, label="trajectory"),
-        Patch(facecolor=np.array(AGENT_COLOUR) / 255, label="agent (yellow tick: heading)"),
+        *trajectories,
+        Patch(facecolor=np.array(AGENT_COLOUR) / 255,
+              label="agent (yellow tick: heading)" if robots == 1 else
+              "robots (framed in their trajectory's colour; yellow tick: heading)"),
         Patch(facecolor=np.array(UNSEEN_COLOURS[128]) / 255, label="outside the building"),
     ]
     figure.legend(handles=swatches, loc="outside lower center", ncols=4, fontsize="small")
@@ -894,6 +928,8 @@ def check_args(args: argparse.Namespace) -> None:
                           f"{args.threshold}")
     if not args.max_steps >= 1:
         raise ReportError(f"--max-steps must be >= 1, got {args.max_steps}")
+    if not args.mapping_robots >= 1:
+        raise ReportError(f"--mapping-robots must be >= 1, got {args.mapping_robots}")
 
 
 def report(args: argparse.Namespace) -> list[Path]:
@@ -933,7 +969,8 @@ def report(args: argparse.Namespace) -> list[Path]:
     if not args.no_mapping:
         config = runs[0].config if runs else {}
         if args.mapping_policy:
-            subject = baseline(PolicyKind(args.mapping_policy))
+            subject = baseline(PolicyKind(args.mapping_policy),
+                               EvalEnvConfig(num_robots=args.mapping_robots))
         else:
             checkpoint = args.mapping_checkpoint or default_mapping_checkpoint(runs)
             subject = checkpoint_subjects(checkpoint, "cpu")[0] if checkpoint else None

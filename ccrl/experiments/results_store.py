@@ -35,7 +35,7 @@ from typing import Any
 
 from ccrl.env.buildings import is_generated_level
 from ccrl.experiments.evaluation_config import EvaluateConfig
-from ccrl.experiments.metrics import REACH_THRESHOLDS
+from ccrl.experiments.metrics import REACH_THRESHOLDS, ROBOT_PATH_LENGTH
 from ccrl.settings import describe_keys
 from ccrl.training.formats import (
     FORMAT_KEY,
@@ -50,10 +50,25 @@ RESULTS_CSV, RESULTS_JSON, EPISODES_CSV = (
 RESULTS_LOCK = ".ccrl-evaluate.lock"
 #: Columns that name a result row; the metrics follow them.
 ID_COLUMNS = ("policy", "algorithm", "seed", "checkpoint", "map")
-COUNT_COLUMNS = ("eval_seed", "episodes", "episode", "benchmark_seed", "buildings", "sets")
+COUNT_COLUMNS = ("eval_seed", "episodes", "episode", "benchmark_seed", "buildings", "sets",
+                 "num_robots")
+#: The settings a team brought, at one robot's values, which a protocol leaves out.
+ONE_ROBOT_SETTINGS = {"num_robots": "1", "robot_reward": "team"}
 #: The metrics of each row of :data:`EPISODES_CSV`, after its ids.
 EPISODE_METRICS = ("explore_rate", *(f"steps_{t}" for t in REACH_THRESHOLDS), "path_length",
                    "collision", "length")
+#: A team's episode rows add these (``num_robots`` among their ids): each robot's path
+#: length (``path_length_robot_<i>``), then :data:`TEAM_METRICS`.
+TEAM_METRICS = ("overlap", "teammate_collision")
+
+
+def episode_columns(metrics) -> list[str]:
+    """The metrics of an episode row, in order, of the names in ``metrics`` (per-episode
+    arrays, or a row's columns): :data:`EPISODE_METRICS`, then a team's (each robot's path
+    length, :data:`TEAM_METRICS`) where it has them."""
+    robots = sorted((name for name in metrics if name.startswith(ROBOT_PATH_LENGTH)),
+                    key=lambda name: int(name.removeprefix(ROBOT_PATH_LENGTH)))
+    return [*EPISODE_METRICS, *robots, *(name for name in TEAM_METRICS if name in metrics)]
 
 
 def read_rows(path: Path) -> list[dict]:
@@ -138,7 +153,9 @@ def evaluation_protocol(config: EvaluateConfig) -> str:
     """What makes two evaluations of one policy on one map the same test: the episodes'
     seed and settings, and every sensing override (the checkpoint's own sensing is the same
     for the same checkpoint). Recorded in each row, so that rows of another test are never
-    replaced by this one's."""
+    replaced by this one's. A team's names its size (``num_robots=2``) and its robots'
+    rewards unless they are the team's; one robot's names neither
+    (:data:`ONE_ROBOT_SETTINGS`), as before teams."""
     episodes = dataclasses.asdict(config.eval)
     sensing = {key: value for key, _, value in describe_keys(type(config.env), config.env)
                if value is not None}
@@ -146,6 +163,11 @@ def evaluation_protocol(config: EvaluateConfig) -> str:
         sensing.update(benchmark_size=config.maps.benchmark_size,
                        benchmark_seed=config.maps.benchmark_seed)
     parts = {"seed": config.seed, **episodes, **sensing}
+    # One robot's test reads as it did before teams: their settings at one robot's values
+    # are left out.
+    for name, default in ONE_ROBOT_SETTINGS.items():
+        if name in parts and _plain_text(parts[name]) == default:
+            del parts[name]
     return " ".join(f"{key}={_plain_text(value)}" for key, value in parts.items())
 
 

@@ -24,10 +24,10 @@ from ccrl.agent.learner import with_transforms
 from ccrl.env.builders import make_env
 from ccrl.env.map_pool import MapPool
 from ccrl.env.maps import UNKNOWN
-from ccrl.env.settings import EnvSettings, Evaluation, evaluated_as
+from ccrl.env.settings import EnvSettings
 from ccrl.env.simulator import AGENTS
 from ccrl.env.video import FrameRecorder
-from ccrl.experiments.evaluation_config import EpisodesConfig
+from ccrl.experiments.evaluation_config import EpisodesConfig, test_setting
 from ccrl.experiments.metrics import episode_metrics, team_episode_metrics
 from ccrl.experiments.subjects import Subject
 from ccrl.settings import settings_fields
@@ -35,12 +35,12 @@ from ccrl.settings import settings_fields
 
 def make_eval_env(map_spec: str | MapPool, config: EpisodesConfig, seed: int,
                   sensing: EnvSettings = EnvSettings()) -> EnvBase:
-    """The batched evaluation env: ``sensing`` (the policy's sensor and state) with the
-    episodes of ``config``, plus the raw keys planners read. A pool (a generated set) gets
+    """The batched evaluation env: ``sensing`` (the policy's sensor, state and team size)
+    with the episodes of ``config``, plus the raw keys planners read. A pool (a generated set) gets
     ``config.episodes`` copies per map, which a cyclic pool shares out evenly."""
     settings = sensing.replace(**{
         spec.name: getattr(config, spec.name) for spec in settings_fields(type(sensing))
-        if evaluated_as(Evaluation.EPISODE)(spec)})
+        if test_setting(spec)})
     copies = config.episodes * (len(map_spec) if isinstance(map_spec, MapPool) else 1)
     return make_env(map_spec, copies, settings, seed=seed, keep_raw=True)
 
@@ -87,6 +87,12 @@ def rollout_metrics(rollout: TensorDictBase) -> dict[str, np.ndarray]:
         collision=following["collision"].squeeze(-1).numpy(),
         done=following["done"].squeeze(-1).numpy(),
     )
+
+
+def team_size(rollout: TensorDictBase) -> int:
+    """Robots per copy of a :func:`run_episodes` rollout: R of a team's (its entries under
+    ``"agents"``), else 1."""
+    return rollout[AGENTS, "action"].shape[-1] if AGENTS in rollout.keys() else 1
 
 
 def evaluate_on_map(subject: Subject, map_spec: str | MapPool, config: EpisodesConfig,

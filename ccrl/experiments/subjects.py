@@ -27,7 +27,7 @@ from omegaconf import OmegaConf
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import RandomPolicy
 
-from ccrl.agent.learner import Acting, make_acting
+from ccrl.agent.learner import Acting, learner_settings, make_acting
 from ccrl.agent.models import ActingPolicy, sizes_from_specs
 from ccrl.agent.published import (
     ALGORITHMS,
@@ -38,6 +38,7 @@ from ccrl.agent.published import (
 )
 from ccrl.env.builders import make_env
 from ccrl.env.frontier import FrontierPolicy
+from ccrl.env.team_frontier import TeamFrontierPolicy
 from ccrl.env.settings import EnvKeys, EnvSettings
 from ccrl.experiments.evaluation_config import (
     EvalEnvConfig,
@@ -107,12 +108,20 @@ def _plain(value):
 
 
 def baseline(kind: PolicyKind, env: EvalEnvConfig | None = None) -> Subject:
-    """The random (uniform over the 3 actions) or the nearest-frontier policy, sensing with
-    ``env``'s lidar and agent mark (ccrl's defaults where unset)."""
+    """The random (uniform over the 3 actions, each robot its own) or the nearest-frontier
+    policy, sensing with ``env``'s lidar and agent mark (ccrl's defaults where unset).
+
+    ``env.num_robots`` (default 1) makes it a team's: the greedy team frontier planner
+    (:mod:`ccrl.env.team_frontier`) or a random action per robot, named by its size as a
+    group of runs is (``frontier env.num_robots=2``), so that its rows sit beside the one
+    robot's."""
     sensing = sensor_settings({}, env or EvalEnvConfig(), kind.value)
+    robots = sensing.num_robots
+    name = kind.value if robots == 1 else f"{kind.value} env.num_robots={robots}"
     if kind is PolicyKind.frontier:
-        return Subject(lambda env: FrontierPolicy(), "frontier", "frontier", sensing=sensing)
-    return Subject(lambda env: RandomPolicy(env.full_action_spec), "random", "random",
+        planner = FrontierPolicy if robots == 1 else TeamFrontierPolicy
+        return Subject(lambda env: planner(), name, name, sensing=sensing)
+    return Subject(lambda env: RandomPolicy(env.full_action_spec), name, name,
                    sensing=sensing)
 
 
@@ -154,8 +163,10 @@ def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None
         check_trusted(config, path, env or EvalEnvConfig())
     sensing = sensor_settings(config, env or EvalEnvConfig(), str(path))
     model = {**vars(ModelConfig()), **config.get("model", {})}
-    specimen = make_env(SPECIMEN_MAP, 1, sensing)
     try:
+        learner, _ = learner_settings(config["algorithm"]["learner"])
+        check_team_size(learner, sensing.num_robots, path)
+        specimen = make_env(SPECIMEN_MAP, 1, sensing)
         acting = make_acting(
             config["algorithm"]["learner"], model=model,
             sizes=sizes_from_specs(specimen.observation_spec, specimen.action_spec),
@@ -171,6 +182,18 @@ def load_actor(path: Path, device: str = "cpu", env: EvalEnvConfig | None = None
     return acting, config, sensing
 
 
+def check_team_size(learner: type, num_robots: int, path: Path) -> None:
+    """A one-line :class:`CheckpointError` unless the learner class of checkpoint ``path``
+    acts for ``num_robots`` robots: a team learner (its ``teams`` attribute true) for two
+    or more, any other for one."""
+    teams = getattr(learner, "teams", False)
+    if teams != (num_robots > 1):
+        raise CheckpointError(
+            f"{path}: env.num_robots={num_robots}, but its learner "
+            f"{learner.__module__}.{learner.__qualname__} acts for "
+            f"{'teams of 2 or more robots' if teams else 'one robot'}")
+
+
 def published_subjects(spec: str, device: str, env: EvalEnvConfig | None = None
                        ) -> list[Subject]:
     """One :class:`Subject` per released network of the paper's authors that ``spec``
@@ -181,6 +204,9 @@ def published_subjects(spec: str, device: str, env: EvalEnvConfig | None = None
     for algorithm, seed in published_networks(spec):
         source = f"{SPEC_PREFIX}{algorithm}:{seed}"
         sensing = sensor_settings({"env": TRAINED_ENV}, env or EvalEnvConfig(), source)
+        if sensing.num_robots != 1:
+            raise ConfigError(f"env.num_robots={sensing.num_robots}: {source} is one "
+                              f"robot's network")
         specimen = make_env(SPECIMEN_MAP, 1, sensing)
         agent = load_published_agent(
             algorithm, seed, **sizes_from_specs(specimen.observation_spec, specimen.action_spec))
