@@ -23,6 +23,7 @@ from ccrl.experiments.evaluation_config import (
     EvalEnvConfig,
     EvaluateConfig,
     episodes_config,
+    policy_setting,
     sensing_overrides,
 )
 from ccrl.experiments.results_store import evaluation_protocol
@@ -92,8 +93,8 @@ def test_every_setting_is_a_key_of_both_commands_and_of_the_resume_check():
     for spec in settings_fields(EnvSettings):
         assert any(key.startswith(f"env.{config_key(spec)}") for key in train_keys)
         assert f"env.{config_key(spec)}" in RESUME_KEYS
-        tagged = spec.metadata["evaluation"]
-        assert spec.name in (sensing if tagged is Evaluation.SENSING else episode)
+        # The policy's own (its sensing, its team size) are optional env.* keys.
+        assert spec.name in (sensing if policy_setting(spec) else episode)
     assert set(tagged_keys(EnvConfig, "resume", "env.")) <= set(RESUME_KEYS)
     assert "env.num_workers" not in RESUME_KEYS  # how a run steps its envs, not what they are
 

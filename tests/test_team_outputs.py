@@ -14,7 +14,7 @@ from ccrl.env.maps import FREE, UNKNOWN
 from ccrl.env.rewards import Reward, step_reward
 from ccrl.env.settings import EnvKeys, EnvSettings, Evaluation, RobotReward
 from ccrl.env.simulator import ExplorationEnv
-from ccrl.experiments.evaluation_config import EpisodesConfig
+from ccrl.experiments.evaluation_config import POLICY_OWN, EpisodesConfig, EvalEnvConfig
 from ccrl.settings import config_key, settings_fields
 from ccrl.training.resume import RESUME_KEYS
 
@@ -230,7 +230,9 @@ def test_the_team_settings_are_episode_keys_of_every_command():
     for name in ("num_robots", "robot_reward"):
         assert fields[name].metadata["evaluation"] is Evaluation.EPISODE
         assert f"env.{config_key(fields[name])}" in RESUME_KEYS
-        assert hasattr(EnvKeys(), name) and hasattr(EpisodesConfig(), name)
+        # ccrl-evaluate takes the team size as the policy's own: an optional env.* key.
+        evaluation_keys = EvalEnvConfig() if name in POLICY_OWN else EpisodesConfig()
+        assert hasattr(EnvKeys(), name) and hasattr(evaluation_keys, name)
     assert (EnvKeys().num_robots, EnvKeys().robot_reward) == (1, RobotReward.team)
 
 
