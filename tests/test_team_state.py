@@ -8,7 +8,6 @@ import pytest
 import torch
 from tensordict import TensorDict
 from test_robots import team_actions
-from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 import ccrl  # noqa: F401  (registers the Gymnasium id)
@@ -27,7 +26,6 @@ from ccrl.env.transforms import (
     local_egocentric_map,
     rotate_state,
 )
-from ccrl.env.video import FrameRecorder, first_copies
 
 BACKENDS = ["numba", "torch"]
 
@@ -174,10 +172,3 @@ def test_the_frontier_planner_refuses_a_team_naming_the_key():
     with pytest.raises(ValueError, match=r"^FrontierPolicy plans for one robot; .*"
                                          r"env\.num_robots > 1"):
         FrontierPolicy()(env.reset())
-
-
-def test_videos_refuse_a_team_naming_the_key():
-    env = TransformedEnv(ExplorationEnv("tiny/box", 2, num_robots=2), SizeAdaptiveState())
-    with pytest.raises(ValueError, match=r"^episode videos are one robot's; this env has "
-                                         r"env\.num_robots=2$"):
-        FrameRecorder(first_copies(1)).reset(env)

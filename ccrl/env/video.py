@@ -31,19 +31,10 @@ VIDEOS_DIR = "videos"
 FPS = 10
 
 
-def _one_robot(simulator):
-    """``simulator`` (an :class:`~ccrl.env.simulator.ExplorationEnv`) if it holds one robot
-    per copy, else a one-line ValueError: the videos are of one robot's episodes."""
-    if simulator.num_robots != 1:
-        raise ValueError(f"episode videos are one robot's; this env has env.num_robots="
-                         f"{simulator.num_robots}")
-    return simulator
-
-
 def first_copies(copies: int) -> Callable[[EnvBase], list[np.ndarray]]:
     """An env to ``env.render(i)`` of its first ``copies`` copies (as many as it has)."""
     def render(env: EnvBase) -> list[np.ndarray]:
-        return [_one_robot(env.base_env).render(index)
+        return [env.base_env.render(index)
                 for index in range(min(copies, int(env.batch_size.numel())))]
     return render
 
@@ -52,7 +43,7 @@ def first_copy_of_each_env(env: EnvBase) -> list[np.ndarray]:
     """``render(0)`` of each env of a serial batch (training's ``[levels, copies]``
     evaluation env): TorchRL's ``SerialEnv`` keeps them in ``_envs``, with no public
     accessor."""
-    return [_one_robot(worker.base_env).render(0) for worker in env._envs]
+    return [worker.base_env.render(0) for worker in env._envs]
 
 
 class FrameRecorder:
