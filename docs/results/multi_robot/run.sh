@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# The team study (docs/MULTI_ROBOT.md): CCPPO in the paper's setting, seeds 1, 11 and 30, one
+# robot (PPO + DrAC) against a team of two (MAPPO), each run to the same 150,000 vectorised
+# steps with the same env copies per stage, so every robot of either arm trains on the same
+# number of transitions. Every run comes from one install of commit 86b9f78, outside the
+# work tree. Run from the repository root; it starts the jobs in the background and returns.
+# A run is done when its summary.json exists; a run stopped by a signal resumes from the
+# checkpoint of its last evaluation when this script is run again.
+#
+# Install first (about 3 minutes):
+#   mkdir -p /tmp/ccrl_86b9f78 && git archive 86b9f78 | tar -x -C /tmp/ccrl_86b9f78
+#   python3 -m venv /tmp/venv_team && /tmp/venv_team/bin/pip install torch==2.13.0 /tmp/ccrl_86b9f78
+set -euo pipefail
+COMMIT=86b9f78
+TRAIN=${TRAIN:-/tmp/venv_team/bin/ccrl-train}
+STUDY=docs/results/multi_robot
+LOGS=${LOGS:-/tmp/teamlogs}
+NICENESS=${NICENESS:-10}  # the paper sweep's Table I jobs run at nice 10 too
+mkdir -p "$LOGS"
+if [ ! -x "$TRAIN" ]; then
+    echo "no install of $COMMIT at $TRAIN: see the install lines at the top of $0" >&2
+    exit 1
+fi
+
+start() {  # run_dir seed overrides...
+    local run=$1 seed=$2
+    shift 2
+    [ -f "$run/summary.json" ] && { echo "done: $run"; return; }
+    if pgrep -f "ccrl-train .*hydra.run.dir=$run\$" > /dev/null; then
+        echo "already training: $run"
+        return
+    fi
+    local resume=()
+    [ -f "$run/checkpoints/last.pt" ] && resume=("resume=$run")
+    echo "start $run (nice $NICENESS)"
+    nohup nice -n "$NICENESS" "$TRAIN" train.num_threads=1 progress=false logger=none \
+        preset=paper algorithm=ccppo train.max_steps=150000 \
+        curriculum.stop_when_converged=false "seed=$seed" "$@" "${resume[@]}" \
+        "hydra.run.dir=$run" > "$LOGS/$(basename "$run").log" 2>&1 &
+}
+
+for seed in 1 11 30; do
+    start "$STUDY/one_robot_seed$seed" "$seed"
+    start "$STUDY/two_robots_seed$seed" "$seed" env.num_robots=2 algorithm/learner=mappo
+done
