@@ -414,3 +414,20 @@ def test_the_authors_released_networks_are_rows_of_their_own_beside_ccrls_runs(s
     assert int(rows[("CCPPO (published)", "tiny/box")]["episodes"]) == 1
     assert int(rows[("ccppo", "test/a")]["episodes"]) == 6  # ccrl's own rows as they were
     assert "| box | CCPPO (published) | 1 |" in (sweep / "report" / "generalization.md").read_text()
+
+
+def test_the_table_shows_each_level_s_first_evaluation(tmp_path):
+    for seed in (1, 2):
+        make_run(tmp_path, "ccppo", seed, max_steps=60_000)
+    assert main([str(tmp_path), "--no-mapping"]) == 0
+    runs = find_runs(tmp_path)
+    rows = {row["level"]: row for row in sample_efficiency(runs)}
+    joined = [level for level in rows if rows[level]["trained_runs"] == 2 and level > 1]
+    assert joined, "the made-up runs never got past their first stage"
+    level = joined[0]
+    firsts = [run.levels[level].explore_rate[0] for run in runs]
+    assert rows[level]["first_rate_mean"] == pytest.approx(np.mean(firsts))
+    assert rows[level]["first_rate_std"] == pytest.approx(np.std(firsts))
+    text = (tmp_path / "report" / "sample_efficiency.md").read_text()
+    section = text.split("## Each level's first evaluation")[1]
+    assert f"{np.mean(firsts):.2f} +- {np.std(firsts):.2f} (2/2)" in section

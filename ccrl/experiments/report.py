@@ -19,7 +19,9 @@ row, bar or panel per group (:func:`group_runs`). Written to ``DIR/report/``:
     Table I: per algorithm and level, the transitions sampled on the level when the EMA
     (tau 0.9) of its evaluation exploration rate first reaches 0.95; mean +- std over the
     seeds that reach it (the mean alone for one seed), with how many did; and where each
-    level's EMA stood at the runs' last evaluation (for runs stopped before the threshold).
+    level's EMA stood at the runs' last evaluation (for runs stopped before the threshold),
+    and each level's rate at its first evaluation (what a curriculum's earlier stages
+    transferred to it).
 ``training_curves.png``
     Fig. 4(a), one panel per algorithm for one seed: each level's EMA exploration rate
     against total vectorised steps, stage switches as vertical lines and each new level's
@@ -451,6 +453,8 @@ def sample_efficiency(runs: list[Run], threshold: float = SAMPLE_EFFICIENCY_THRE
             trained, _ = mean_std([curve.level_transitions[-1] for curve in curves])
             final_mean, final_std = _mean_spread([ema(curve.explore_rate, tau)[-1]
                                                   for curve in curves])
+            # The level's first evaluation: what the earlier stages transferred to it.
+            first_mean, first_std = _mean_spread([curve.explore_rate[0] for curve in curves])
             table.append({
                 "algorithm": algorithm, "level": level, "map": name,
                 "runs": len(values),
@@ -463,6 +467,7 @@ def sample_efficiency(runs: list[Run], threshold: float = SAMPLE_EFFICIENCY_THRE
                 "debiased_transitions_std": debiased_std,
                 "trained_runs": len(curves), "trained_transitions_mean": trained,
                 "final_ema_mean": final_mean, "final_ema_std": final_std,
+                "first_rate_mean": first_mean, "first_rate_std": first_std,
             })
     return table
 
@@ -515,6 +520,13 @@ def _stopped_cell(row: dict) -> str:
             f"{row['trained_transitions_mean'] / 1e3:.0f} ({row['trained_runs']}/{row['runs']})")
 
 
+def _first_cell(row: dict) -> str:
+    if not row["trained_runs"]:
+        return "-"
+    return (f"{_plus_minus(row['first_rate_mean'], row['first_rate_std'], 1, 2)} "
+            f"({row['trained_runs']}/{row['runs']})")
+
+
 def write_sample_efficiency(table: list[dict], out_dir: Path, threshold: float, tau: float):
     write_csv(out_dir / "sample_efficiency.csv", table)
     lines = [
@@ -538,6 +550,12 @@ def write_sample_efficiency(table: list[dict], out_dir: Path, threshold: float, 
         "transitions sampled on it by then (x10^3, mean), and (runs that trained on it / "
         "runs).", "",
         *_level_table(table, _stopped_cell),
+        "", "## Each level's first evaluation", "",
+        "The evaluation exploration rate of each level at its first evaluation (for a "
+        "curriculum, the first after the level joins: what the earlier stages transferred "
+        "to it), mean +- std over the runs that trained on the level (the mean alone over "
+        "one), and (runs that trained on it / runs).", "",
+        *_level_table(table, _first_cell),
     ]
     (out_dir / "sample_efficiency.md").write_text("\n".join(lines) + "\n")
 
