@@ -11,6 +11,14 @@ machine of up to 2 cores and half the cores on a bigger one, leaving the rest to
 else runs there; idle OpenMP threads sleep at once instead of spinning
 (``OMP_WAIT_POLICY=PASSIVE``, set when :mod:`ccrl` is imported before torch, unless the
 environment sets it already).
+
+``train.free_cores=true`` (:class:`FreeCoreThreads`) gives the update, before each one, one
+thread per core that the rest of the machine left idle during the previous update, where
+its rollout is large enough for a second thread to pay: on an idle 2-core machine two
+threads from 2,048 transitions on (CCPPO's second stage), one beside a competing busy loop
+or on the paper's first stage. The thread count changes how the
+convolutions' gradients are summed, so such a run's numbers depend on the machine's load;
+the default keeps them the same on a busy and an idle machine.
 """
 
 from __future__ import annotations
@@ -49,7 +57,93 @@ class ThreadPlan:
 
         torch.set_num_threads(self.stepping)
 
-    def learn(self) -> None:
+    def learn(self, transitions: int | None = None) -> None:
+        """Threads for an update on ``transitions`` samples (the same for any number)."""
         import torch
 
         torch.set_num_threads(self.learning)
+
+
+def _machine_busy_seconds() -> float | None:
+    """CPU seconds that every core of the machine spent busy since boot (``/proc/stat``),
+    or None where the file is missing (not Linux) or unreadable."""
+    try:
+        with open("/proc/stat") as stat:
+            fields = stat.readline().split()
+    except OSError:
+        return None
+    if not fields or fields[0] != "cpu":
+        return None
+    ticks = [int(value) for value in fields[1:]]
+    idle = ticks[3] + (ticks[4] if len(ticks) > 4 else 0)  # idle and iowait
+    # steal and guest (from field 8 on) are already counted in user time or are not ours
+    return (sum(ticks[:8]) - idle) / os.sysconf("SC_CLK_TCK")
+
+
+def _process_seconds() -> float:
+    times = os.times()
+    return times.user + times.system
+
+
+#: The smallest rollout per update thread that a second thread sped up: on the 2-core
+#: machine of docs/PERFORMANCE.md a second thread gave 1.0x on 1,024 transitions (the
+#: paper's stage 1, minibatches of 128) and 1.2x to 1.4x on 2,048 to 5,120.
+TRANSITIONS_PER_LEARNING_THREAD = 1024
+
+
+class FreeCoreThreads:
+    """A :class:`ThreadPlan` whose update threads follow the cores left free by everything
+    else on the machine during the previous update (``train.free_cores``).
+
+    ``learn(transitions)`` sets ``1 + free`` threads (at most every core, and at most one
+    per :data:`TRANSITIONS_PER_LEARNING_THREAD` of the update's rollout), ``free`` being the cores
+    that the machine's other processes left idle on average during the previous update
+    (from ``learn()`` to the next ``step()``; their busy time is the machine's less this
+    process's), ``plan.learning`` for the first; ``step()`` sets ``plan.stepping``. Without
+    ``/proc/stat`` it is ``plan`` unchanged. ``chosen`` counts the updates per thread count.
+    """
+
+    def __init__(self, plan: ThreadPlan, cores: int | None = None,
+                 busy_seconds=_machine_busy_seconds, own_seconds=_process_seconds,
+                 clock=None):
+        import time
+
+        self.plan, self.cores = plan, cores or os.cpu_count() or 1
+        self._busy, self._own, self._clock = busy_seconds, own_seconds, clock or time.monotonic
+        self._update_start: tuple[float, float, float] | None = None
+        #: Cores the other processes kept busy during the last update measured.
+        self.others: float | None = None
+        self.chosen: dict[int, int] = {}
+
+    def _sample(self) -> tuple[float, float, float] | None:
+        busy = self._busy()
+        return None if busy is None else (self._clock(), busy, self._own())
+
+    def learning_threads(self, transitions: int | None = None) -> int:
+        """The thread count for the next update, on ``transitions`` samples (None: any
+        number), from the previous update's load."""
+        if self.others is None:
+            return self.plan.learning
+        # A quarter core of slack: a core the others keep 80 % busy is not free.
+        free = int(self.cores - self.others + 0.25) - 1
+        threads = max(1, min(self.cores, 1 + max(0, free)))
+        if transitions is not None:
+            threads = min(threads, max(1, transitions // TRANSITIONS_PER_LEARNING_THREAD))
+        return threads
+
+    def learn(self, transitions: int | None = None) -> None:
+        import torch
+
+        threads = self.learning_threads(transitions)
+        self.chosen[threads] = self.chosen.get(threads, 0) + 1
+        torch.set_num_threads(threads)
+        self._update_start = self._sample()
+
+    def step(self) -> None:
+        start, self._update_start = self._update_start, None
+        if start is not None:
+            end = self._sample()
+            if end is not None and end[0] > start[0]:
+                others = (end[1] - start[1]) - (end[2] - start[2])
+                self.others = max(0.0, others) / (end[0] - start[0])
+        self.plan.step()

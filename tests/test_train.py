@@ -771,3 +771,23 @@ def test_resume_refuses_an_edited_map_and_warns_for_a_checkpoint_without_map_has
         assert _run(tmp_path / "run", *common, "train.max_steps=16",
                     f"resume={tmp_path / 'run'}")["vector_step"] == 16
     assert "records no map hashes" in caplog.text
+
+
+@pytest.mark.slow
+def test_free_cores_choose_each_update_s_threads_and_say_so(tmp_path, caplog, monkeypatch):
+    chosen = []
+    real = loop.FreeCoreThreads.learning_threads
+    monkeypatch.setattr(loop.FreeCoreThreads, "learning_threads",
+                        lambda self, transitions=None: chosen.append(transitions)
+                        or real(self, transitions))
+    before = torch.get_num_threads()
+    with caplog.at_level("INFO", logger=loop.__name__):
+        summary = _run(tmp_path / "run", "maps.train=[tiny/box]", "train.max_steps=32",
+                       "train.free_cores=true", "logger=none")
+    torch.set_num_threads(before)
+    updates = summary["vector_step"] // 8
+    # Every update asked for its threads with its rollout's size: 1 copy x 8 steps.
+    assert chosen == [8] * updates
+    [line] = [r.message for r in caplog.records if "train.free_cores" in r.message]
+    # 8 transitions are far below a second thread's share: one thread for every update.
+    assert line.endswith(f"updates per torch thread count {{1: {updates}}}")

@@ -30,7 +30,8 @@ def without_hydra_overrides(overrides: list[str]) -> list[str]:
 #: Keys that never name a sweep job's directory: seed and algorithm name every one
 #: already (``ALGO_seedS``), the others change how a run is watched or continued, not
 #: what it learns.
-UNNAMED_KEYS = ("seed", "algorithm", "resume", "progress", "logger", "train.num_threads")
+UNNAMED_KEYS = ("seed", "algorithm", "resume", "progress", "logger", "train.num_threads",
+                "train.free_cores")
 #: Hydra's list of the keys its ``hydra.job.override_dirname`` leaves out.
 EXCLUDE_KEYS = "hydra.job.config.override_dirname.exclude_keys"
 

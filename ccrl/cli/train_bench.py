@@ -12,7 +12,8 @@ to the default setting's.
 Settings: ``default`` (``train.num_threads=0``, :meth:`ccrl.threads.ThreadPlan.automatic`),
 ``one-thread`` (``train.num_threads=1``), ``all-threads`` (every core throughout, OpenMP
 threads sleeping when idle) and ``all-threads-spinning`` (the same with OpenMP's spinning
-wait: torch's own default, which ccrl-train used before).
+wait: torch's own default, which ccrl-train used before) and ``free-cores``
+(``train.free_cores=true``: the update on the cores the rest of the machine leaves idle).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ SETTINGS: dict[str, tuple[list[str], dict[str, str]]] = {
     "all-threads": ([f"train.num_threads={os.cpu_count()}"], {}),
     "all-threads-spinning": ([f"train.num_threads={os.cpu_count()}"],
                              {"OMP_WAIT_POLICY": "ACTIVE"}),
+    "free-cores": (["train.free_cores=true"], {}),
 }
 
 

@@ -182,7 +182,8 @@ class Runs:
 #: that differ only in these (and the seed) are seeds of one experiment. ``maps.test``:
 #: evaluation maps, in the training config of older versions.
 RUN_ONLY_KEYS = ("seed", "resume", "progress", "logger", "objective", "device",
-                 "train.num_threads", "env.num_workers", "algorithm.learner.compile", "maps.test")
+                 "train.num_threads", "train.free_cores", "env.num_workers",
+                 "algorithm.learner.compile", "maps.test")
 
 
 # -- reading -------------------------------------------------------------------------------

@@ -206,6 +206,11 @@ class TrainConfig:
     # cores, else half the cores (measured, see ccrl.threads).
     num_threads: int = bounded(0, ge=0, help="torch threads: 0 chooses per phase "
                                              "(ccrl.threads), N uses N throughout")
+    # Off by default: the thread count changes the gradients' summation order, so a run
+    # with it repeats itself only on a machine as loaded as before (ccrl.threads).
+    free_cores: bool = described(
+        False, "Before each update, one more torch thread per core the rest of the machine "
+               "left idle during the previous update (a run's numbers then depend on the load)")
 
 
 @dataclass
