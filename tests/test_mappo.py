@@ -15,6 +15,7 @@ from ccrl.agent.mappo import IPPO, MAPPO, TeamPPOSettings, expand_team_done
 from ccrl.agent.models import AUX_SIZE, MAP_SHAPE, NUM_ACTIONS
 from ccrl.agent.ppo import PPODrAC
 from ccrl.agent.recurrent_ppo import RecurrentPPO
+from ccrl.env.transforms import rotate_state
 
 LEARNERS = {"mappo": "ccrl.agent.mappo.MAPPO", "ippo": "ccrl.agent.mappo.IPPO"}
 OPTIM = {"lr": 1e-3, "eps": 1e-5, "weight_decay": 1e-3}
@@ -57,10 +58,11 @@ def _rollout(learner, levels=2, copies=2, steps=8, seed=0):
 
 # -- config and team sizes ---------------------------------------------------------------
 @pytest.mark.parametrize("name", LEARNERS)
-def test_each_learner_has_ppos_keys_and_no_drac_or_compile(name):
+def test_each_learner_has_ppos_keys_and_drac_but_no_compile(name):
     node = learner_node({"_target_": LEARNERS[name]})
     assert set(node) - {"_target_"} == {field for field in TeamPPOSettings.__dataclass_fields__}
-    assert "drac_coeff" not in node and "compile" not in node
+    assert node["drac_coeff"] == learner_node({"_target_": "ccrl.agent.ppo.PPODrAC"})["drac_coeff"]
+    assert "compile" not in node
 
 
 def test_a_team_learner_takes_teams_and_a_one_robot_learner_one_robot():
@@ -230,3 +232,50 @@ def test_the_update_draws_from_its_own_generator_which_its_state_carries():
     assert stats[0] == stats[1]
     for old, new in zip(first.parameters, second.parameters):
         torch.testing.assert_close(old, new, rtol=0, atol=0)
+
+
+# -- DrAC over the team -----------------------------------------------------------------
+def _minibatch(generator):
+    batch = _states([6], generator)
+    batch["agents", "action"] = torch.randint(0, NUM_ACTIONS, (6, ROBOTS), generator=generator)
+    batch["agents", "action_log_prob"] = torch.full((6, ROBOTS), -1.1)
+    batch["agents", "advantage"] = torch.randn(6, ROBOTS, 1, generator=generator)
+    batch["agents", "value_target"] = torch.randn(6, ROBOTS, 1, generator=generator)
+    return batch
+
+
+@pytest.mark.parametrize("name", LEARNERS)
+def test_the_drac_term_turns_every_robot_s_state_by_one_k(name):
+    learner = _learner(name)
+    batch = _minibatch(torch.Generator().manual_seed(3))
+    before = learner.generator.get_state()
+    losses = learner.loss(batch)
+    # The k the loss drew: the first draw of its generator.
+    k = int(torch.randint(1, 4, (), generator=torch.Generator().set_state(before)))
+    maps, aux = batch["agents", "map_obs"], batch["agents", "aux_obs"]
+    turned_maps, turned_aux = rotate_state(maps.flatten(0, 1), aux.flatten(0, 1), k)
+    turned = batch.clone()
+    turned["agents", "map_obs"] = turned_maps.unflatten(0, (6, ROBOTS))
+    turned["agents", "aux_obs"] = turned_aux.unflatten(0, (6, ROBOTS))
+    with torch.no_grad():
+        clean_out, turned_out = learner.agent(batch.clone()), learner.agent(turned)
+    log_p = clean_out["agents", "logits"].log_softmax(-1)
+    log_q = turned_out["agents", "logits"].log_softmax(-1)
+    kl = (log_p.exp() * (log_p - log_q)).sum(-1).mean()
+    gap = 0.5 * (clean_out["agents", "state_value"]
+                 - turned_out["agents", "state_value"]).pow(2).mean()
+    drac = learner.loss.drac_coeff
+    assert drac == 0.1
+    torch.testing.assert_close(losses["loss_drac"], drac * (kl + gap), rtol=1e-4, atol=1e-6)
+    # Its gradient reaches the encoder through the turned states only.
+    learner.agent.zero_grad()
+    losses["loss_drac"].backward()
+    assert learner.agent.module[0].module.map_encoder.conv1.weight.grad.abs().sum() > 0
+
+
+def test_without_drac_the_loss_has_no_drac_term_and_draws_nothing():
+    learner = _learner("mappo", drac_coeff=0.0)
+    before = learner.generator.get_state()
+    losses = learner.loss(_minibatch(torch.Generator().manual_seed(3)))
+    assert "loss_drac" not in losses.keys()
+    assert torch.equal(learner.generator.get_state(), before)

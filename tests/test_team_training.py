@@ -48,11 +48,11 @@ def test_a_learner_and_a_team_size_that_do_not_go_together_are_a_one_line_error(
 
 @pytest.mark.parametrize("learner, target", [("mappo", "ccrl.agent.mappo.MAPPO"),
                                              ("ippo", "ccrl.agent.mappo.IPPO")])
-def test_the_learner_files_select_the_team_learners_with_ppos_keys(learner, target):
+def test_the_learner_files_select_the_team_learners_with_ppos_and_dracs_keys(learner, target):
     node = load_config(["env.num_robots=2", f"algorithm/learner={learner}"]).algorithm.learner
     assert node["_target_"] == target
     assert (node["epochs"], node["minibatches"], node["gamma"]) == (10, 8, 0.995)
-    assert "drac_coeff" not in node and "compile" not in node
+    assert node["drac_coeff"] == 0.1 and "compile" not in node
 
 
 # -- a team's rollout through the learner --------------------------------------------------

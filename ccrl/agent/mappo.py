@@ -21,7 +21,8 @@ team's ``done`` / ``terminated`` (``[N, 1]`` at the root) are expanded to every 
 robot of a transition, which the centralised critic needs), drawn from the learner's own
 generator (:class:`~ccrl.agent.losses.PPOUpdate`). With ``share_params`` the centralised
 critic gives every robot the same value: under ``env.robot_reward=team`` every robot's
-return is the same too. There is no DrAC term and nothing is compiled.
+return is the same too. With ``drac_coeff`` > 0 (the default, as PPO + DrAC's) the loss
+adds the DrAC rotation term over the team (:class:`TeamPPOLoss`); nothing is compiled.
 
 Example:
     >>> from ccrl.agent.learner import make_learner
@@ -45,7 +46,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
 from torchrl.envs import Transform
@@ -82,6 +83,9 @@ class TeamPPOSettings(PPOKeys):
     minibatches: int = bounded(8, ge=1, help="Minibatches of team steps per epoch; must "
                                              "divide train.rollout_steps x "
                                              "env.num_envs_per_map")
+    drac_coeff: float = bounded(0.1, ge=0.0, help="Weight of the DrAC rotation term (every "
+                                                  "robot's state turned by one k); 0 turns "
+                                                  "it off")
 
 
 def make_team_agent(model: Mapping[str, Any], sizes: Mapping[str, Any], *,
@@ -161,12 +165,21 @@ class TeamPPOLoss(nn.Module):
     """``ClipPPOLoss`` on the team keys: the encoder runs once on a ``[B]`` minibatch of
     team steps, the heads and the losses take the robots' features ``[B, R, F]``. Every
     statistic is a mean over the minibatch's robot steps (a per-robot diagnostic, the mean
-    over the robots)."""
+    over the robots).
+
+    With ``drac_coeff`` > 0 it adds one robot's DrAC term (:class:`~ccrl.agent.losses.
+    PPODrACLoss`) over the team: every robot's state turned by one ``k`` drawn from
+    ``generator`` per minibatch (the whole team's, so that a centralised critic sees a
+    turned team), the KL of each robot's clean policy to its turned one and half the
+    squared gap of their values, averaged over the robot steps."""
 
     def __init__(self, agent: ActorValueOperator, *, clip_epsilon: float,
-                 entropy_coeff: float, critic_coeff: float, normalize_advantage: bool):
+                 entropy_coeff: float, critic_coeff: float, normalize_advantage: bool,
+                 drac_coeff: float = 0.0, generator: torch.Generator | None = None):
         super().__init__()
         self.encoder = agent.module[0]
+        self.policy_head, self.value_head = agent.get_policy_head(), agent.get_value_head()
+        self.drac_coeff, self.generator = drac_coeff, generator
         self.ppo = ClipPPOLoss(
             agent.get_policy_head(), agent.get_value_head(),
             clip_epsilon=clip_epsilon, entropy_coeff=entropy_coeff,
@@ -182,10 +195,41 @@ class TeamPPOLoss(nn.Module):
             "done", "terminated")})
 
     def forward(self, batch: TensorDictBase) -> TensorDictBase:
-        losses = self.ppo(self.encoder(batch.copy()))
+        if not self.drac_coeff:
+            losses = self.ppo(self.encoder(batch.copy()))
+        else:
+            clean, turned = self._features_with_rotation(batch)
+            losses = self.ppo(batch.copy().set((AGENTS, FEATURES_KEY), clean))
         # ClipPPOLoss gives some diagnostics per robot (explained_variance, ESS): their
         # means, so that every entry is one number.
-        return losses.apply(lambda value: value.mean() if value.ndim else value)
+        losses = losses.apply(lambda value: value.mean() if value.ndim else value)
+        if self.drac_coeff:
+            losses.set("loss_drac", self.drac_coeff * self._drac(clean, turned))
+        return losses
+
+    def _features_with_rotation(self, batch: TensorDictBase):
+        """Every robot's features ``[B, R, F]``, clean and turned by one random k, from one
+        encoder call on the flattened robot steps."""
+        maps, aux = batch.get((AGENTS, MAP_KEY)), batch.get((AGENTS, AUX_KEY))
+        steps = maps.shape[:-3]
+        k = int(torch.randint(1, 4, (), generator=self.generator))
+        features = self.encoder.module.forward_with_rotation(
+            maps.reshape(-1, *maps.shape[-3:]), aux.reshape(-1, aux.shape[-1]), k)
+        clean, turned = features.unflatten(0, (2, *steps)).unbind(0)
+        return clean, turned
+
+    def _drac(self, clean: torch.Tensor, turned: torch.Tensor) -> torch.Tensor:
+        both = torch.cat([clean, turned])
+        heads = TensorDict({AGENTS: TensorDict({FEATURES_KEY: both}, batch_size=both.shape[:2])},
+                           batch_size=both.shape[:1])
+        # torch's Categorical keeps its logits normalised: they are the log-probabilities.
+        log_probs = self.policy_head.get_dist(heads).logits
+        values = self.value_head(heads).get(TEAM_KEYS["value"])
+        size = clean.shape[0]
+        target, rotated = log_probs[:size].detach(), log_probs[size:]
+        kl = (target.exp() * (target - rotated)).sum(-1).mean()
+        value_gap = 0.5 * (values[:size].detach() - values[size:]).pow(2).mean()
+        return kl + value_gap
 
 
 class MAPPO:
@@ -203,9 +247,10 @@ class MAPPO:
     def __init__(self, agent: ActorValueOperator, settings: TeamPPOSettings, *,
                  optim: Mapping[str, Any], device: str | torch.device = "cpu", seed: int = 0):
         self.agent, self.optim = agent, dict(optim)
-        # The update's own draws (the minibatches): nothing else moves them.
+        # The update's own draws (the minibatches, DrAC's turns): nothing else moves them.
         self.generator = torch.Generator().manual_seed(seed)
-        self.loss = TeamPPOLoss(agent, **loss_coefficients(settings))
+        self.loss = TeamPPOLoss(agent, **loss_coefficients(settings),
+                                drac_coeff=settings.drac_coeff, generator=self.generator)
         self.advantage = TeamAdvantage(agent, gamma=settings.gamma, lmbda=settings.lmbda,
                                        bootstrap_truncation=settings.bootstrap_truncation)
         self.optimizer = torch.optim.AdamW(
