@@ -2,16 +2,16 @@
 # The team study (docs/MULTI_ROBOT.md): CCPPO in the paper's setting, seeds 1, 11 and 30, one
 # robot (PPO + DrAC) against a team of two (MAPPO), each run to the same 150,000 vectorised
 # steps with the same env copies per stage, so every robot of either arm trains on the same
-# number of transitions. Every run comes from one install of commit 86b9f78, outside the
+# number of transitions. Every run comes from one install of commit ec11904, outside the
 # work tree. Run from the repository root; it starts the jobs in the background and returns.
 # A run is done when its summary.json exists; a run stopped by a signal resumes from the
 # checkpoint of its last evaluation when this script is run again.
 #
 # Install first (about 3 minutes):
-#   mkdir -p /tmp/ccrl_86b9f78 && git archive 86b9f78 | tar -x -C /tmp/ccrl_86b9f78
-#   python3 -m venv /tmp/venv_team && /tmp/venv_team/bin/pip install torch==2.13.0 /tmp/ccrl_86b9f78
+#   mkdir -p /tmp/ccrl_ec11904 && git archive ec11904 | tar -x -C /tmp/ccrl_ec11904
+#   python3 -m venv /tmp/venv_team && /tmp/venv_team/bin/pip install torch==2.13.0 /tmp/ccrl_ec11904
 set -euo pipefail
-COMMIT=86b9f78
+COMMIT=ec11904
 TRAIN=${TRAIN:-/tmp/venv_team/bin/ccrl-train}
 STUDY=docs/results/multi_robot
 LOGS=${LOGS:-/tmp/teamlogs}
