@@ -4,8 +4,11 @@
 # steps with the same env copies per stage, so every robot of either arm trains on the same
 # number of transitions. Every run comes from one install of commit ec11904, outside the
 # work tree. Run from the repository root; it starts the jobs in the background and returns.
-# A run is done when its summary.json exists; a run stopped by a signal resumes from the
-# checkpoint of its last evaluation when this script is run again.
+# A run is done when its summary.json exists; a run stopped by a signal resumes from its
+# checkpoint when this script is run again. Stop the jobs with SIGTERM; a run stopped
+# between two evaluations keeps the updates since the last one, and resumed from there it
+# starts new episodes rather than repeating the uninterrupted run exactly (RUNLOG.md says
+# where each run stood at each stop).
 #
 # Install first (about 3 minutes):
 #   mkdir -p /tmp/ccrl_ec11904 && git archive ec11904 | tar -x -C /tmp/ccrl_ec11904
