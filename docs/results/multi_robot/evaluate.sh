@@ -30,7 +30,9 @@ baselines() {
 
 evaluate_done() {
     for run in "$STUDY"/*_seed*; do
-        [ -f "$run/summary.json" ] && [ ! -f "$run/evaluation.csv" ] || continue
+        # done: ended at its budget (a run stopped by a signal names the signal there)
+        grep -qE '"ended": "(budget|converged)"' "$run/summary.json" 2> /dev/null \
+            && [ ! -f "$run/evaluation.csv" ] || continue
         sleep 30  # let the job's process exit
         echo "$(date +%H:%M:%S) evaluating $run"
         evaluate "$run" "checkpoint=$run"  # a team checkpoint evaluates with its own team

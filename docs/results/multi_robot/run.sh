@@ -4,7 +4,8 @@
 # steps with the same env copies per stage, so every robot of either arm trains on the same
 # number of transitions. Every run comes from one install of commit ec11904, outside the
 # work tree. Run from the repository root; it starts the jobs in the background and returns.
-# A run is done when its summary.json exists; a run stopped by a signal resumes from its
+# A run is done when its summary.json says it ended at its budget (one stopped by a signal
+# says the signal's name there); a run stopped by a signal resumes from its
 # checkpoint when this script is run again. Stop the jobs with SIGTERM; a run stopped
 # between two evaluations keeps the updates since the last one, and resumed from there it
 # starts new episodes rather than repeating the uninterrupted run exactly (RUNLOG.md says
@@ -25,10 +26,14 @@ if [ ! -x "$TRAIN" ]; then
     exit 1
 fi
 
+done_run() {  # ended at its budget, not stopped by a signal
+    grep -qE '"ended": "(budget|converged)"' "$1/summary.json" 2> /dev/null
+}
+
 start() {  # run_dir seed overrides...
     local run=$1 seed=$2
     shift 2
-    [ -f "$run/summary.json" ] && { echo "done: $run"; return; }
+    done_run "$run" && { echo "done: $run"; return; }
     if pgrep -f "ccrl-train .*hydra.run.dir=$run\$" > /dev/null; then
         echo "already training: $run"
         return
