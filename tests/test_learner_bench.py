@@ -47,3 +47,32 @@ def test_the_ceiling_backpropagates_through_every_parameter():
     network_passes(agent, _rollout(), epochs=1, minibatches=2, drac=True,
                    generator=torch.Generator().manual_seed(0))
     assert seen == {name for name, _ in agent.named_parameters()}
+
+
+def test_the_aten_pool_rounds_pool_with_aten_and_restore_the_fused_pool(monkeypatch):
+    import argparse
+
+    import torch.nn.functional as F
+
+    from ccrl.agent import models
+    from ccrl.cli.learner_bench import add_learner_args, run_learner_bench
+
+    aten_pools = []
+    aten_pool = F.max_pool2d
+    monkeypatch.setattr(F, "max_pool2d",
+                        lambda *a, **k: aten_pools.append(1) or aten_pool(*a, **k))
+    fused = models.max_pool2_relu
+
+    def pools_in_a_run(*extra):
+        aten_pools.clear()
+        args = add_learner_args(argparse.ArgumentParser()).parse_args(
+            ["--envs", "1", "--steps", "16", "--epochs", "1", "--minibatches", "2",
+             "--rounds", "1", "--compile", "false", "--threads", "1", *extra])
+        return run_learner_bench(args), len(aten_pools)
+
+    plain_only, with_aten_rounds = pools_in_a_run()[1], pools_in_a_run("--aten-pool")
+    result, pools = with_aten_rounds
+    assert result["aten_pool_transitions_per_s"] > 0 and result["fused_pool_speedup"] > 0
+    # Two rounds (warm-up, timed) of 2 value passes + 2 minibatches, 2 pools each.
+    assert pools - plain_only == 2 * (2 + 2) * 2
+    assert models.max_pool2_relu is fused

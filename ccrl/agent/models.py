@@ -45,6 +45,7 @@ from torchrl.data import Composite, TensorSpec
 from torchrl.envs.utils import exploration_type
 from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperator
 
+from ccrl.agent.pooling import max_pool2_relu
 from ccrl.env.simulator import AGENTS
 from ccrl.env.transforms import rotate_state
 
@@ -83,7 +84,9 @@ class ConvMapEncoder(nn.Module):
     Takes uint8 maps (0..255) or floats already in [0, 1]; returns ``[*B, hidden_size]``.
     The convolutions run in channels-last layout: on CPU (oneDNN) that is about twice as
     fast as NCHW for these narrow layers. Each block pools before its ReLU, which equals
-    ReLU then pool (ReLU is monotonic) on a quarter of the elements.
+    ReLU then pool (ReLU is monotonic) on a quarter of the elements, and on float32 CPU
+    batches the pool and ReLU are one kernel each way (:mod:`ccrl.agent.pooling`: same
+    values, same gradients).
     """
 
     def __init__(
@@ -113,9 +116,9 @@ class ConvMapEncoder(nn.Module):
     @staticmethod
     def _blocks(maps, conv1_weight, conv1_bias, conv2_weight, conv2_bias, groups=1):
         hidden = F.conv2d(maps, conv1_weight, conv1_bias, padding=conv1_weight.shape[-1] // 2)
-        hidden = F.relu(F.max_pool2d(hidden, 2))
+        hidden = max_pool2_relu(hidden)
         hidden = F.conv2d(hidden, conv2_weight, conv2_bias, groups=groups)
-        return F.relu(F.max_pool2d(hidden, 2))
+        return max_pool2_relu(hidden)
 
     def _head(self, blocks: torch.Tensor) -> torch.Tensor:
         # flatten() reads channels-last memory in NCHW order, as the paper's network does.

@@ -15,6 +15,9 @@ then ``--epochs`` x ``--minibatches`` optimiser steps with the DrAC term.
   DrAC) and the backward pass of a trivial loss, with no loss terms, no optimiser, no
   TensorDict and no replay buffer. What the update cannot beat on this machine without
   faster kernels; ``of_ceiling`` is the update's rate as a fraction of it.
+* ``aten_pool`` (with ``--aten-pool``): ccrl's update again, on a second learner built the
+  same way, with the encoder's fused max-pool + ReLU (:mod:`ccrl.agent.pooling`) replaced
+  by ATen's two calls; ``fused_pool_speedup`` is the per-round ratio of their times.
 
 The rounds alternate between the two so that a busy machine slows both alike; the main
 figures are medians over the rounds (``speedup``: the median of the per-round ratios;
@@ -30,11 +33,13 @@ import json
 import math
 import statistics
 import time
+from unittest import mock
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ccrl.agent import models
 from ccrl.env.transforms import rotate_state
 from ccrl.threads import ThreadPlan
 
@@ -48,13 +53,16 @@ def add_learner_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser
     parser.add_argument("--minibatches", type=int, default=8)
     parser.add_argument("--no-drac", action="store_true", help="leave the DrAC term out")
     parser.add_argument("--compile", default="auto", choices=["auto", "true", "false"],
-                        help="compile the loss (algorithm.learner.compile; auto: on CUDA only)")
+                        help="compile the loss (algorithm.learner.compile; auto: on CUDA, and on "
+                             "the CPU with a C++ compiler)")
     parser.add_argument("--precision", default="float32", choices=["float32", "bfloat16"],
                         help="map encoder precision (model.precision)")
     parser.add_argument("--rounds", type=int, default=7, help="timed updates per learner")
     parser.add_argument("--threads", type=int, default=0,
                         help="torch threads (0: what ccrl-train's update uses by default)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--aten-pool", action="store_true",
+                        help="also time the update with ATen's max-pool and ReLU")
     parser.add_argument("--ceiling", action="store_true",
                         help="also time the network's forward and backward passes alone")
     return parser
@@ -208,6 +216,15 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
         learners["ceiling"] = lambda: network_passes(
             passes_agent, data, epochs=args.epochs, minibatches=args.minibatches,
             drac=not args.no_drac, generator=generator)
+    if args.aten_pool:
+        aten_learner = make_learner_for(config)
+
+        def aten_update():
+            with mock.patch.object(models, "max_pool2_relu",
+                                   lambda x: F.relu(F.max_pool2d(x, 2))):
+                aten_learner.update(data.clone())
+
+        learners["aten_pool"] = aten_update
     seconds = {name: [] for name in learners}
     for round_ in range(args.rounds + 1):  # round 0 warms up (and compiles)
         for name, learn in learners.items():
@@ -238,6 +255,10 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
         result["ceiling_transitions_per_s"] = round(rate["ceiling"], 1)
         result["of_ceiling"] = round(statistics.median(
             ceiling / ours for ours, ceiling in zip(seconds["ccrl"], seconds["ceiling"])), 3)
+    if args.aten_pool:
+        result["aten_pool_transitions_per_s"] = round(rate["aten_pool"], 1)
+        result["fused_pool_speedup"] = round(statistics.median(
+            aten / ours for ours, aten in zip(seconds["ccrl"], seconds["aten_pool"])), 3)
     return result
 
 
