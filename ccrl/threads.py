@@ -12,6 +12,15 @@ else runs there; idle OpenMP threads sleep at once instead of spinning
 (``OMP_WAIT_POLICY=PASSIVE``, set when :mod:`ccrl` is imported before torch, unless the
 environment sets it already).
 
+The update also splits each minibatch's map-encoder passes into chunks
+(``model.grad_chunks``, :mod:`ccrl.agent.models`) whose gradients are summed in chunk
+order, so its numbers are the same however many threads run the chunks. On a machine of
+2 cores the automatic plan runs them on up to 2 threads (:func:`run_chunks`;
+``chunk_workers``), one torch thread each, and :func:`update_threads` gives a run's
+updates the second one only while the rest of the machine leaves a core free
+(:class:`FreeCoreChunks`): 1.16x to 1.55x the update on an idle machine, 0.89x to 0.97x
+beside a busy loop, had it kept two.
+
 ``train.free_cores=true`` (:class:`FreeCoreThreads`) gives the update, before each one, one
 thread per core that the rest of the machine left idle during the previous update, where
 its rollout is large enough for a second thread to pay: on an idle 2-core machine two
@@ -24,7 +33,10 @@ the default keeps them the same on a busy and an idle machine.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 #: OpenMP reads its waiting policy once, when torch loads it: :mod:`ccrl` sets it first.
 OPENMP_WAIT_POLICY = ("OMP_WAIT_POLICY", "PASSIVE")
@@ -37,19 +49,25 @@ def prefer_passive_openmp_wait() -> None:
 
 @dataclass(frozen=True)
 class ThreadPlan:
-    """Torch intra-op threads while stepping envs (and evaluating) and while learning."""
+    """Torch intra-op threads while stepping envs (and evaluating) and while learning, and
+    the threads that run the update's chunks (:func:`run_chunks`), each with ``learning``
+    intra-op threads."""
 
     stepping: int
     learning: int
+    chunk_workers: int = 1
 
     @classmethod
     def automatic(cls) -> "ThreadPlan":
         cores = os.cpu_count() or 1
-        return cls(stepping=1, learning=1 if cores <= 2 else cores // 2)
+        if cores <= 2:
+            return cls(stepping=1, learning=1, chunk_workers=cores)
+        return cls(stepping=1, learning=cores // 2)
 
     @classmethod
     def from_setting(cls, num_threads: int) -> "ThreadPlan":
-        """``num_threads`` threads throughout, or :meth:`automatic` for 0."""
+        """``num_threads`` threads throughout (chunks in turn on the calling thread), or
+        :meth:`automatic` for 0."""
         return cls(num_threads, num_threads) if num_threads else cls.automatic()
 
     def step(self) -> None:
@@ -62,6 +80,60 @@ class ThreadPlan:
         import torch
 
         torch.set_num_threads(self.learning)
+        set_chunk_workers(self.chunk_workers)
+
+
+class _ChunkWorkers:
+    """The threads beside the caller's that :func:`run_chunks` hands chunks to."""
+
+    def __init__(self):
+        self.count, self.pool = 1, None
+
+    def resize(self, count: int) -> None:
+        if count == self.count:
+            return
+        if self.pool is not None:
+            self.pool.shutdown(wait=True)
+        self.count = count
+        self.pool = (ThreadPoolExecutor(count - 1, thread_name_prefix="ccrl-chunk")
+                     if count > 1 else None)
+
+
+_CHUNK_WORKERS = _ChunkWorkers()
+
+
+def set_chunk_workers(count: int) -> None:
+    """How many threads :func:`run_chunks` uses from now on, the caller's included."""
+    if count < 1:
+        raise ValueError(f"chunk workers must be at least 1, got {count}")
+    _CHUNK_WORKERS.resize(count)
+
+
+def chunk_workers() -> int:
+    return _CHUNK_WORKERS.count
+
+
+def run_chunks(work: Callable[[Any], Any], chunks: Sequence[Any]) -> list[Any]:
+    """``[work(chunk) for chunk in chunks]``, the chunks shared among the chunk workers
+    (the calling thread takes every ``count``-th, beginning with the first). ``work`` must
+    set whatever thread-local torch state it needs (grad mode, autocast) itself."""
+    import torch
+
+    pool, count = _CHUNK_WORKERS.pool, _CHUNK_WORKERS.count
+    if pool is None or len(chunks) < 2:
+        return [work(chunk) for chunk in chunks]
+    threads = torch.get_num_threads()
+
+    def in_worker(chunk):
+        # OpenMP's thread count is per thread, and oneDNN reads it: a worker left at
+        # OpenMP's default would sum the convolutions' gradients in another order.
+        torch.set_num_threads(threads)
+        return work(chunk)
+
+    futures = {i: pool.submit(in_worker, chunk) for i, chunk in enumerate(chunks) if i % count}
+    results = {i: work(chunk) for i, chunk in enumerate(chunks) if not i % count}
+    results.update((i, future.result()) for i, future in futures.items())
+    return [results[i] for i in range(len(chunks))]
 
 
 def _machine_busy_seconds() -> float | None:
@@ -119,14 +191,24 @@ class FreeCoreThreads:
         busy = self._busy()
         return None if busy is None else (self._clock(), busy, self._own())
 
+    #: What :attr:`chosen` counts, for the run's log.
+    counts = "torch thread count"
+
+    def _free_cores(self) -> int | None:
+        """Cores beside this process's that the others left idle during the previous
+        update, or None before the first update measured."""
+        if self.others is None:
+            return None
+        # A quarter core of slack: a core the others keep 80 % busy is not free.
+        return max(0, int(self.cores - self.others + 0.25) - 1)
+
     def learning_threads(self, transitions: int | None = None) -> int:
         """The thread count for the next update, on ``transitions`` samples (None: any
         number), from the previous update's load."""
-        if self.others is None:
+        free = self._free_cores()
+        if free is None:
             return self.plan.learning
-        # A quarter core of slack: a core the others keep 80 % busy is not free.
-        free = int(self.cores - self.others + 0.25) - 1
-        threads = max(1, min(self.cores, 1 + max(0, free)))
+        threads = max(1, min(self.cores, 1 + free))
         if transitions is not None:
             threads = min(threads, max(1, transitions // TRANSITIONS_PER_LEARNING_THREAD))
         return threads
@@ -137,6 +219,7 @@ class FreeCoreThreads:
         threads = self.learning_threads(transitions)
         self.chosen[threads] = self.chosen.get(threads, 0) + 1
         torch.set_num_threads(threads)
+        set_chunk_workers(1)  # the free cores go to the operators' own threads
         self._update_start = self._sample()
 
     def step(self) -> None:
@@ -147,3 +230,37 @@ class FreeCoreThreads:
                 others = (end[1] - start[1]) - (end[2] - start[2])
                 self.others = max(0.0, others) / (end[0] - start[0])
         self.plan.step()
+
+
+class FreeCoreChunks(FreeCoreThreads):
+    """A :class:`ThreadPlan` whose chunk threads (:func:`run_chunks`), at most
+    ``plan.chunk_workers``, follow the cores that everything else on the machine left free
+    during the previous update, measured as :class:`FreeCoreThreads` does; the operators
+    keep ``plan.learning`` threads. The automatic plan's default on a machine of 2 cores:
+    the chunks' sums do not depend on their threads, so neither do the run's numbers,
+    and beside a busy loop two chunk threads took 0.89x to 0.97x the time of one
+    (docs/PERFORMANCE.md), so a busy machine gets one."""
+
+    counts = "chunk thread count"
+
+    def learn(self, transitions: int | None = None) -> None:
+        import torch
+
+        free = self._free_cores()
+        workers = self.plan.chunk_workers if free is None else max(
+            1, min(self.plan.chunk_workers, 1 + free))
+        self.chosen[workers] = self.chosen.get(workers, 0) + 1
+        torch.set_num_threads(self.plan.learning)
+        set_chunk_workers(workers)
+        self._update_start = self._sample()
+
+
+def update_threads(plan: ThreadPlan, free_cores: bool) -> ThreadPlan | FreeCoreThreads:
+    """What a run's update threads follow: ``plan``; with ``free_cores``
+    (``train.free_cores``) the operators' threads on the free cores; else, where ``plan``
+    has more than one chunk thread, the chunk threads on the free cores."""
+    if free_cores:
+        return FreeCoreThreads(plan)
+    if plan.chunk_workers > 1:
+        return FreeCoreChunks(plan)
+    return plan

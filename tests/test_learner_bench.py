@@ -67,7 +67,8 @@ def test_the_aten_pool_rounds_pool_with_aten_and_restore_the_fused_pool(monkeypa
         aten_pools.clear()
         args = add_learner_args(argparse.ArgumentParser()).parse_args(
             ["--envs", "1", "--steps", "16", "--epochs", "1", "--minibatches", "2",
-             "--rounds", "1", "--compile", "false", "--threads", "1", *extra])
+             "--rounds", "1", "--compile", "false", "--threads", "1", "--grad-chunks", "1",
+             *extra])
         return run_learner_bench(args), len(aten_pools)
 
     plain_only, with_aten_rounds = pools_in_a_run()[1], pools_in_a_run("--aten-pool")

@@ -8,14 +8,24 @@ import pytest
 
 import torch
 
-from ccrl.threads import FreeCoreThreads, ThreadPlan
+from ccrl.threads import (
+    FreeCoreChunks,
+    FreeCoreThreads,
+    ThreadPlan,
+    chunk_workers,
+    run_chunks,
+    set_chunk_workers,
+    update_threads,
+)
 
 
-@pytest.mark.parametrize("cores, learning", [(1, 1), (2, 1), (8, 4), (16, 8)])
+@pytest.mark.parametrize("cores, learning, chunk_workers", [(1, 1, 1), (2, 1, 2), (8, 4, 1),
+                                                             (16, 8, 1)])
 def test_automatic_plan_steps_on_one_thread_and_learns_on_a_share_of_the_cores(
-        monkeypatch, cores, learning):
+        monkeypatch, cores, learning, chunk_workers):
     monkeypatch.setattr(os, "cpu_count", lambda: cores)
-    assert ThreadPlan.automatic() == ThreadPlan(stepping=1, learning=learning)
+    assert ThreadPlan.automatic() == ThreadPlan(stepping=1, learning=learning,
+                                                chunk_workers=chunk_workers)
 
 
 def test_an_explicit_thread_count_holds_for_every_phase(monkeypatch):
@@ -112,3 +122,52 @@ def test_free_core_threads_leave_a_small_rollout_on_one_thread(transitions, expe
     machine.run(1.0, own_cores=1, other_cores=0)
     threads.step()
     assert threads.learning_threads(transitions) == expected
+
+
+@pytest.mark.parametrize("workers", [1, 2, 3])
+def test_run_chunks_returns_every_chunks_result_in_order_on_any_worker_count(workers):
+    import threading
+
+    set_chunk_workers(workers)
+    try:
+        names = run_chunks(lambda chunk: (chunk, threading.current_thread().name), range(7))
+    finally:
+        set_chunk_workers(1)
+    assert [chunk for chunk, _ in names] == list(range(7))
+    # The caller takes every workers-th chunk from the first; the pool takes the rest.
+    caller = threading.current_thread().name
+    assert [name == caller for _, name in names] == [i % workers == 0 for i in range(7)]
+
+
+def test_a_plan_sets_its_chunk_workers_and_free_cores_keep_one():
+    ThreadPlan(1, 1, chunk_workers=2).learn()
+    assert chunk_workers() == 2
+    FreeCoreThreads(ThreadPlan(1, 1, chunk_workers=2), 2, busy_seconds=lambda: None).learn()
+    assert chunk_workers() == 1
+    with pytest.raises(ValueError, match="at least 1"):
+        set_chunk_workers(0)
+
+
+@pytest.mark.parametrize("others, expected", [(0.0, 2), (0.3, 1), (1.0, 1)])
+def test_free_core_chunks_run_on_two_threads_only_while_a_core_is_free(others, expected):
+    machine = FakeMachine()
+    chunks = FreeCoreChunks(ThreadPlan(1, 1, chunk_workers=2), 2,
+                            busy_seconds=lambda: machine.busy, own_seconds=lambda: machine.own,
+                            clock=lambda: machine.now)
+    try:
+        chunks.learn()  # nothing measured yet: the plan's two chunk threads
+        assert chunk_workers() == 2 and torch.get_num_threads() == 1
+        machine.run(2.0, own_cores=2 - others, other_cores=others)
+        chunks.step()
+        chunks.learn()
+        assert chunk_workers() == expected and torch.get_num_threads() == 1
+        assert chunks.chosen == ({2: 2} if expected == 2 else {2: 1, 1: 1})
+    finally:
+        set_chunk_workers(1)
+
+
+def test_a_runs_update_threads_follow_its_settings():
+    assert isinstance(update_threads(ThreadPlan(1, 1, chunk_workers=2), False), FreeCoreChunks)
+    free = update_threads(ThreadPlan(1, 1, chunk_workers=2), True)
+    assert type(free) is FreeCoreThreads
+    assert update_threads(ThreadPlan(1, 1), False) == ThreadPlan(1, 1)

@@ -13,6 +13,7 @@ import yaml
 
 from ccrl.agent.models import make_agent
 from ccrl.env.builders import make_parallel_env
+from ccrl.threads import FreeCoreChunks, ThreadPlan
 from ccrl.training import loop
 from ccrl.training.checkpoint import load_checkpoint, save_checkpoint
 from ccrl.training.config import ConfigError, load_config, plain_config
@@ -135,6 +136,27 @@ def test_resumed_run_repeats_the_uninterrupted_run(tmp_path):
     weights = [load_checkpoint(tmp_path / run)["agent"] for run in ("whole", "rest")]
     for name, value in weights[0].items():
         torch.testing.assert_close(weights[1][name], value, rtol=0, atol=0)
+
+
+@pytest.mark.slow
+def test_a_run_takes_the_same_steps_on_one_thread_and_on_two_chunk_threads(
+        tmp_path, monkeypatch, caplog):
+    # The default on a 2-core machine runs the encoder's chunks on two threads; a run with
+    # train.num_threads=1 runs them in turn. Their sums are the same, so are the runs.
+    monkeypatch.setattr(ThreadPlan, "automatic",
+                        classmethod(lambda cls: cls(stepping=1, learning=1, chunk_workers=2)))
+    monkeypatch.setattr(FreeCoreChunks, "_free_cores", lambda self: 1)  # however busy
+    common = ["maps.train=[tiny/box,tiny/corridor]", "env.num_envs_per_map=2",
+              "algorithm.learner.minibatches=2", "train.rollout_steps=16", "eval.every=16",
+              "seed=5", "logger=none", "train.max_steps=48"]
+    with caplog.at_level("INFO", logger=loop.__name__):
+        _run(tmp_path / "two", *common, "train.num_threads=0")
+    assert any(r.message.endswith("updates per chunk thread count (from the free cores): "
+                                  "{2: 3}") for r in caplog.records)
+    _run(tmp_path / "one", *common, "train.num_threads=1")
+    assert _metrics(tmp_path / "two") == _metrics(tmp_path / "one")
+    weights = [load_checkpoint(tmp_path / run)["agent"] for run in ("two", "one")]
+    assert all(torch.equal(weights[0][name], weights[1][name]) for name in weights[0])
 
 
 @pytest.mark.slow
@@ -788,6 +810,7 @@ def test_free_cores_choose_each_update_s_threads_and_say_so(tmp_path, caplog, mo
     updates = summary["vector_step"] // 8
     # Every update asked for its threads with its rollout's size: 1 copy x 8 steps.
     assert chosen == [8] * updates
-    [line] = [r.message for r in caplog.records if "train.free_cores" in r.message]
+    [line] = [r.message for r in caplog.records if "from the free cores" in r.message]
     # 8 transitions are far below a second thread's share: one thread for every update.
-    assert line.endswith(f"updates per torch thread count {{1: {updates}}}")
+    assert line.endswith(f"updates per torch thread count (from the free cores): "
+                         f"{{1: {updates}}}")

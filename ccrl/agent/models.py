@@ -45,6 +45,7 @@ from torchrl.data import Composite, TensorSpec
 from torchrl.envs.utils import exploration_type
 from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperator
 
+from ccrl.agent.chunks import in_chunks
 from ccrl.agent.pooling import max_pool2_relu
 from ccrl.env.simulator import AGENTS
 from ccrl.env.transforms import rotate_state
@@ -87,6 +88,10 @@ class ConvMapEncoder(nn.Module):
     ReLU then pool (ReLU is monotonic) on a quarter of the elements, and on float32 CPU
     batches the pool and ReLU are one kernel each way (:mod:`ccrl.agent.pooling`: same
     values, same gradients).
+
+    ``grad_chunks``: where a gradient will be taken, each batch's forward and backward
+    passes run in this many slices on the chunk workers (:mod:`ccrl.agent.chunks`); 1 is
+    one pass.
     """
 
     def __init__(
@@ -94,8 +99,10 @@ class ConvMapEncoder(nn.Module):
         map_shape: Sequence[int] = MAP_SHAPE,
         channels: Sequence[int] = (8, 16),
         hidden_size: int = 32,
+        grad_chunks: int = 1,
     ):
         super().__init__()
+        self.grad_chunks = grad_chunks
         in_channels, height, width = map_shape
         first, second = channels
         self.map_shape = tuple(map_shape)
@@ -120,14 +127,25 @@ class ConvMapEncoder(nn.Module):
         hidden = F.conv2d(hidden, conv2_weight, conv2_bias, groups=groups)
         return max_pool2_relu(hidden)
 
-    def _head(self, blocks: torch.Tensor) -> torch.Tensor:
+    @staticmethod
+    def _head(blocks: torch.Tensor, linear_weight, linear_bias) -> torch.Tensor:
         # flatten() reads channels-last memory in NCHW order, as the paper's network does.
-        return F.relu(self.linear(blocks.flatten(1)))
+        return F.relu(F.linear(blocks.flatten(1), linear_weight, linear_bias))
+
+    def _weights(self) -> tuple[torch.Tensor, ...]:
+        return (self.conv1.weight, self.conv1.bias, self.conv2.weight, self.conv2.bias,
+                self.linear.weight, self.linear.bias)
+
+    @classmethod
+    def _features(cls, maps, conv1_weight, conv1_bias, conv2_weight, conv2_bias,
+                  linear_weight, linear_bias) -> tuple[torch.Tensor]:
+        blocks = cls._blocks(maps, conv1_weight, conv1_bias, conv2_weight, conv2_bias)
+        return (cls._head(blocks, linear_weight, linear_bias),)
 
     def forward(self, map_obs: torch.Tensor) -> torch.Tensor:
-        blocks = self._blocks(self._input(map_obs), self.conv1.weight, self.conv1.bias,
-                              self.conv2.weight, self.conv2.bias)
-        return self._head(blocks).reshape(*map_obs.shape[:-3], -1)
+        (features,) = in_chunks(self._features, self.grad_chunks, self._input(map_obs),
+                                *self._weights())
+        return features.reshape(*map_obs.shape[:-3], -1)
 
     def forward_with_rotation(self, map_obs: torch.Tensor, k: int) -> torch.Tensor:
         """Features of the maps and of the maps rotated by ``k * 90`` degrees clockwise
@@ -139,15 +157,21 @@ class ConvMapEncoder(nn.Module):
         and the rotated filters side by side (twice the channels, half the batch, which
         oneDNN runs faster), and only the small last feature map is rotated back.
         """
-        weight1, weight2 = self.conv1.weight, self.conv2.weight
-        blocks = self._blocks(
-            self._input(map_obs),
-            torch.cat([weight1, weight1.rot90(k, (-2, -1))]), self.conv1.bias.repeat(2),
-            torch.cat([weight2, weight2.rot90(k, (-2, -1))]), self.conv2.bias.repeat(2),
-            groups=2,
-        )
-        clean, rotated = blocks.chunk(2, dim=1)
-        return self._head(torch.cat([clean, rotated.rot90(-k, (-2, -1))]))
+        def features(maps, weight1, bias1, weight2, bias2, linear_weight, linear_bias):
+            blocks = self._blocks(
+                maps,
+                torch.cat([weight1, weight1.rot90(k, (-2, -1))]), bias1.repeat(2),
+                torch.cat([weight2, weight2.rot90(k, (-2, -1))]), bias2.repeat(2),
+                groups=2,
+            )
+            clean, rotated = blocks.chunk(2, dim=1)
+            both = self._head(torch.cat([clean, rotated.rot90(-k, (-2, -1))]),
+                              linear_weight, linear_bias)
+            return both.tensor_split(2)  # one head call for both halves, as one pass had
+
+        clean, rotated = in_chunks(features, self.grad_chunks, self._input(map_obs),
+                                   *self._weights())
+        return torch.cat([clean, rotated])
 
 
 class MLPSensorEncoder(nn.Module):
@@ -241,6 +265,7 @@ def make_agent(
     channels: Sequence[int] = (8, 16),
     hidden_size: int = 32,
     precision: str = "float32",
+    grad_chunks: int = 2,
     map_shape: Sequence[int] = MAP_SHAPE,
     aux_size: int = AUX_SIZE,
     num_actions: int = NUM_ACTIONS,
@@ -251,14 +276,18 @@ def make_agent(
 
     Map encoders are built as ``cls(map_shape=..., channels=..., hidden_size=...)``, sensor
     encoders as ``cls(aux_size=..., hidden_size=...)``; both expose ``out_features``.
-    ``precision`` (:data:`PRECISIONS`) is the map encoder's compute precision.
+    ``precision`` (:data:`PRECISIONS`) is the map encoder's compute precision;
+    ``grad_chunks`` goes to a map encoder that has that attribute (:class:`ConvMapEncoder`).
     """
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
+    maps = resolve(map_encoder, MAP_ENCODERS)(
+        map_shape=map_shape, channels=channels, hidden_size=hidden_size
+    )
+    if hasattr(maps, "grad_chunks"):
+        maps.grad_chunks = grad_chunks
     encoder = ExplorationEncoder(
-        resolve(map_encoder, MAP_ENCODERS)(
-            map_shape=map_shape, channels=channels, hidden_size=hidden_size
-        ),
+        maps,
         resolve(sensor_encoder, SENSOR_ENCODERS)(aux_size=aux_size, hidden_size=hidden_size),
         map_dtype=PRECISIONS[precision],
     )

@@ -76,7 +76,8 @@ def model_arguments(model: Mapping[str, Any]) -> dict:
     """The ``model.*`` keys that :func:`~ccrl.agent.models.make_agent` takes (an enum
     precision as its value); missing keys keep its defaults."""
     arguments = {key: model[key] for key in
-                 ("map_encoder", "sensor_encoder", "channels", "hidden_size", "precision")
+                 ("map_encoder", "sensor_encoder", "channels", "hidden_size", "precision",
+                  "grad_chunks")
                  if key in model}
     if "precision" in arguments:
         arguments["precision"] = getattr(arguments["precision"], "value",

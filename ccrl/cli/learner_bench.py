@@ -15,6 +15,10 @@ then ``--epochs`` x ``--minibatches`` optimiser steps with the DrAC term.
   DrAC) and the backward pass of a trivial loss, with no loss terms, no optimiser, no
   TensorDict and no replay buffer. What the update cannot beat on this machine without
   faster kernels; ``of_ceiling`` is the update's rate as a fraction of it.
+* ``one_chunk_worker`` (with ``--one-chunk-worker``): ccrl's update again, on a second
+  learner built the same way, with the map encoder's chunks (``model.grad_chunks``) run in
+  turn on the calling thread: the same numbers; ``chunk_workers_speedup`` is the
+  per-round ratio of their times.
 * ``aten_pool`` (with ``--aten-pool``): ccrl's update again, on a second learner built the
   same way, with the encoder's fused max-pool + ReLU (:mod:`ccrl.agent.pooling`) replaced
   by ATen's two calls; ``fused_pool_speedup`` is the per-round ratio of their times.
@@ -29,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 import math
 import statistics
@@ -41,7 +46,7 @@ from torch import nn
 
 from ccrl.agent import models
 from ccrl.env.transforms import rotate_state
-from ccrl.threads import ThreadPlan
+from ccrl.threads import ThreadPlan, chunk_workers, set_chunk_workers
 
 
 def add_learner_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -60,7 +65,14 @@ def add_learner_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser
     parser.add_argument("--rounds", type=int, default=7, help="timed updates per learner")
     parser.add_argument("--threads", type=int, default=0,
                         help="torch threads (0: what ccrl-train's update uses by default)")
+    parser.add_argument("--chunk-workers", type=int, default=0,
+                        help="threads running the map encoder's chunks (model.grad_chunks; "
+                             "0: ccrl-train's default with --threads 0, else 1)")
+    parser.add_argument("--grad-chunks", type=int, default=None,
+                        help="model.grad_chunks (default: the config's)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--one-chunk-worker", action="store_true",
+                        help="also time the update with its chunks in turn on one thread")
     parser.add_argument("--aten-pool", action="store_true",
                         help="also time the update with ATen's max-pool and ReLU")
     parser.add_argument("--ceiling", action="store_true",
@@ -191,12 +203,18 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
     from ccrl.training.config import load_config
     from ccrl.training.loop import make_learner_for
 
-    torch.set_num_threads(args.threads or ThreadPlan.automatic().learning)
+    plan = ThreadPlan.automatic()
+    if args.threads:
+        plan = ThreadPlan(args.threads, args.threads)
+    if args.chunk_workers:
+        plan = dataclasses.replace(plan, chunk_workers=args.chunk_workers)
+    plan.learn()
     torch.manual_seed(args.seed)
     config = load_config([
         f"algorithm.learner.epochs={args.epochs}",
         f"algorithm.learner.minibatches={args.minibatches}",
         f"algorithm.learner.compile={args.compile}", f"model.precision={args.precision}",
+        *([f"model.grad_chunks={args.grad_chunks}"] if args.grad_chunks else []),
         *(["algorithm.learner.drac_coeff=0"] if args.no_drac else []),
     ])
     learner = make_learner_for(config)
@@ -216,6 +234,17 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
         learners["ceiling"] = lambda: network_passes(
             passes_agent, data, epochs=args.epochs, minibatches=args.minibatches,
             drac=not args.no_drac, generator=generator)
+    if args.one_chunk_worker:
+        serial_learner, workers = make_learner_for(config), chunk_workers()
+
+        def serial_update():
+            set_chunk_workers(1)
+            try:
+                serial_learner.update(data.clone())
+            finally:
+                set_chunk_workers(workers)
+
+        learners["one_chunk_worker"] = serial_update
     if args.aten_pool:
         aten_learner = make_learner_for(config)
 
@@ -250,11 +279,18 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
         "precision": args.precision,
         "rounds": args.rounds,
         "threads": torch.get_num_threads(),
+        "chunk_workers": chunk_workers(),
+        "grad_chunks": config.model.grad_chunks,
     }
     if args.ceiling:
         result["ceiling_transitions_per_s"] = round(rate["ceiling"], 1)
         result["of_ceiling"] = round(statistics.median(
             ceiling / ours for ours, ceiling in zip(seconds["ccrl"], seconds["ceiling"])), 3)
+    if args.one_chunk_worker:
+        result["one_chunk_worker_transitions_per_s"] = round(rate["one_chunk_worker"], 1)
+        result["chunk_workers_speedup"] = round(statistics.median(
+            serial / ours for ours, serial in zip(seconds["ccrl"],
+                                                  seconds["one_chunk_worker"])), 3)
     if args.aten_pool:
         result["aten_pool_transitions_per_s"] = round(rate["aten_pool"], 1)
         result["fused_pool_speedup"] = round(statistics.median(

@@ -183,7 +183,7 @@ class Runs:
 #: evaluation maps, in the training config of older versions.
 RUN_ONLY_KEYS = ("seed", "resume", "progress", "logger", "objective", "device",
                  "train.num_threads", "train.free_cores", "env.num_workers",
-                 "algorithm.learner.compile", "maps.test")
+                 "algorithm.learner.compile", "model.grad_chunks", "maps.test")
 
 
 # -- reading -------------------------------------------------------------------------------

@@ -231,6 +231,11 @@ class ModelConfig:
     # 4096 features are a 400x4096 layer already, over a hundred times the paper's network.
     hidden_size: int = bounded(32, ge=1, le=4096, help="Features of each encoder (map, "
                                                        "sensors)")
+    # Two chunks: each half of a minibatch on one of a 2-core machine's cores while one is
+    # free, 1.16x to 1.55x the update (docs/PERFORMANCE.md); any thread count, same sums.
+    grad_chunks: int = bounded(2, ge=1, le=64, help="Slices of each minibatch that the map "
+                                                    "encoder's forward and backward passes "
+                                                    "run in, in parallel where cores allow")
     # bfloat16 updates are about 1.2x faster on CPUs with bf16 units (AMX, AVX512-BF16).
     precision: Precision = described(Precision.float32, "Map encoder compute precision: "
                                      "float32, or bfloat16 (autocast; float32 weights)")

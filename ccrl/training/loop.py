@@ -49,7 +49,7 @@ from ccrl.env.builders import make_env
 from ccrl.env.episodes import in_first_episode
 from ccrl.env.simulator import AGENTS
 from ccrl.env.video import FrameRecorder, first_copy_of_each_env
-from ccrl.threads import FreeCoreThreads, ThreadPlan
+from ccrl.threads import FreeCoreThreads, ThreadPlan, update_threads
 from ccrl.training.checkpoint import (
     CHECKPOINT_NAME,
     discard_partial,
@@ -128,9 +128,8 @@ def train(config: Config, run_dir: str | Path,
 def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals,
          on_start: Callable[[], None] | None = None) -> dict:
     started = time.perf_counter()
-    threads = ThreadPlan.from_setting(config.train.num_threads)
-    if config.train.free_cores:
-        threads = FreeCoreThreads(threads)
+    threads = update_threads(ThreadPlan.from_setting(config.train.num_threads),
+                             config.train.free_cores)
     torch.manual_seed(config.seed)
     maps = load_levels(config.maps.train, num_obstacles=config.env.num_obstacles,
                        max_steps=config.env.max_episode_steps,
@@ -199,8 +198,8 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
         envs.close()
     report.close()
     if isinstance(threads, FreeCoreThreads) and threads.chosen:
-        log.info("train.free_cores: updates per torch thread count %s", dict(sorted(
-            threads.chosen.items())))
+        log.info("updates per %s (from the free cores): %s", threads.counts,
+                 dict(sorted(threads.chosen.items())))
     summary = write_summary(run_dir, counters, curriculum, report.seconds,
                              counters["transitions"] - resumed_at, signals.name,
                              report.metrics.rows,
