@@ -120,6 +120,7 @@ hydra:
     - train.max_steps=150000
     - curriculum.stop_when_converged=false
     - seed=1
+    - resume=docs/results/multi_robot/one_robot_seed1
   job:
     name: train
     chdir: null

@@ -6,3 +6,4 @@
 - train.max_steps=150000
 - curriculum.stop_when_converged=false
 - seed=1
+- resume=docs/results/multi_robot/one_robot_seed1

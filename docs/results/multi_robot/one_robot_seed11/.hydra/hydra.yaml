@@ -120,6 +120,7 @@ hydra:
     - train.max_steps=150000
     - curriculum.stop_when_converged=false
     - seed=11
+    - resume=docs/results/multi_robot/one_robot_seed11
   job:
     name: train
     chdir: null

@@ -1,0 +1,180 @@
+hydra:
+  run:
+    dir: docs/results/multi_robot/two_robots_seed11
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${algorithm.name}_seed${seed}${ccrl.job:${hydra.job.override_dirname},${hydra.sweeper._target_}}${ccrl.trial:${hydra.sweeper._target_},${hydra.job.num}}
+  launcher:
+    _target_: hydra._internal.core_plugins.basic_launcher.BasicLauncher
+  sweeper:
+    _target_: hydra._internal.core_plugins.basic_sweeper.BasicSweeper
+    max_batch_size: null
+    params: null
+  help:
+    app_name: ccrl-${hydra.job.name}
+    header: '${hydra.help.app_name} is powered by Hydra.
+
+      '
+    footer: 'Powered by Hydra (https://hydra.cc)
+
+      Use --hydra-help to view Hydra specific help
+
+      '
+    template: '${hydra.help.app_name} [group=option ...] [key=value ...]
+
+
+      == Config groups (group=option) ==
+
+      $APP_CONFIG_GROUPS
+
+
+      == Keys (with the values of this command line; key=value overrides one) ==
+
+      ${ccrl.keys:}
+
+
+      ${hydra.help.footer}'
+  hydra_help:
+    template: 'Hydra (${hydra.runtime.version})
+
+      See https://hydra.cc for more info.
+
+
+      == Flags ==
+
+      $FLAGS_HELP
+
+
+      == Configuration groups ==
+
+      Compose your configuration from those groups (For example, append hydra/job_logging=disabled
+      to command line)
+
+
+      $HYDRA_CONFIG_GROUPS
+
+
+      Use ''--cfg hydra'' to Show the Hydra config.
+
+      '
+    hydra_help: ???
+  hydra_logging:
+    version: 1
+    formatters:
+      simple:
+        format: '[%(asctime)s][HYDRA] %(message)s'
+    handlers:
+      console:
+        class: logging.StreamHandler
+        formatter: simple
+        stream: ext://sys.stdout
+    root:
+      level: INFO
+      handlers:
+      - console
+    loggers:
+      logging_example:
+        level: DEBUG
+    disable_existing_loggers: false
+  job_logging:
+    version: 1
+    formatters:
+      simple:
+        format: '[%(asctime)s][${algorithm.name}_seed${seed}${ccrl.job:${hydra.job.override_dirname},${hydra.sweeper._target_}}][%(levelname)s]
+          - %(message)s'
+    handlers:
+      console:
+        class: logging.StreamHandler
+        formatter: simple
+        stream: ext://sys.stdout
+      file:
+        class: logging.FileHandler
+        formatter: simple
+        filename: ${hydra.runtime.output_dir}/${hydra.job.name}.log
+    root:
+      level: INFO
+      handlers:
+      - console
+      - file
+    disable_existing_loggers: false
+    loggers:
+      torchrl:
+        level: WARNING
+        propagate: true
+  env: {}
+  mode: RUN
+  searchpath: []
+  callbacks: {}
+  output_subdir: null
+  overrides:
+    hydra:
+    - hydra.run.dir=docs/results/multi_robot/two_robots_seed11
+    - hydra.job.config.override_dirname.exclude_keys=['algorithm','algorithm/learner','curriculum.stop_when_converged','env.num_robots','logger','preset','progress','resume','seed','train.free_cores','train.max_steps','train.num_threads']
+    - hydra.mode=RUN
+    task:
+    - train.num_threads=1
+    - progress=false
+    - logger=none
+    - preset=paper
+    - algorithm=ccppo
+    - train.max_steps=150000
+    - curriculum.stop_when_converged=false
+    - seed=11
+    - env.num_robots=2
+    - algorithm/learner=mappo
+  job:
+    name: train
+    chdir: null
+    override_dirname: ''
+    id: ???
+    num: ???
+    config_name: config
+    env_set: {}
+    env_copy: []
+    config:
+      override_dirname:
+        kv_sep: '='
+        item_sep: ','
+        exclude_keys:
+        - algorithm
+        - algorithm/learner
+        - curriculum.stop_when_converged
+        - env.num_robots
+        - logger
+        - preset
+        - progress
+        - resume
+        - seed
+        - train.free_cores
+        - train.max_steps
+        - train.num_threads
+  runtime:
+    version: 1.3.8
+    version_base: '1.3'
+    cwd: /work/main
+    config_sources:
+    - path: hydra.conf
+      schema: pkg
+      provider: hydra
+    - path: ccrl.conf
+      schema: pkg
+      provider: main
+    - path: ''
+      schema: structured
+      provider: schema
+    output_dir: /work/main/docs/results/multi_robot/two_robots_seed11
+    choices:
+      preset: paper
+      algorithm/learner: mappo
+      algorithm: ccppo
+      preset_train@_global_: paper
+      hydra/env: default
+      hydra/callbacks: null
+      hydra/job_logging: default
+      hydra/hydra_logging: default
+      hydra/hydra_help: default
+      hydra/help: default
+      hydra/sweeper: basic
+      hydra/launcher: basic
+      hydra/output: default
+  verbose: false

@@ -1,0 +1,10 @@
+- train.num_threads=1
+- progress=false
+- logger=none
+- preset=paper
+- algorithm=ccppo
+- train.max_steps=150000
+- curriculum.stop_when_converged=false
+- seed=30
+- env.num_robots=2
+- algorithm/learner=mappo
