@@ -238,7 +238,7 @@ class FreeCoreChunks(FreeCoreThreads):
     during the previous update, measured as :class:`FreeCoreThreads` does; the operators
     keep ``plan.learning`` threads. The automatic plan's default on a machine of 2 cores:
     the chunks' sums do not depend on their threads, so neither do the run's numbers,
-    and beside a busy loop two chunk threads took 0.89x to 0.97x the time of one
+    and beside a busy loop two chunk threads ran at 0.89x to 0.97x the speed of one
     (docs/PERFORMANCE.md), so a busy machine gets one."""
 
     counts = "chunk thread count"
