@@ -214,13 +214,18 @@ class FreeCoreThreads:
         return threads
 
     def learn(self, transitions: int | None = None) -> None:
+        chosen = self._set_threads(transitions)
+        self.chosen[chosen] = self.chosen.get(chosen, 0) + 1
+        self._update_start = self._sample()
+
+    def _set_threads(self, transitions: int | None) -> int:
+        """Sets the next update's threads; returns the count :attr:`chosen` counts."""
         import torch
 
         threads = self.learning_threads(transitions)
-        self.chosen[threads] = self.chosen.get(threads, 0) + 1
         torch.set_num_threads(threads)
         set_chunk_workers(1)  # the free cores go to the operators' own threads
-        self._update_start = self._sample()
+        return threads
 
     def step(self) -> None:
         start, self._update_start = self._update_start, None
@@ -243,16 +248,15 @@ class FreeCoreChunks(FreeCoreThreads):
 
     counts = "chunk thread count"
 
-    def learn(self, transitions: int | None = None) -> None:
+    def _set_threads(self, transitions: int | None) -> int:
         import torch
 
         free = self._free_cores()
         workers = self.plan.chunk_workers if free is None else max(
             1, min(self.plan.chunk_workers, 1 + free))
-        self.chosen[workers] = self.chosen.get(workers, 0) + 1
         torch.set_num_threads(self.plan.learning)
         set_chunk_workers(workers)
-        self._update_start = self._sample()
+        return workers
 
 
 def update_threads(plan: ThreadPlan, free_cores: bool) -> ThreadPlan | FreeCoreThreads:

@@ -55,7 +55,13 @@ from torchrl.objectives import ClipPPOLoss
 
 from ccrl.agent.losses import PPOUpdate, make_advantage
 from ccrl.agent.models import AUX_KEY, FEATURES_KEY, MAP_KEY, make_agent
-from ccrl.agent.ppo import PPODrAC, PPOKeys, loss_coefficients, model_arguments
+from ccrl.agent.ppo import (
+    PPODrAC,
+    PPOKeys,
+    check_minibatches,
+    loss_coefficients,
+    model_arguments,
+)
 from ccrl.env.simulator import AGENTS
 from ccrl.settings import bounded
 
@@ -283,11 +289,7 @@ class MAPPO:
 
     @classmethod
     def check(cls, settings: TeamPPOSettings, *, rollout_steps: int, copies: int) -> None:
-        frames = rollout_steps * copies
-        if frames % settings.minibatches:
-            raise ValueError(
-                f"minibatches ({settings.minibatches}) must divide the team steps of a "
-                f"rollout per map (train.rollout_steps x env.num_envs_per_map = {frames})")
+        check_minibatches(settings.minibatches, rollout_steps * copies, "team steps")
 
     def update(self, rollout: TensorDictBase) -> dict[str, float]:
         """One update from a ``[..., time]`` rollout of team steps; the mean of every loss

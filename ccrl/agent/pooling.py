@@ -83,17 +83,23 @@ def _channels_last(x: torch.Tensor) -> torch.Tensor:
     return x.contiguous(memory_format=torch.channels_last).permute(0, 2, 3, 1)
 
 
+def _pool(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The pooled map [N, C, H/2, W/2] (channels-last memory) and each window's code
+    [N, H/2, W/2, C] (uint8) of ``x`` [N, C, H, W]."""
+    batch, channels, height, width = x.shape
+    out = x.new_empty(batch, height // 2, width // 2, channels)
+    code = torch.empty(out.shape, dtype=torch.uint8)
+    _forward(_channels_last(x.detach()).numpy(), out.numpy(), code.numpy())
+    return out.permute(0, 3, 1, 2), code
+
+
 class _MaxPool2ReLU(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x: torch.Tensor) -> torch.Tensor:
-        batch, channels, height, width = x.shape
-        source = _channels_last(x.detach())
-        out = x.new_empty(batch, height // 2, width // 2, channels)
-        code = torch.empty(out.shape, dtype=torch.uint8)
-        _forward(source.numpy(), out.numpy(), code.numpy())
+        out, code = _pool(x)
         ctx.save_for_backward(code)
-        ctx.input_size = (height, width)
-        return out.permute(0, 3, 1, 2)  # [N, C, H/2, W/2], channels-last memory
+        ctx.input_size = x.shape[2:]
+        return out
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
@@ -116,11 +122,5 @@ def max_pool2_relu(x: torch.Tensor) -> torch.Tensor:
         return F.relu(F.max_pool2d(x, 2))
     if torch.is_grad_enabled() and x.requires_grad:
         return _MaxPool2ReLU.apply(x)
-    return _MaxPool2ReLU.forward(_NoContext(), x)
+    return _pool(x)[0]
 
-
-class _NoContext:
-    """What :meth:`_MaxPool2ReLU.forward` writes into when no backward will follow."""
-
-    def save_for_backward(self, *tensors):
-        pass

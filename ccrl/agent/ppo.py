@@ -85,6 +85,15 @@ def model_arguments(model: Mapping[str, Any]) -> dict:
     return arguments
 
 
+def check_minibatches(minibatches: int, samples: int, what: str) -> None:
+    """ValueError (one line) where ``minibatches`` does not divide the ``samples`` (the
+    ``what``: transitions, a team's steps) of a rollout per map."""
+    if samples % minibatches:
+        raise ValueError(
+            f"minibatches ({minibatches}) must divide the {what} of a rollout per map "
+            f"(train.rollout_steps x env.num_envs_per_map = {samples})")
+
+
 def loss_coefficients(settings: PPOKeys) -> dict:
     """The clipped-PPO loss's keyword arguments of :class:`PPOKeys` (every PPO learner's)."""
     return {"clip_epsilon": settings.clip_epsilon, "entropy_coeff": settings.entropy_coeff,
@@ -168,11 +177,7 @@ class PPODrAC:
     def check(cls, settings: PPOSettings, *, rollout_steps: int, copies: int) -> None:
         if _compile_setting(settings.compile) is None:
             raise ValueError(f"compile must be true, false or auto, got {settings.compile!r}")
-        frames = rollout_steps * copies
-        if frames % settings.minibatches:
-            raise ValueError(
-                f"minibatches ({settings.minibatches}) must divide the transitions of a "
-                f"rollout per map (train.rollout_steps x env.num_envs_per_map = {frames})")
+        check_minibatches(settings.minibatches, rollout_steps * copies, "transitions")
 
     def update(self, rollout: TensorDictBase) -> dict[str, float]:
         return self.ppo_update(rollout)

@@ -32,6 +32,7 @@ printed is one JSON object.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import dataclasses
 import json
@@ -197,6 +198,42 @@ def _rollout(args, agent):
     return data
 
 
+@contextlib.contextmanager
+def _one_chunk_worker():
+    workers = chunk_workers()
+    set_chunk_workers(1)
+    try:
+        yield
+    finally:
+        set_chunk_workers(workers)
+
+
+def _aten_pool():
+    return mock.patch.object(models, "max_pool2_relu", lambda x: F.relu(F.max_pool2d(x, 2)))
+
+
+#: ccrl's update again on a second learner built the same way, with one thing changed:
+#: name (its command-line flag, ``--one-chunk-worker``) -> (its ratio's key, a context
+#: that makes the change).
+VARIANTS = {
+    "one_chunk_worker": ("chunk_workers_speedup", _one_chunk_worker),
+    "aten_pool": ("fused_pool_speedup", _aten_pool),
+}
+
+
+def _variant_update(learner, data, changed):
+    def update():
+        with changed():
+            learner.update(data.clone())
+    return update
+
+
+def _median_ratio(slow: list[float], fast: list[float]) -> float:
+    """The median of the per-round ratios of two learners' times: the two learners of a
+    round share the machine's state."""
+    return statistics.median(a / b for a, b in zip(slow, fast))
+
+
 def run_learner_bench(args: argparse.Namespace) -> dict:
     """Times both learners on one rollout; returns the figures (the CLI prints them as
     one JSON line)."""
@@ -234,26 +271,9 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
         learners["ceiling"] = lambda: network_passes(
             passes_agent, data, epochs=args.epochs, minibatches=args.minibatches,
             drac=not args.no_drac, generator=generator)
-    if args.one_chunk_worker:
-        serial_learner, workers = make_learner_for(config), chunk_workers()
-
-        def serial_update():
-            set_chunk_workers(1)
-            try:
-                serial_learner.update(data.clone())
-            finally:
-                set_chunk_workers(workers)
-
-        learners["one_chunk_worker"] = serial_update
-    if args.aten_pool:
-        aten_learner = make_learner_for(config)
-
-        def aten_update():
-            with mock.patch.object(models, "max_pool2_relu",
-                                   lambda x: F.relu(F.max_pool2d(x, 2))):
-                aten_learner.update(data.clone())
-
-        learners["aten_pool"] = aten_update
+    for name, (_, changed) in VARIANTS.items():
+        if getattr(args, name):
+            learners[name] = _variant_update(make_learner_for(config), data, changed)
     seconds = {name: [] for name in learners}
     for round_ in range(args.rounds + 1):  # round 0 warms up (and compiles)
         for name, learn in learners.items():
@@ -266,9 +286,7 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
         "bench": "learner",
         "transitions_per_s": round(rate["ccrl"], 1),
         "plain_pytorch_transitions_per_s": round(rate["plain"], 1),
-        # Per-round ratios: the two learners of a round share the machine's state.
-        "speedup": round(statistics.median(
-            plain / ours for ours, plain in zip(seconds["ccrl"], seconds["plain"])), 2),
+        "speedup": round(_median_ratio(seconds["plain"], seconds["ccrl"]), 2),
         "best_transitions_per_s": round(frames / min(seconds["ccrl"]), 1),
         "best_plain_pytorch_transitions_per_s": round(frames / min(seconds["plain"]), 1),
         "frames": frames,
@@ -284,17 +302,11 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
     }
     if args.ceiling:
         result["ceiling_transitions_per_s"] = round(rate["ceiling"], 1)
-        result["of_ceiling"] = round(statistics.median(
-            ceiling / ours for ours, ceiling in zip(seconds["ccrl"], seconds["ceiling"])), 3)
-    if args.one_chunk_worker:
-        result["one_chunk_worker_transitions_per_s"] = round(rate["one_chunk_worker"], 1)
-        result["chunk_workers_speedup"] = round(statistics.median(
-            serial / ours for ours, serial in zip(seconds["ccrl"],
-                                                  seconds["one_chunk_worker"])), 3)
-    if args.aten_pool:
-        result["aten_pool_transitions_per_s"] = round(rate["aten_pool"], 1)
-        result["fused_pool_speedup"] = round(statistics.median(
-            aten / ours for ours, aten in zip(seconds["ccrl"], seconds["aten_pool"])), 3)
+        result["of_ceiling"] = round(_median_ratio(seconds["ceiling"], seconds["ccrl"]), 3)
+    for name, (ratio_key, _) in VARIANTS.items():
+        if name in seconds:
+            result[f"{name}_transitions_per_s"] = round(rate[name], 1)
+            result[ratio_key] = round(_median_ratio(seconds[name], seconds["ccrl"]), 3)
     return result
 
 

@@ -159,6 +159,32 @@ def _target(known, frontier, corners, row, col, heading, parent, queue):
 
 
 @numba.njit(cache=True, nogil=True)
+def _action_towards(known, parent, row, col, heading, target):
+    """The action of a robot at (row, col) facing ``heading`` towards ``target`` (a flat
+    index that the last :func:`_search` reached, its path in ``parent``): the first step
+    of the path, or, standing on the target, facing its unknown neighbour."""
+    height, width = known.shape
+    start = row * width + col
+    direction = -1
+    if target == start:
+        # Standing on the frontier: face the unknown neighbour (only behind is unseen).
+        for d in range(4):
+            nr, nc = row + _HEADING_ROW[d], col + _HEADING_COL[d]
+            if 0 <= nr < height and 0 <= nc < width and known[nr, nc] == UNKNOWN:
+                direction = d
+                break
+    else:
+        step = target
+        while parent[step] != start:
+            step = parent[step]
+        d_row, d_col = step // width - row, step % width - col
+        for d in range(4):
+            if _HEADING_ROW[d] == d_row and _HEADING_COL[d] == d_col:
+                direction = d
+    return _ACTION_FOR_RELATIVE[(direction - heading) % 4]
+
+
+@numba.njit(cache=True, nogil=True)
 def _plan(known, frontier, corners, position, orientation, actions):
     """One action per copy towards its nearest frontier (see the module docstring)."""
     copies, height, width = known.shape
@@ -170,23 +196,7 @@ def _plan(known, frontier, corners, position, orientation, actions):
         if target == NO_FRONTIER:
             actions[n] = TURN_RIGHT
             continue
-        direction = -1
-        if target == row * width + col:
-            # Standing on the frontier: face the unknown neighbour (only behind is unseen).
-            for d in range(4):
-                nr, nc = row + _HEADING_ROW[d], col + _HEADING_COL[d]
-                if 0 <= nr < height and 0 <= nc < width and known[n, nr, nc] == UNKNOWN:
-                    direction = d
-                    break
-        else:
-            step = target
-            while parent[step] != row * width + col:
-                step = parent[step]
-            d_row, d_col = step // width - row, step % width - col
-            for d in range(4):
-                if _HEADING_ROW[d] == d_row and _HEADING_COL[d] == d_col:
-                    direction = d
-        actions[n] = _ACTION_FOR_RELATIVE[(direction - heading) % 4]
+        actions[n] = _action_towards(known[n], parent, row, col, heading, target)
 
 
 def frontier_actions(known: np.ndarray, position: np.ndarray, orientation: np.ndarray) -> np.ndarray:

@@ -44,14 +44,14 @@ from tensordict.nn import TensorDictModuleBase
 
 from ccrl.env.actions import FORWARD, TURN_RIGHT
 from ccrl.env.frontier import (
-    _ACTION_FOR_RELATIVE,
     _HEADING_COL,
     _HEADING_ROW,
     NO_FRONTIER,
+    _action_towards,
     _mark_frontiers,
     _search,
 )
-from ccrl.env.maps import FREE, UNKNOWN
+from ccrl.env.maps import FREE
 from ccrl.env.simulator import AGENTS
 
 
@@ -146,7 +146,6 @@ def _plan_team(known, frontier, corners, position, orientation, actions, targets
             passable[position[n, i, 0], position[n, i, 1]] = False
         for i in range(robots):
             row, col, heading = position[n, i, 0], position[n, i, 1], orientation[n, i]
-            start = row * width + col
             moving_into[i] = NO_FRONTIER
             # Its own cell is not passable either: the search starts there all the same.
             target = _team_target(known[n], passable, frontier[n], corners[n],
@@ -156,23 +155,7 @@ def _plan_team(known, frontier, corners, position, orientation, actions, targets
             if target == NO_FRONTIER:
                 actions[n, i] = TURN_RIGHT
                 continue
-            direction = -1
-            if target == start:
-                # Standing on the frontier: face the unknown neighbour (only behind is unseen).
-                for d in range(4):
-                    nr, nc = row + _HEADING_ROW[d], col + _HEADING_COL[d]
-                    if 0 <= nr < height and 0 <= nc < width and known[n, nr, nc] == UNKNOWN:
-                        direction = d
-                        break
-            else:
-                step = target
-                while parent[step] != start:
-                    step = parent[step]
-                d_row, d_col = step // width - row, step % width - col
-                for d in range(4):
-                    if _HEADING_ROW[d] == d_row and _HEADING_COL[d] == d_col:
-                        direction = d
-            action = _ACTION_FOR_RELATIVE[(direction - heading) % 4]
+            action = _action_towards(known[n], parent, row, col, heading, target)
             if action == FORWARD:
                 ahead = (row + _HEADING_ROW[heading]) * width + col + _HEADING_COL[heading]
                 blocked = False
