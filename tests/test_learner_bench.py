@@ -77,3 +77,24 @@ def test_the_aten_pool_rounds_pool_with_aten_and_restore_the_fused_pool(monkeypa
     # Two rounds (warm-up, timed) of 2 value passes + 2 minibatches, 2 pools each.
     assert pools - plain_only == 2 * (2 + 2) * 2
     assert models.max_pool2_relu is fused
+
+
+def test_the_eager_loss_rounds_build_a_second_learner_with_the_loss_not_compiled(monkeypatch):
+    import argparse
+
+    from ccrl.agent import ppo
+    from ccrl.cli.learner_bench import add_learner_args, run_learner_bench
+
+    settings = []
+
+    def compiles(setting, device):
+        settings.append(setting)  # what each learner asks for
+        return False  # and nothing compiles: a test need not wait for it
+
+    monkeypatch.setattr(ppo, "compiles", compiles)
+    args = add_learner_args(argparse.ArgumentParser()).parse_args(
+        ["--envs", "1", "--steps", "16", "--epochs", "1", "--minibatches", "2",
+         "--rounds", "1", "--compile", "true", "--threads", "1", "--eager-loss"])
+    result = run_learner_bench(args)
+    assert [str(s).lower() for s in settings] == ["true", "false"]
+    assert result["eager_loss_transitions_per_s"] > 0 and result["compiled_loss_speedup"] > 0

@@ -22,8 +22,11 @@ then ``--epochs`` x ``--minibatches`` optimiser steps with the DrAC term.
 * ``aten_pool`` (with ``--aten-pool``): ccrl's update again, on a second learner built the
   same way, with the encoder's fused max-pool + ReLU (:mod:`ccrl.agent.pooling`) replaced
   by ATen's two calls; ``fused_pool_speedup`` is the per-round ratio of their times.
+* ``eager_loss`` (with ``--eager-loss``): ccrl's update again, on a second learner built
+  with ``algorithm.learner.compile=false``; ``compiled_loss_speedup`` is the per-round
+  ratio of their times (with ``--compile true``, what compiling the loss gains here).
 
-The rounds alternate between the two so that a busy machine slows both alike; the main
+The rounds alternate between the learners so that a busy machine slows both alike; the main
 figures are medians over the rounds (``speedup``: the median of the per-round ratios;
 ``best_*``: the fastest round). Round 0 warms up and compiles, untimed. The last line
 printed is one JSON object.
@@ -76,6 +79,8 @@ def add_learner_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser
                         help="also time the update with its chunks in turn on one thread")
     parser.add_argument("--aten-pool", action="store_true",
                         help="also time the update with ATen's max-pool and ReLU")
+    parser.add_argument("--eager-loss", action="store_true",
+                        help="also time the update with its loss not compiled")
     parser.add_argument("--ceiling", action="store_true",
                         help="also time the network's forward and backward passes alone")
     return parser
@@ -214,10 +219,12 @@ def _aten_pool():
 
 #: ccrl's update again on a second learner built the same way, with one thing changed:
 #: name (its command-line flag, ``--one-chunk-worker``) -> (its ratio's key, a context
-#: that makes the change).
+#: that makes the change, the overrides its learner is built with).
 VARIANTS = {
-    "one_chunk_worker": ("chunk_workers_speedup", _one_chunk_worker),
-    "aten_pool": ("fused_pool_speedup", _aten_pool),
+    "one_chunk_worker": ("chunk_workers_speedup", _one_chunk_worker, ()),
+    "aten_pool": ("fused_pool_speedup", _aten_pool, ()),
+    "eager_loss": ("compiled_loss_speedup", contextlib.nullcontext,
+                   ("algorithm.learner.compile=false",)),
 }
 
 
@@ -247,13 +254,14 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
         plan = dataclasses.replace(plan, chunk_workers=args.chunk_workers)
     plan.learn()
     torch.manual_seed(args.seed)
-    config = load_config([
+    overrides = [
         f"algorithm.learner.epochs={args.epochs}",
         f"algorithm.learner.minibatches={args.minibatches}",
         f"algorithm.learner.compile={args.compile}", f"model.precision={args.precision}",
         *([f"model.grad_chunks={args.grad_chunks}"] if args.grad_chunks else []),
         *(["algorithm.learner.drac_coeff=0"] if args.no_drac else []),
-    ])
+    ]
+    config = load_config(overrides)
     learner = make_learner_for(config)
     data = _rollout(args, learner.agent)
     frames = data.numel()
@@ -271,9 +279,10 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
         learners["ceiling"] = lambda: network_passes(
             passes_agent, data, epochs=args.epochs, minibatches=args.minibatches,
             drac=not args.no_drac, generator=generator)
-    for name, (_, changed) in VARIANTS.items():
+    for name, (_, changed, changes) in VARIANTS.items():
         if getattr(args, name):
-            learners[name] = _variant_update(make_learner_for(config), data, changed)
+            variant = make_learner_for(load_config([*overrides, *changes]))
+            learners[name] = _variant_update(variant, data, changed)
     seconds = {name: [] for name in learners}
     for round_ in range(args.rounds + 1):  # round 0 warms up (and compiles)
         for name, learn in learners.items():
@@ -303,7 +312,7 @@ def run_learner_bench(args: argparse.Namespace) -> dict:
     if args.ceiling:
         result["ceiling_transitions_per_s"] = round(rate["ceiling"], 1)
         result["of_ceiling"] = round(_median_ratio(seconds["ceiling"], seconds["ccrl"]), 3)
-    for name, (ratio_key, _) in VARIANTS.items():
+    for name, (ratio_key, _, _) in VARIANTS.items():
         if name in seconds:
             result[f"{name}_transitions_per_s"] = round(rate[name], 1)
             result[ratio_key] = round(_median_ratio(seconds[name], seconds["ccrl"]), 3)
