@@ -9,7 +9,8 @@
 # checkpoint when this script is run again. Stop the jobs with SIGTERM; a run stopped
 # between two evaluations keeps the updates since the last one, and resumed from there it
 # starts new episodes rather than repeating the uninterrupted run exactly (RUNLOG.md says
-# where each run stood at each stop).
+# where each run stood at each stop); `bash docs/results/tools/stop_after_evaluation.sh
+# docs/results/multi_robot` stops each one right after its next evaluation instead.
 #
 # Install first (about 3 minutes):
 #   mkdir -p /tmp/ccrl_ec11904 && git archive ec11904 | tar -x -C /tmp/ccrl_ec11904
