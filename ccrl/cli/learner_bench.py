@@ -1,6 +1,6 @@
 """``ccrl-bench learner``: how fast the PPO+DrAC update learns from a stage-1 batch.
 
-Both learners get the same rollout (``--envs`` copies of ``--map`` for ``--steps`` steps,
+Every learner gets the same rollout (``--envs`` copies of ``--map`` for ``--steps`` steps,
 collected with the initial policy) and run the full update at the paper's defaults: GAE,
 then ``--epochs`` x ``--minibatches`` optimiser steps with the DrAC term.
 
@@ -242,8 +242,8 @@ def _median_ratio(slow: list[float], fast: list[float]) -> float:
 
 
 def run_learner_bench(args: argparse.Namespace) -> dict:
-    """Times both learners on one rollout; returns the figures (the CLI prints them as
-    one JSON line)."""
+    """Times every learner asked for on one rollout; returns the figures (the CLI prints
+    them as one JSON line)."""
     from ccrl.training.config import load_config
     from ccrl.training.loop import make_learner_for
 
