@@ -14,6 +14,15 @@ Settings: ``default`` (``train.num_threads=0``, :meth:`ccrl.threads.ThreadPlan.a
 threads sleeping when idle) and ``all-threads-spinning`` (the same with OpenMP's spinning
 wait: torch's own default, which ccrl-train used before) and ``free-cores``
 (``train.free_cores=true``: the update on the cores the rest of the machine leaves idle).
+
+Against the authors' training loop (``--authors-code DIR``, a checkout of
+BeamanLi/CCRL_Exploration, run by ``--authors-python``, an interpreter with its
+requirements): each round also runs its ``train/CCPPO_main.py`` for the same vectorised
+steps on the CPU (``--device cpu --save_model false``, its defaults otherwise: CCPPO from
+level 1, 4 envs per map, 3 evaluation episodes every 1,000 steps), in a fresh scratch
+directory. Both loops are then timed the same way, by the wall clock of the whole process
+(start-up and the first update included): ``wall_s`` per setting and for ``authors``, and
+``vs_authors``, the median of the per-round ratios of the authors' time to the setting's.
 """
 
 from __future__ import annotations
@@ -24,6 +33,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from ccrl.training.outputs import read_summary
@@ -47,7 +57,38 @@ def add_train_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--override", action="append", default=[],
                         help="extra ccrl-train override (repeatable), e.g. preset=paper")
     parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
+    parser.add_argument("--authors-code", type=Path, default=None,
+                        help="a checkout of the authors' code (BeamanLi/CCRL_Exploration): "
+                             "also time its train/CCPPO_main.py each round")
+    parser.add_argument("--authors-python", default=sys.executable,
+                        help="the interpreter that runs the authors' code (with gym 0.26, "
+                             "opencv, seaborn, tensorboard and numpy < 2)")
     return parser
+
+
+def _authors_script(code: Path) -> Path:
+    script = code / "train" / "CCPPO_main.py"
+    if not script.is_file():
+        raise SystemExit(f"--authors-code {code}: no train/CCPPO_main.py there (a checkout "
+                         "of BeamanLi/CCRL_Exploration is expected)")
+    return script
+
+
+def _run_authors(script: Path, python: str, max_steps: int, env: dict[str, str]) -> dict:
+    """One run of the authors' loop in a scratch directory (it writes ./tensorboard,
+    ./data_train and ./model there); its wall clock."""
+    with tempfile.TemporaryDirectory() as scratch:
+        for folder in ("data_train", "model"):
+            Path(scratch, folder).mkdir()
+        command = [python, str(script), "--device", "cpu", "--save_model", "false",
+                   "--max_train_steps", str(max_steps)]
+        start = time.perf_counter()
+        done = subprocess.run(command, cwd=scratch, env=env, capture_output=True, text=True)
+        wall = time.perf_counter() - start
+    if done.returncode:
+        last = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
+        raise SystemExit(f"the authors' loop failed ({' '.join(command)}): {last}")
+    return {"wall_s": round(wall, 2)}
 
 
 def _run_once(overrides: list[str], env: dict[str, str]) -> dict:
@@ -55,25 +96,32 @@ def _run_once(overrides: list[str], env: dict[str, str]) -> dict:
         command = [sys.executable, "-m", "ccrl.cli.train", "progress=false", "logger=none",
                    f"hydra.run.dir={run_dir}", *overrides]
         clean = {key: value for key, value in os.environ.items() if key != "OMP_WAIT_POLICY"}
+        start = time.perf_counter()
         subprocess.run(command, env={**clean, **env}, check=True, capture_output=True)
+        wall = time.perf_counter() - start
         summary = read_summary(Path(run_dir) / "summary.json")
     seconds = summary["seconds"]
     busy = sum(value for key, value in seconds.items() if key != "first_update")
     return {"transitions_per_s": summary["transitions_per_s"],
             "steady_transitions_per_s": summary["transitions"] / (busy - seconds["first_update"]),
-            "seconds": seconds}
+            "wall_s": round(wall, 2), "seconds": seconds}
 
 
 def run_train_bench(args: argparse.Namespace) -> dict:
     base = [f"train.max_steps={args.max_steps}", *args.override]
     load = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
             for _ in range(args.load)]
+    script = None if args.authors_code is None else _authors_script(args.authors_code)
     runs: dict[str, list[dict]] = {name: [] for name in args.settings}
+    authors: list[dict] = []
     try:
         for _ in range(args.rounds):
             for name in args.settings:
                 overrides, env = SETTINGS[name]
                 runs[name].append(_run_once([*base, *overrides], env))
+            if script is not None:
+                authors.append(_run_authors(script, args.authors_python, args.max_steps,
+                                            dict(os.environ)))
     finally:
         for process in load:
             process.kill()
@@ -82,9 +130,16 @@ def run_train_bench(args: argparse.Namespace) -> dict:
     for name, measured in runs.items():
         result["settings"][name] = {
             key: round(statistics.median(run[key] for run in measured), 1)
-            for key in ("transitions_per_s", "steady_transitions_per_s")
+            for key in ("transitions_per_s", "steady_transitions_per_s", "wall_s")
         }
+        if authors:
+            # Per round: the two loops of a round share the machine's state.
+            result["settings"][name]["vs_authors"] = round(statistics.median(
+                theirs["wall_s"] / ours["wall_s"] for ours, theirs in zip(measured, authors)), 3)
         result["settings"][name]["runs"] = measured
+    if authors:
+        result["authors"] = {"wall_s": round(statistics.median(r["wall_s"] for r in authors), 1),
+                             "runs": authors}
     reference = result["settings"].get("default")
     if reference:
         for name, figures in result["settings"].items():
