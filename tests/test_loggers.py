@@ -3,6 +3,7 @@ configuration, need no network, and a resumed run continues the same tracked run
 
 import csv
 import io
+import re
 from pathlib import Path
 
 import numpy as np
@@ -60,7 +61,10 @@ def test_wandb_offline_logs_every_evaluation_and_a_resumed_run_keeps_its_wandb_i
     run_id = (run_dir / "logs" / "wandb_run_id").read_text().strip()
     segments = sorted((run_dir / "logs" / "wandb").glob("offline-run-*"))
     assert len(segments) == 2  # one per process, both the same W&B run
-    assert all(segment.name.endswith(run_id) for segment in segments)
+    # W&B names a segment by the second it started and the run's id, adding "-1" when the
+    # resumed run starts within the same second as the first.
+    assert all(re.fullmatch(rf"offline-run-\d{{8}}_\d{{6}}-{run_id}(-\d+)?", segment.name)
+               for segment in segments), [segment.name for segment in segments]
     # W&B keeps no reader for offline runs; its records hold each value as JSON text.
     logged = b"".join((segment / f"run-{run_id}.wandb").read_bytes() for segment in segments)
     for _, rate in _explore_rates(run_dir):
