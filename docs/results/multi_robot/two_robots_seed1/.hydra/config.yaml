@@ -61,6 +61,6 @@ curriculum:
   threshold: 0.95
   stop_when_converged: false
 logger: none
-resume: null
+resume: docs/results/multi_robot/two_robots_seed1
 progress: false
 objective: explore_rate

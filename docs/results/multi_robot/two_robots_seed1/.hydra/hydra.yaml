@@ -122,6 +122,7 @@ hydra:
     - seed=1
     - env.num_robots=2
     - algorithm/learner=mappo
+    - resume=docs/results/multi_robot/two_robots_seed1
   job:
     name: train
     chdir: null

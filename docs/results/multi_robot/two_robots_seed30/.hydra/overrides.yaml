@@ -8,3 +8,4 @@
 - seed=30
 - env.num_robots=2
 - algorithm/learner=mappo
+- resume=docs/results/multi_robot/two_robots_seed30

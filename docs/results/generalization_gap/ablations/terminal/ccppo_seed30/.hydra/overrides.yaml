@@ -1,0 +1,8 @@
+- train.num_threads=1
+- progress=false
+- logger=none
+- preset=paper
+- algorithm=ccppo
+- curriculum.stop_when_converged=false
+- seed=30
+- loss.bootstrap_truncation=false
