@@ -317,7 +317,9 @@ class ActingPolicy(TensorDictModuleBase):
     the same distribution, at about half the cost per environment step: no intermediate
     TensorDicts or distribution objects for the few states of a step. Samples under
     ``InteractionType.RANDOM`` (the collectors' default) and takes the most likely action
-    under ``MODE`` or ``DETERMINISTIC``.
+    under ``MODE`` or ``DETERMINISTIC``: the process-wide interaction type, or
+    :attr:`interaction` where set. The draws come from :attr:`generator` (None: torch's
+    global generator).
     """
 
     in_keys = [MAP_KEY, AUX_KEY]
@@ -327,15 +329,19 @@ class ActingPolicy(TensorDictModuleBase):
         super().__init__()
         self.encoder = agent.module[0].module
         self.actor = agent.get_policy_head().module[0].module
+        self.generator: torch.Generator | None = None
+        self.interaction: InteractionType | None = None
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         log_probs = self.actor(
             self.encoder(tensordict.get(MAP_KEY), tensordict.get(AUX_KEY))
         ).log_softmax(-1)
-        if exploration_type() in (InteractionType.MODE, InteractionType.DETERMINISTIC):
+        interaction = self.interaction or exploration_type()
+        if interaction in (InteractionType.MODE, InteractionType.DETERMINISTIC):
             action = log_probs.argmax(-1)
         else:
-            draws = torch.multinomial(log_probs.exp().reshape(-1, log_probs.shape[-1]), 1)
+            draws = torch.multinomial(log_probs.exp().reshape(-1, log_probs.shape[-1]), 1,
+                                      generator=self.generator)
             action = draws.reshape(log_probs.shape[:-1])
         tensordict.set("action", action)
         tensordict.set("action_log_prob", log_probs.gather(-1, action.unsqueeze(-1)).squeeze(-1))

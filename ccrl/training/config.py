@@ -252,6 +252,8 @@ class EvalConfig:
     video: bool = described(False, "A GIF of each evaluated level's first episode at every "
                                    "evaluation, in RUN_DIR/logs/videos and to logger=wandb "
                                    "or mlflow")
+    concurrent: bool = described(False, "Evaluate in a thread beside the next rollout and "
+                                        "update (the same steps and metrics as without)")
 
 
 @dataclass

@@ -31,6 +31,7 @@ timings), the TorchRL logger's files under ``logs/`` and Hydra's ``train.log`` a
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import re
 import time
@@ -68,6 +69,12 @@ from ccrl.training.curriculum import (
     Curriculum,
     make_schedule,
     make_stages,
+)
+from ccrl.training.evaluation_ahead import (
+    EvaluationAhead,
+    TrainingState,
+    drawing_from,
+    evaluation_draws,
 )
 from ccrl.training.formats import CHECKPOINT_FORMAT
 from ccrl.training.levels import Level, level_hash, load_levels
@@ -142,6 +149,11 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
 
     learner = make_learner_for(config, maps[0])
     policy = learner.acting_policy(learner.agent)
+    if config.eval.concurrent:
+        try:
+            drawing_from(policy, torch.Generator())
+        except ValueError as error:
+            raise ConfigError(f"eval.concurrent=true: {error}") from None
     curriculum = make_curriculum(config, len(maps))
     counters, rows, saved_rng = _restore(config, state, learner, curriculum)
     if state is not None and should_stop(config, counters, curriculum):
@@ -153,24 +165,74 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
     resumed_at = counters["transitions"]
     report = Report(config, run_dir, rows, counters["vector_step"])
 
-    def checkpoint() -> int:
+    def checkpoint(state: TrainingState | None = None) -> int:
         save_checkpoint(run_dir / CHECKPOINT_NAME, _checkpoint(
-            config, learner, curriculum, counters, report.metrics.rows, map_hashes))
+            config, learner, curriculum, counters, report.metrics.rows, map_hashes, state))
         return counters["vector_step"]
 
+    def record(result: dict, state: TrainingState | None = None) -> bool:
+        """Writes an evaluation's ``result``, applies the switch rule and checkpoints
+        (``state``: the evaluation's moment, where an update went on beside it); a
+        switch closes the stage's envs. Whether the stage switched."""
+        nonlocal envs, saved_step
+        report.evaluated(evaluation_record(config, result, curriculum, counters), curriculum,
+                         counters["vector_step"])
+        switched = curriculum.advance()
+        saved_step = checkpoint(state)
+        if switched:
+            with report.timed("switch"):
+                envs.close()
+            envs = None
+        return switched
+
+    def settle(ahead: EvaluationAhead, went_ahead: bool) -> bool:
+        """Records the evaluation that ran beside the rollout and update that
+        ``went_ahead`` of it; whether they stand: not where the stage switched, the run
+        ends, or the evaluation drew other numbers than training skipped."""
+        with report.timed("evaluate"):
+            result = ahead.result()
+        switched = record(result, ahead.state)
+        stands = not (switched or should_stop(config, counters, curriculum, signals)
+                      or not ahead.drew_as_skipped)
+        if went_ahead and not stands:
+            ahead.state.restore(learner)
+            if envs is not None and config.train.restart_envs_at_eval:
+                envs.restart(derive_seed(config.seed, TRAIN_STREAM, counters["evaluations"]))
+            elif envs is not None and not should_stop(config, counters, curriculum, signals):
+                log.warning("vector step %d: the evaluation drew other random numbers than "
+                            "training skipped; the update beside it is done again, but its "
+                            "rollout's episodes go on (train.restart_envs_at_eval=false), so "
+                            "the run differs from one evaluating in between from here",
+                            counters["vector_step"])
+        return stands
+
     envs, saved_step = None, counters["vector_step"]
-    while not should_stop(config, counters, curriculum, signals):
+    ahead: EvaluationAhead | None = None  # running beside the next rollout and update
+    while True:
+        if should_stop(config, counters, curriculum, signals):
+            if ahead is not None:
+                settle(ahead, went_ahead=False)
+            break
         if envs is None:
             envs = _open_stage(config, maps, curriculum, learner, policy, counters, report)
             if saved_rng is not None:  # resumed: every generator as the checkpoint left it
                 set_rng_states(saved_rng)
                 saved_rng = None
         threads.step()
-        with report.timed("collect"):
-            data = envs.collect()
-        threads.learn(data.numel())
-        stats = _learn(learner, data, report,
-                       counters["vector_step"] + config.train.rollout_steps)
+        try:
+            with report.timed("collect"):
+                data = envs.collect()
+            threads.learn(data.numel())
+            stats = _learn(learner, data, report,
+                           counters["vector_step"] + config.train.rollout_steps)
+        except Exception:
+            if ahead is not None:  # its checkpoint first, as had it run in between
+                settle(ahead, went_ahead=True)
+            raise
+        if ahead is not None:
+            stands, ahead = settle(ahead, went_ahead=True), None
+            if not stands:
+                continue
         _count(config, counters, curriculum, data)
         _check_finite(stats, learner.agent, counters["vector_step"])
         report.trained(stats, config.train.rollout_steps, counters["vector_step"])
@@ -178,16 +240,21 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
             continue  # no evaluation due
 
         threads.step()
+        begin_evaluation(config, envs.eval_env, counters)
+        if config.eval.concurrent and counters["vector_step"] < config.train.max_steps:
+            ahead = EvaluationAhead(
+                functools.partial(sample_episodes, envs.eval_env,
+                                  max_steps=config.env.max_episode_steps,
+                                  video=config.eval.video),
+                policy, evaluation_draws(envs.eval_env), config.env.max_episode_steps,
+                learner)
+            if config.train.restart_envs_at_eval:  # the stage goes on, unless it switches
+                envs.restart(derive_seed(config.seed, TRAIN_STREAM, counters["evaluations"]))
+            continue
         with report.timed("evaluate"):
-            result = evaluate_stage(config, envs.eval_env, policy, curriculum, counters)
-        report.evaluated(result, curriculum, counters["vector_step"])
-        switched = curriculum.advance()
-        saved_step = checkpoint()
-        if switched:
-            with report.timed("switch"):
-                envs.close()
-            envs = None
-        elif config.train.restart_envs_at_eval:
+            result = evaluate(envs.eval_env, policy, config.env.max_episode_steps,
+                              config.eval.video)
+        if not record(result) and config.train.restart_envs_at_eval:
             envs.restart(derive_seed(config.seed, TRAIN_STREAM, counters["evaluations"]))
 
     if counters["vector_step"] != saved_step:
@@ -371,7 +438,6 @@ def _count(config: Config, counters: dict, curriculum: Curriculum, data: TensorD
     curriculum.count(config.train.rollout_steps)
 
 
-@torch.no_grad()
 def evaluate(env: EnvBase, policy, max_steps: int, video: bool = False
              ) -> dict[str, torch.Tensor]:
     """One episode on every copy of a ``[levels, copies]`` env with sampled actions.
@@ -381,13 +447,20 @@ def evaluate(env: EnvBase, policy, max_steps: int, video: bool = False
     ``video``, ``"videos"``: the frames of each level's first copy's episode
     (:mod:`ccrl.env.video`; rendering draws no random numbers).
     """
-    recorder = FrameRecorder(first_copy_of_each_env) if video else None
     with set_exploration_type(ExplorationType.RANDOM):
-        # Copies that end early restart (batched envs cannot step part of a worker);
-        # only the steps up to each copy's first ``done`` count.
-        rollout = env.rollout(max_steps, policy, break_when_any_done=False,
-                              auto_cast_to_device=True,
-                              **({} if recorder is None else recorder.rollout_kwargs(env)))
+        return sample_episodes(env, policy, max_steps, video)
+
+
+@torch.no_grad()
+def sample_episodes(env: EnvBase, policy, max_steps: int, video: bool = False
+                    ) -> dict[str, torch.Tensor]:
+    """:func:`evaluate` with a policy that samples under the interaction type in force."""
+    recorder = FrameRecorder(first_copy_of_each_env) if video else None
+    # Copies that end early restart (batched envs cannot step part of a worker); only the
+    # steps up to each copy's first ``done`` count.
+    rollout = env.rollout(max_steps, policy, break_when_any_done=False,
+                          auto_cast_to_device=True,
+                          **({} if recorder is None else recorder.rollout_kwargs(env)))
     in_episode = in_first_episode(rollout["next", "done"].squeeze(-1))
     returns = step_rewards(rollout).squeeze(-1).masked_fill(~in_episode, 0.0).sum(-1)
     steps = in_episode.sum(-1)
@@ -411,12 +484,16 @@ def step_rewards(rollout: TensorDictBase) -> torch.Tensor:
     return rollout["next", AGENTS, "reward"].mean(-2)
 
 
-def evaluate_stage(config, eval_env, policy, curriculum, counters) -> dict:
-    """Evaluates the stage's levels; records them in the curriculum and the counters."""
+def begin_evaluation(config, eval_env, counters) -> None:
+    """Seeds the evaluation env for the next evaluation and counts it."""
     eval_env.set_seed(derive_seed(config.seed, EVAL_STREAM, counters["evaluations"]))
-    result = evaluate(eval_env, policy, config.env.max_episode_steps, config.eval.video)
     counters["evaluations"] += 1
     counters["eval_mark"] = counters["vector_step"] // config.eval.every
+
+
+def evaluation_record(config, result: dict, curriculum: Curriculum, counters: dict) -> dict:
+    """The rows, scalars, rates and videos of an evaluation's ``result``
+    (:func:`evaluate`), its rates recorded in the curriculum."""
     levels = curriculum.stage.evaluated
     rates = dict(zip(levels, result["explore_rate"].tolist()))
     curriculum.record(rates)
@@ -441,17 +518,22 @@ def evaluate_stage(config, eval_env, policy, curriculum, counters) -> dict:
 
 
 def _checkpoint(config: Config, learner: Learner, curriculum: Curriculum, counters: dict,
-                rows: list[dict], map_hashes: list[str | None]) -> dict:
+                rows: list[dict], map_hashes: list[str | None],
+                state: TrainingState | None = None) -> dict:
     """Everything :func:`train` needs to continue from here (``resume=``); its config
-    names the learner (``algorithm.learner._target_``) that reads ``"learner"``."""
+    names the learner (``algorithm.learner._target_``) that reads ``"learner"``. The
+    weights, learner state and generators are ``state``'s where given (those of an
+    evaluation that ran beside the next update), else the learner's and torch's now."""
+    if state is None:
+        state = TrainingState(learner.agent.state_dict(), learner.state_dict(), rng_states())
     return {
         "format": CHECKPOINT_FORMAT,
-        "agent": learner.agent.state_dict(),
-        "learner": learner.state_dict(),
+        "agent": state.agent,
+        "learner": state.learner,
         "curriculum": curriculum.state_dict(),
         "counters": dict(counters),
         "metrics": rows,
-        "rng": rng_states(),
+        "rng": state.rng,
         "config": plain_config(config),
         # Per maps.train entry (level_hash): a resume refuses maps edited since.
         "map_hashes": map_hashes,

@@ -93,7 +93,7 @@ class Report:
 
     def evaluated(self, result: dict, curriculum: Curriculum, vector_step: int) -> None:
         """An evaluation (rows, scalars, videos and rates, as
-        :func:`ccrl.training.loop.evaluate_stage` gives them)."""
+        :func:`ccrl.training.loop.evaluation_record` gives them)."""
         self.latest.update(result["explore_rate"])
         self.metrics.write(result["rows"])
         self.scalars(result["scalars"], vector_step)
