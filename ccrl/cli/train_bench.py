@@ -12,8 +12,10 @@ to the default setting's.
 Settings: ``default`` (``train.num_threads=0``, :meth:`ccrl.threads.ThreadPlan.automatic`),
 ``one-thread`` (``train.num_threads=1``), ``all-threads`` (every core throughout, OpenMP
 threads sleeping when idle) and ``all-threads-spinning`` (the same with OpenMP's spinning
-wait: torch's own default, which ccrl-train used before) and ``free-cores``
-(``train.free_cores=true``: the update on the cores the rest of the machine leaves idle).
+wait: torch's own default, which ccrl-train used before), ``free-cores``
+(``train.free_cores=true``: the update on the cores the rest of the machine leaves idle)
+and ``concurrent-eval`` (the default with ``eval.concurrent=true``: each evaluation in a
+thread beside the next rollout and update).
 
 Against the authors' training loop (``--authors-code DIR``, a checkout of
 BeamanLi/CCRL_Exploration, run by ``--authors-python``, an interpreter with its
@@ -45,6 +47,7 @@ SETTINGS: dict[str, tuple[list[str], dict[str, str]]] = {
     "all-threads-spinning": ([f"train.num_threads={os.cpu_count()}"],
                              {"OMP_WAIT_POLICY": "ACTIVE"}),
     "free-cores": (["train.free_cores=true"], {}),
+    "concurrent-eval": (["eval.concurrent=true"], {}),
 }
 
 
