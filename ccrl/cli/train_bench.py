@@ -7,7 +7,9 @@ N busy-loop processes for the whole measurement: the "busy machine" condition. R
 setting: the median over rounds of the run's own ``transitions_per_s`` (``summary.json``:
 transitions over the time spent collecting, learning, evaluating and switching, the first
 update's compile included) and of the steady rate without the first update, and their ratios
-to the default setting's.
+to the default setting's; ``speedup_vs_default``, the median of the per-round ratios of the
+default's wall clock to the setting's (what a setting that works outside the phases, such
+as ``concurrent-eval``'s evaluation thread, is judged by).
 
 Settings: ``default`` (``train.num_threads=0``, :meth:`ccrl.threads.ThreadPlan.automatic`),
 ``one-thread`` (``train.num_threads=1``), ``all-threads`` (every core throughout, OpenMP
@@ -77,6 +79,13 @@ def _authors_script(code: Path) -> Path:
     return script
 
 
+def _timed(command: list[str], **kwargs) -> tuple[subprocess.CompletedProcess, float]:
+    """``subprocess.run(command, **kwargs)`` and the wall clock it took, in seconds."""
+    start = time.perf_counter()
+    done = subprocess.run(command, **kwargs)
+    return done, time.perf_counter() - start
+
+
 def _run_authors(script: Path, python: str, max_steps: int, env: dict[str, str]) -> dict:
     """One run of the authors' loop in a scratch directory (it writes ./tensorboard,
     ./data_train and ./model there); its wall clock."""
@@ -85,9 +94,7 @@ def _run_authors(script: Path, python: str, max_steps: int, env: dict[str, str])
             Path(scratch, folder).mkdir()
         command = [python, str(script), "--device", "cpu", "--save_model", "false",
                    "--max_train_steps", str(max_steps)]
-        start = time.perf_counter()
-        done = subprocess.run(command, cwd=scratch, env=env, capture_output=True, text=True)
-        wall = time.perf_counter() - start
+        done, wall = _timed(command, cwd=scratch, env=env, capture_output=True, text=True)
     if done.returncode:
         last = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
         raise SystemExit(f"the authors' loop failed ({' '.join(command)}): {last}")
@@ -99,9 +106,7 @@ def _run_once(overrides: list[str], env: dict[str, str]) -> dict:
         command = [sys.executable, "-m", "ccrl.cli.train", "progress=false", "logger=none",
                    f"hydra.run.dir={run_dir}", *overrides]
         clean = {key: value for key, value in os.environ.items() if key != "OMP_WAIT_POLICY"}
-        start = time.perf_counter()
-        subprocess.run(command, env={**clean, **env}, check=True, capture_output=True)
-        wall = time.perf_counter() - start
+        _, wall = _timed(command, env={**clean, **env}, check=True, capture_output=True)
         summary = read_summary(Path(run_dir) / "summary.json")
     seconds = summary["seconds"]
     busy = sum(value for key, value in seconds.items() if key != "first_update")
@@ -148,4 +153,8 @@ def run_train_bench(args: argparse.Namespace) -> dict:
         for name, figures in result["settings"].items():
             for key in ("transitions_per_s", "steady_transitions_per_s"):
                 figures[f"{key}_vs_default"] = round(figures[key] / reference[key], 3)
+            # Per round, as vs_authors: the default's wall clock over this setting's.
+            figures["speedup_vs_default"] = round(statistics.median(
+                ours["wall_s"] / theirs["wall_s"]
+                for ours, theirs in zip(runs["default"], runs[name])), 3)
     return result

@@ -17,6 +17,10 @@ Evaluation: ``eval.episodes`` copies of each evaluated level (success threshold
 exploration rate and return are the means over its copies (a team's return: the mean
 over its robots' returns; its exploration rate is the shared map's).
 
+With ``eval.concurrent`` (PPO learners), each evaluation runs in a thread beside the next
+rollout and update, which stand unless the evaluation switches the stage or ends the run
+(:mod:`ccrl.training.evaluation_ahead`): the same steps, metrics and checkpoints.
+
 Reproducibility: every env stream is seeded from ``(seed, purpose, evaluation index)``,
 the checkpoint holds the RNG states, and with ``train.restart_envs_at_eval`` (default)
 training episodes restart after each evaluation, so ``resume=PATH`` continues exactly
