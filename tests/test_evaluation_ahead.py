@@ -120,6 +120,13 @@ def test_a_policy_that_reads_the_process_wide_interaction_type_is_refused(tmp_pa
     assert not (tmp_path / "run" / "checkpoints").exists()
 
 
+def test_a_device_other_than_the_cpu_is_refused(monkeypatch):
+    monkeypatch.setattr("ccrl.training.config.check_device", lambda name, key="device": None)
+    with pytest.raises(ConfigError, match=r"^eval\.concurrent=true runs on the CPU only, not "
+                                          r"device=cuda$"):
+        load_config(["eval.concurrent=true", "device=cuda"])
+
+
 @pytest.mark.slow
 def test_an_error_in_the_evaluation_stops_the_run_with_it(tmp_path, monkeypatch):
     def failing(*args, **kwargs):

@@ -261,6 +261,18 @@ def test_a_run_that_ends_before_its_first_evaluation_still_ends_cleanly(tmp_path
     assert load_checkpoint(tmp_path)["counters"]["vector_step"] == 16
 
 
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_ccppo_trains_on_cuda_and_resumes_there(tmp_path):
+    # The end-to-end command of docs/PERFORMANCE.md with device=cuda, shortened.
+    _run(tmp_path, "algorithm=ccppo", "device=cuda", "train.max_steps=16")
+    summary = _run(tmp_path, "algorithm=ccppo", "device=cuda", "train.max_steps=32",
+                   f"resume={tmp_path}")
+    assert summary["vector_step"] == 32 and summary["evaluations"] == 4
+    assert [int(row["vector_step"]) for row in _metrics(tmp_path)] == [8, 16, 24, 32]
+    weights = load_checkpoint(tmp_path)["agent"]
+    assert all(torch.isfinite(value).all() for value in weights.values())
+
+
 @pytest.mark.slow
 def test_the_paper_preset_trains_with_the_sampled_lidar_and_records_it(tmp_path):
     _run(tmp_path, "preset=paper", "train.max_steps=8")

@@ -434,6 +434,10 @@ def _check_rules(config: Config) -> None:
     except ValueError as error:
         raise ConfigError(str(error)) from None
     check_device(config.device)
+    if config.eval.concurrent and not str(config.device).startswith("cpu"):
+        # The evaluation's own generator and the skip of its draws are the CPU generator's.
+        raise ConfigError(f"eval.concurrent=true runs on the CPU only, not "
+                          f"device={config.device}")
 
 
 def check_device(name: str, key: str = "device") -> None:
