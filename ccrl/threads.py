@@ -33,6 +33,7 @@ the default keeps them the same on a busy and an idle machine.
 from __future__ import annotations
 
 import os
+from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -185,7 +186,7 @@ class FreeCoreThreads:
         self._update_start: tuple[float, float, float] | None = None
         #: Cores the other processes kept busy during the last update measured.
         self.others: float | None = None
-        self.chosen: dict[int, int] = {}
+        self.chosen: Counter[int] = Counter()
 
     def _sample(self) -> tuple[float, float, float] | None:
         busy = self._busy()
@@ -215,7 +216,7 @@ class FreeCoreThreads:
 
     def learn(self, transitions: int | None = None) -> None:
         chosen = self._set_threads(transitions)
-        self.chosen[chosen] = self.chosen.get(chosen, 0) + 1
+        self.chosen[chosen] += 1
         self._update_start = self._sample()
 
     def _set_threads(self, transitions: int | None) -> int:
