@@ -16,8 +16,9 @@ Settings: ``default`` (``train.num_threads=0``, :meth:`ccrl.threads.ThreadPlan.a
 threads sleeping when idle) and ``all-threads-spinning`` (the same with OpenMP's spinning
 wait: torch's own default, which ccrl-train used before), ``free-cores``
 (``train.free_cores=true``: the update on the cores the rest of the machine leaves idle)
-and ``concurrent-eval`` (the default with ``eval.concurrent=true``: each evaluation in a
-thread beside the next rollout and update).
+``concurrent-eval`` (the default with ``eval.concurrent=true``: each evaluation in a
+thread beside the next rollout and update) and ``one-batch`` (the default with
+``env.one_batch=true``: a stage's copies of every level in one batched simulator).
 
 Against the authors' training loop (``--authors-code DIR``, a checkout of
 BeamanLi/CCRL_Exploration, run by ``--authors-python``, an interpreter with its
@@ -50,6 +51,7 @@ SETTINGS: dict[str, tuple[list[str], dict[str, str]]] = {
                              {"OMP_WAIT_POLICY": "ACTIVE"}),
     "free-cores": (["train.free_cores=true"], {}),
     "concurrent-eval": (["eval.concurrent=true"], {}),
+    "one-batch": (["env.one_batch=true"], {}),
 }
 
 

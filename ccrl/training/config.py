@@ -181,6 +181,10 @@ class EnvConfig(EnvKeys):
                                     resume=True)
     num_workers: int = bounded(0, ge=0, help="0 or 1: all maps stepped in this process "
                                              "(SerialEnv); more: one process per map")
+    one_batch: bool = described(False, "Step a stage's copies of every level as one batched "
+                                       "simulator (copy i on level i mod levels) instead of "
+                                       "one worker per level: faster from stage 2, other "
+                                       "random streams", resume=True)
 
     def settings(self, success_threshold: float | None = None) -> EnvSettings:
         """These keys as the env builders' :class:`~ccrl.env.settings.EnvSettings`; the
@@ -434,6 +438,9 @@ def _check_rules(config: Config) -> None:
     except ValueError as error:
         raise ConfigError(str(error)) from None
     check_device(config.device)
+    if config.env.one_batch and config.env.num_workers > 1:
+        raise ConfigError(f"env.one_batch=true steps every level in this process; "
+                          f"env.num_workers must be 0 or 1, not {config.env.num_workers}")
     if config.eval.concurrent and not str(config.device).startswith("cpu"):
         # The evaluation's own generator and the skip of its draws are the CPU generator's.
         raise ConfigError(f"eval.concurrent=true runs on the CPU only, not "

@@ -3,12 +3,12 @@
 An evaluation needs nothing of training but the policy's weights at its vector step and
 the random numbers its sampled actions draw. :class:`EvaluationAhead` runs it on a frozen
 copy of the policy whose draws come from a generator of its own (:func:`drawing_from`), in
-a thread with the loop's torch thread count, while the loop goes on with the next rollout and update. That generator starts
-where torch's global generator stands, and the global one skips what the evaluation will
-draw (:func:`skip_draws`: one categorical draw per robot per env copy per step, for the
-episode's ``max_steps`` steps, a count fixed by the env's action spec), so training draws
-the numbers it would draw had it evaluated in between. The thread checks that its
-generator ended where the skip did.
+a thread with the loop's torch thread count, while the loop goes on with the next rollout
+and update. That generator starts where torch's global generator stands, and the global
+one skips what the evaluation will draw (:func:`skip_draws`: one categorical draw per robot
+per env copy per step, for the episode's ``max_steps`` steps, a count fixed by the env's
+action spec), so training draws the numbers it would draw had it evaluated in between. The
+thread checks that its generator ended where the skip did.
 
 The next rollout and update go ahead before the evaluation has applied the curriculum's
 switch rule. Where the rule switches the stage or ends the run, or the evaluation drew

@@ -93,7 +93,7 @@ from ccrl.training.rundir import (
     never_checkpointed,
     owned,
 )
-from ccrl.training.stage_envs import StageEnvs
+from ccrl.training.stage_envs import StageEnvs, check_one_batch
 
 log = logging.getLogger(__name__)
 
@@ -147,6 +147,7 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
                        pool_size=config.maps.pool_size,
                        generator_seed=config.maps.generator_seed,
                        fresh=config.maps.buildings is Buildings.fresh)
+    check_one_batch(config, maps)
     map_hashes = [level_hash(level) for level in maps]
     if state is not None:
         check_maps(config, state.get("map_hashes"), map_hashes)

@@ -17,8 +17,10 @@ from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 
 from ccrl.agent.learner import Learner, with_transforms
-from ccrl.env.builders import make_parallel_env
-from ccrl.training.config import Config
+from ccrl.env.builders import make_env, make_parallel_env
+from ccrl.env.map_pool import MapPool
+from ccrl.env.maps import GridMap
+from ccrl.training.config import Config, ConfigError
 from ccrl.training.curriculum import Stage
 from ccrl.training.levels import Level
 from ccrl.training.rundir import TrainingError
@@ -104,15 +106,35 @@ class StageEnvs:
         self.eval_env.close(raise_if_closed=False)
 
 
+def make_training_env(config: Config, maps: list[Level], stage: Stage, seed: int) -> EnvBase:
+    """The stage's training envs: ``stage.copies`` of each trained level, one worker per
+    level (batch ``[levels, copies]``) or, with ``env.one_batch``, one batched simulator
+    whose copy ``i`` always plays level ``i % levels`` (batch ``[levels * copies]``; one
+    random stream for every copy, so other episodes than the workers')."""
+    levels = [maps[level] for level in stage.levels]
+    if not config.env.one_batch:
+        return make_parallel_env(levels, stage.copies, config.env.settings(),
+                                 num_workers=config.env.num_workers, seed=seed)
+    # Many copies in one simulator: TorchRL's native auto-reset route pays there.
+    return make_env(MapPool(levels, assignment="cyclic"), stage.copies * len(levels),
+                    config.env.settings(), seed=seed)
+
+
+def check_one_batch(config: Config, maps: list[Level]) -> None:
+    """A :class:`ConfigError` where ``env.one_batch`` is set and a level is not one fixed
+    map (a pool of buildings cannot join another pool)."""
+    pooled = [level for level in maps if not isinstance(level, GridMap)]
+    if config.env.one_batch and pooled:
+        raise ConfigError(f"env.one_batch=true batches fixed maps only, and the level "
+                          f"{pooled[0].name} of maps.train is a pool of buildings")
+
+
 def make_collector(config: Config, maps: list[Level], stage: Stage, learner: Learner, policy,
                    seed: int):
-    """A collector of ``train.rollout_steps`` vectorised steps on the stage's envs, with
-    the transforms the learner's policy needs."""
-    env = with_transforms(
-        make_parallel_env([maps[level] for level in stage.levels], stage.copies,
-                          config.env.settings(), num_workers=config.env.num_workers,
-                          seed=seed),
-        learner.env_transforms(learner.agent))
+    """A collector of ``train.rollout_steps`` vectorised steps on the stage's envs
+    (:func:`make_training_env`), with the transforms the learner's policy needs."""
+    env = with_transforms(make_training_env(config, maps, stage, seed),
+                          learner.env_transforms(learner.agent))
     return Collector(
         env,
         policy,
