@@ -5,6 +5,7 @@ import csv
 import pytest
 import torch
 
+from ccrl.training.checkpoint import load_checkpoint
 from ccrl.training.config import ConfigError, load_config
 from ccrl.training.curriculum import Stage
 from ccrl.training.levels import load_levels
@@ -50,9 +51,12 @@ def test_every_copy_plays_its_own_level_through_its_episodes(one_batch):
 
 
 @pytest.mark.slow
-def test_a_run_switches_and_counts_each_level_as_the_workers_do(tmp_path):
+@pytest.mark.parametrize("team", [[], ["env.num_robots=2", "algorithm/learner=mappo"]],
+                         ids=["one_robot", "two_robots"])
+def test_a_run_switches_and_counts_each_level_as_the_workers_do(tmp_path, team):
     # Threshold 0: every stage switches at its first evaluation, whatever the episodes.
-    common = [*TINY, "algorithm=ccppo", "curriculum.threshold=0", "train.max_steps=48"]
+    common = [*(key for key in TINY if not team or "compile" not in key), *team,
+              "algorithm=ccppo", "curriculum.threshold=0", "train.max_steps=48"]
     summaries = {one_batch: train(load_config([*common, f"env.one_batch={one_batch}"]),
                                   tmp_path / str(one_batch))
                  for one_batch in (False, True)}
@@ -73,6 +77,8 @@ def test_a_resumed_run_repeats_the_uninterrupted_run(tmp_path):
     train(load_config([*common, "train.max_steps=48", f"resume={tmp_path / 'part'}"]),
           tmp_path / "part")
     assert _metrics(tmp_path / "part") == _metrics(tmp_path / "whole")
+    weights = [load_checkpoint(tmp_path / run)["agent"] for run in ("whole", "part")]
+    assert all(torch.equal(weights[0][name], weights[1][name]) for name in weights[0])
 
 
 def test_env_workers_are_refused_naming_both_keys():
@@ -88,3 +94,25 @@ def test_a_pool_of_buildings_is_refused_before_anything_is_written(tmp_path):
                            "env.max_episode_steps=60",
                            "maps.train=[tiny/box,generated:rooms@0.2]"]), tmp_path / "run")
     assert not (tmp_path / "run" / "metrics.csv").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algorithm, threshold, stages", [
+    ("cppo", 0, {"1", "2"}),  # switching at every evaluation: one level per stage
+    ("ccppo", 1, {"1"}),  # staying in its first stage, of one level
+])
+def test_with_one_level_per_stage_one_batch_is_the_same_run(tmp_path, algorithm, threshold,
+                                                             stages):
+    # One worker of one level, seeded as the env it wraps, takes the same random numbers
+    # as the one batched simulator, and a cyclic one-map pool draws none: CPPO's every
+    # stage, and CCPPO's first, train exactly as with one worker per level.
+    common = [*TINY, "preset=paper", "env.num_envs_per_map=3", f"algorithm={algorithm}",
+              "maps.train=[paper/l1_loop,paper/l2_corridor]",
+              f"curriculum.threshold={threshold}", "train.max_steps=32"]
+    for one_batch in (False, True):
+        train(load_config([*common, f"env.one_batch={one_batch}"]), tmp_path / str(one_batch))
+    assert {row["stage"] for row in _metrics(tmp_path / "False")} == stages
+    assert _metrics(tmp_path / "True") == _metrics(tmp_path / "False")
+    weights = [load_checkpoint(tmp_path / str(one_batch))["agent"]
+               for one_batch in (False, True)]
+    assert all(torch.equal(weights[0][name], weights[1][name]) for name in weights[0])
