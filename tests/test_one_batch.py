@@ -101,18 +101,17 @@ def test_a_pool_of_buildings_is_refused_before_anything_is_written(tmp_path):
     ("cppo", 0, {"1", "2"}),  # switching at every evaluation: one level per stage
     ("ccppo", 1, {"1"}),  # staying in its first stage, of one level
 ])
-def test_with_one_level_per_stage_one_batch_is_the_same_run(tmp_path, algorithm, threshold,
-                                                             stages):
-    # One worker of one level, seeded as the env it wraps, takes the same random numbers
-    # as the one batched simulator, and a cyclic one-map pool draws none: CPPO's every
-    # stage, and CCPPO's first, train exactly as with one worker per level.
+def test_a_stage_of_one_level_steps_as_its_one_worker_would(tmp_path, algorithm, threshold,
+                                                            stages):
+    # A stage of one level is that level's simulator itself, seeded as its one worker
+    # would seed it: CPPO's every stage and CCPPO's first train exactly as on worker
+    # processes (env.num_workers=2), one per level.
     common = [*TINY, "preset=paper", "env.num_envs_per_map=3", f"algorithm={algorithm}",
               "maps.train=[paper/l1_loop,paper/l2_corridor]",
               f"curriculum.threshold={threshold}", "train.max_steps=32"]
-    for one_batch in (False, True):
-        train(load_config([*common, f"env.one_batch={one_batch}"]), tmp_path / str(one_batch))
-    assert {row["stage"] for row in _metrics(tmp_path / "False")} == stages
-    assert _metrics(tmp_path / "True") == _metrics(tmp_path / "False")
-    weights = [load_checkpoint(tmp_path / str(one_batch))["agent"]
-               for one_batch in (False, True)]
+    for workers in (2, 0):
+        train(load_config([*common, f"env.num_workers={workers}"]), tmp_path / str(workers))
+    assert {row["stage"] for row in _metrics(tmp_path / "2")} == stages
+    assert _metrics(tmp_path / "0") == _metrics(tmp_path / "2")
+    weights = [load_checkpoint(tmp_path / str(workers))["agent"] for workers in (2, 0)]
     assert all(torch.equal(weights[0][name], weights[1][name]) for name in weights[0])

@@ -181,10 +181,11 @@ class EnvConfig(EnvKeys):
                                     resume=True)
     num_workers: int = bounded(0, ge=0, help="0 or 1: all maps stepped in this process "
                                              "(SerialEnv); more: one process per map")
-    one_batch: bool = described(False, "Step a stage's copies of every level as one batched "
-                                       "simulator (copy i on level i mod levels) instead of "
-                                       "one worker per level: faster from stage 2, other "
-                                       "random streams", resume=True)
+    one_batch: bool = described(False, "Step a stage of several levels as one batched "
+                                       "simulator (copy i on level i mod levels), not one "
+                                       "worker per level: faster, other random streams (a "
+                                       "stage of one level is its simulator either way)",
+                                resume=True)
 
     def settings(self, success_threshold: float | None = None) -> EnvSettings:
         """These keys as the env builders' :class:`~ccrl.env.settings.EnvSettings`; the

@@ -108,14 +108,22 @@ class StageEnvs:
 
 def make_training_env(config: Config, maps: list[Level], stage: Stage, seed: int) -> EnvBase:
     """The stage's training envs: ``stage.copies`` of each trained level, one worker per
-    level (batch ``[levels, copies]``) or, with ``env.one_batch``, one batched simulator
-    whose copy ``i`` always plays level ``i % levels`` (batch ``[levels * copies]``; one
-    random stream for every copy, so other episodes than the workers')."""
+    level (batch ``[levels, copies]``; processes with ``env.num_workers`` above 1) or, with
+    ``env.one_batch``, one batched simulator whose copy ``i`` always plays level
+    ``i % levels`` (batch ``[levels * copies]``; one random stream for every copy, so other
+    episodes than the workers'). A stage of one level is its one simulator (batch
+    ``[copies]``) unless workers are processes: the same episodes as its one worker's."""
     levels = [maps[level] for level in stage.levels]
-    if not config.env.one_batch:
+    if config.env.num_workers > 1:
         return make_parallel_env(levels, stage.copies, config.env.settings(),
                                  num_workers=config.env.num_workers, seed=seed)
-    # Many copies in one simulator: TorchRL's native auto-reset route pays there.
+    if len(levels) == 1:
+        # The env that one in-process worker would wrap, seeded alike: the same steps,
+        # without the SerialEnv around it (docs/PERFORMANCE.md, "One batched simulator").
+        return make_env(levels[0], stage.copies, config.env.settings(), seed=seed)
+    if not config.env.one_batch:
+        return make_parallel_env(levels, stage.copies, config.env.settings(), num_workers=0,
+                                 seed=seed)
     return make_env(MapPool(levels, assignment="cyclic"), stage.copies * len(levels),
                     config.env.settings(), seed=seed)
 

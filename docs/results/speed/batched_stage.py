@@ -1,4 +1,4 @@
-"""A stage's training collection as ``ccrl-train`` builds it, against one batched simulator
+"""A stage's training collection on one worker per level, against one batched simulator
 of the whole stage, alternating in one process.
 
     python docs/results/speed/batched_stage.py STAGE [ROUNDS]
@@ -6,8 +6,8 @@ of the whole stage, alternating in one process.
 Builds the paper preset's CCPPO stage STAGE (1 to 5: that many levels, 4 copies each)
 three ways, each a TorchRL ``Collector`` of the same rollout length and policy:
 
-- ``stage``: as ``ccrl-train`` does (``ccrl.training.stage_envs.make_collector``: one
-  ``SerialEnv`` worker per level, each simulating its 4 copies, TorchRL's masked reset);
+- ``stage``: one ``SerialEnv`` worker per level, each simulating its 4 copies, TorchRL's
+  masked reset (``ccrl-train``'s stage envs of several levels without ``env.one_batch``);
 - ``pool``: one ``ExplorationEnv`` of all the stage's copies on a cyclic ``MapPool`` of its
   levels (copy ``i`` always plays level ``i % levels``: 4 copies of each, as the stage has),
   TorchRL's masked reset;
@@ -26,20 +26,28 @@ import torch
 from torchrl.collectors import Collector
 
 from ccrl.agent.learner import with_transforms
-from ccrl.env.builders import make_env
+from ccrl.env.builders import make_env, make_parallel_env
 from ccrl.env.map_pool import MapPool
-from ccrl.training import stage_envs
 from ccrl.training.config import load_config
 from ccrl.training.levels import load_levels
 from ccrl.training.loop import make_curriculum, make_learner_for
 
 
+def workers_collector(config, maps, stage, learner, policy):
+    env = make_parallel_env([maps[level] for level in stage.levels], stage.copies,
+                            config.env.settings(), num_workers=0, seed=0)
+    return collector(env, config, learner, policy)
+
+
 def pooled_collector(config, maps, stage, learner, policy, native_autoreset: bool):
     pool = MapPool([maps[level] for level in stage.levels], assignment="cyclic")
-    env = with_transforms(
-        make_env(pool, stage.copies * len(stage.levels), config.env.settings(), seed=0,
-                 native_autoreset=native_autoreset),
-        learner.env_transforms(learner.agent))
+    env = make_env(pool, stage.copies * len(stage.levels), config.env.settings(), seed=0,
+                   native_autoreset=native_autoreset)
+    return collector(env, config, learner, policy)
+
+
+def collector(env, config, learner, policy):
+    env = with_transforms(env, learner.env_transforms(learner.agent))
     return Collector(env, policy,
                      frames_per_batch=config.train.rollout_steps * env.batch_size.numel(),
                      total_frames=-1, auto_register_policy_transforms=False)
@@ -55,7 +63,7 @@ def main(stage_number: int, rounds: int) -> None:
     policy = learner.acting_policy(learner.agent)
     stage = make_curriculum(config, len(maps)).stages[stage_number - 1]
     routes = {
-        "stage": iter(stage_envs.make_collector(config, maps, stage, learner, policy, 0)),
+        "stage": iter(workers_collector(config, maps, stage, learner, policy)),
         "pool": iter(pooled_collector(config, maps, stage, learner, policy, False)),
         "pool-native": iter(pooled_collector(config, maps, stage, learner, policy, True)),
     }

@@ -2,27 +2,39 @@
 
     python docs/results/speed/collect_routes.py STAGE [ROUNDS] [--profile]
 
-Builds the paper preset's CCPPO stage STAGE (1 to 5: that many levels, 4 copies each) twice,
-through ``ccrl.training.stage_envs.make_collector``: once as ``ccrl-train`` does (TorchRL's
-masked reset, ``make_parallel_env(native_autoreset=False)``) and once on the native
+Builds the paper preset's CCPPO stage STAGE (1 to 5: that many levels, 4 copies each)
+twice, each a TorchRL ``Collector`` on one in-process worker per level
+(``make_parallel_env``, as ``ccrl-train``'s stage envs of several levels): once on TorchRL's
+masked reset (``native_autoreset=False``, as ``ccrl-train``) and once on the native
 auto-reset route. Checks that the first rollout of each is the same, then times ROUNDS
 rollouts of each in turn and prints every round's times and masked / native ratio. With
 ``--profile``, then cProfile of one more masked rollout (the 25 largest cumulative times).
 """
 
 import cProfile
-import functools
 import pstats
 import statistics
 import sys
 import time
 
 import torch
+from torchrl.collectors import Collector
 
-from ccrl.training import stage_envs
+from ccrl.agent.learner import with_transforms
+from ccrl.env.builders import make_parallel_env
 from ccrl.training.config import load_config
 from ccrl.training.levels import load_levels
 from ccrl.training.loop import make_curriculum, make_learner_for
+
+
+def workers_collector(config, maps, stage, learner, policy, native_autoreset: bool):
+    """The stage's collector on one in-process worker per level, on either reset route."""
+    env = make_parallel_env([maps[level] for level in stage.levels], stage.copies,
+                            config.env.settings(), num_workers=0, seed=0,
+                            native_autoreset=native_autoreset)
+    return Collector(with_transforms(env, learner.env_transforms(learner.agent)), policy,
+                     frames_per_batch=config.train.rollout_steps * env.batch_size.numel(),
+                     total_frames=-1, auto_register_policy_transforms=False)
 
 
 def main(stage_number: int, rounds: int, profile: bool) -> None:
@@ -34,14 +46,8 @@ def main(stage_number: int, rounds: int, profile: bool) -> None:
     learner = make_learner_for(config, maps[0])
     policy = learner.acting_policy(learner.agent)
     stage = make_curriculum(config, len(maps)).stages[stage_number - 1]
-    masked = stage_envs.make_collector(config, maps, stage, learner, policy, 0)
-    real = stage_envs.make_parallel_env
-    stage_envs.make_parallel_env = functools.partial(real, native_autoreset=True)
-    try:
-        native = stage_envs.make_collector(config, maps, stage, learner, policy, 0)
-    finally:
-        stage_envs.make_parallel_env = real
-    routes = {"masked": iter(masked), "native": iter(native)}
+    routes = {name: iter(workers_collector(config, maps, stage, learner, policy, native))
+              for name, native in (("masked", False), ("native", True))}
     firsts = {}
     for name, rollouts in routes.items():
         torch.manual_seed(0)  # the policy samples from torch's global generator
