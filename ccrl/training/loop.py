@@ -3,7 +3,7 @@
 :func:`train` reads top to bottom: maps -> learner (network, loss, optimiser) ->
 curriculum -> loop. Each pass of the loop collects one rollout from the current stage's
 envs (:class:`~ccrl.training.stage_envs.StageEnvs`: a TorchRL ``Collector`` on
-:func:`ccrl.env.builders.make_parallel_env`), runs one update of the learner
+:func:`~ccrl.training.stage_envs.make_training_env`), runs one update of the learner
 (``algorithm.learner``, PPO + DrAC by default) on it, and after the rollout that reaches or
 crosses a multiple of ``eval.every`` vectorised steps evaluates every level met so far,
 writes ``metrics.csv`` and ``checkpoints/last.pt`` and applies the curriculum's switch
