@@ -261,6 +261,17 @@ def test_a_run_that_ends_before_its_first_evaluation_still_ends_cleanly(tmp_path
     assert load_checkpoint(tmp_path)["counters"]["vector_step"] == 16
 
 
+def test_a_runs_first_weights_do_not_depend_on_the_threads_the_process_set_before(tmp_path):
+    # The orthogonal initialisation's QR decomposition rounds by the thread count.
+    weights = []
+    for before in (2, 1):
+        torch.set_num_threads(before)
+        _run(tmp_path / str(before), "train.max_steps=8", "eval.every=1000",
+             "train.num_threads=1")
+        weights.append(load_checkpoint(tmp_path / str(before))["agent"])
+    assert all(torch.equal(weights[0][name], weights[1][name]) for name in weights[0])
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_ccppo_trains_on_cuda_and_resumes_there(tmp_path):
     # The end-to-end command of docs/PERFORMANCE.md with device=cuda, shortened.

@@ -141,6 +141,9 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
     started = time.perf_counter()
     threads = update_threads(ThreadPlan.from_setting(config.train.num_threads),
                              config.train.free_cores)
+    # The network's initialisation (orthogonal, a QR decomposition) rounds by the thread
+    # count: one thread, whatever the machine, train.num_threads or the process set before.
+    torch.set_num_threads(1)
     torch.manual_seed(config.seed)
     maps = load_levels(config.maps.train, num_obstacles=config.env.num_obstacles,
                        max_steps=config.env.max_episode_steps,
