@@ -3,6 +3,9 @@
 # run's metrics.csv grows (its evaluation's checkpoint is written with that row), so that it
 # saves no update after its last checkpoint and its resume repeats an uninterrupted run.
 # Returns once every run it watched was signalled. Check with check_checkpoints.py.
+# Only for code that holds a SIGTERM back until its checkpoint is written (the team study's
+# ec11904): a run of 9e118df (the paper sweep's) dies on it mid-write and keeps the
+# checkpoint of the evaluation before; stop those with a plain SIGTERM between evaluations.
 #
 #   bash docs/results/tools/stop_after_evaluation.sh STUDY_DIR
 set -euo pipefail

@@ -121,10 +121,11 @@ hydra:
     - curriculum.stop_when_converged=false
     - seed=11
     - loss.bootstrap_truncation=false
+    - resume=docs/results/generalization_gap/ablations/terminal/ccppo_seed11
   job:
     name: train
     chdir: null
-    override_dirname: algorithm=ccppo,curriculum.stop_when_converged=false,logger=none,loss.bootstrap_truncation=false,preset=paper,progress=false,seed=11,train.num_threads=1
+    override_dirname: algorithm=ccppo,curriculum.stop_when_converged=false,logger=none,loss.bootstrap_truncation=false,preset=paper,progress=false,resume=docs/results/generalization_gap/ablations/terminal/ccppo_seed11,seed=11,train.num_threads=1
     id: ???
     num: ???
     config_name: config

@@ -6,3 +6,4 @@
 - curriculum.stop_when_converged=false
 - seed=30
 - loss.bootstrap_truncation=false
+- resume=docs/results/generalization_gap/ablations/terminal/ccppo_seed30

@@ -6,3 +6,4 @@
 - curriculum.stop_when_converged=false
 - seed=1
 - curriculum.threshold=0.99
+- resume=docs/results/generalization_gap/ablations/threshold_0.99/ccppo_seed1

@@ -67,5 +67,5 @@ curriculum:
   threshold: 0.99
   stop_when_converged: false
 logger: none
-resume: null
+resume: docs/results/generalization_gap/ablations/threshold_0.99/ccppo_seed11
 progress: false

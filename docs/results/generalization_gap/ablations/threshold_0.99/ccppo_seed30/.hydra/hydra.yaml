@@ -121,10 +121,11 @@ hydra:
     - curriculum.stop_when_converged=false
     - seed=30
     - curriculum.threshold=0.99
+    - resume=docs/results/generalization_gap/ablations/threshold_0.99/ccppo_seed30
   job:
     name: train
     chdir: null
-    override_dirname: algorithm=ccppo,curriculum.stop_when_converged=false,curriculum.threshold=0.99,logger=none,preset=paper,progress=false,seed=30,train.num_threads=1
+    override_dirname: algorithm=ccppo,curriculum.stop_when_converged=false,curriculum.threshold=0.99,logger=none,preset=paper,progress=false,resume=docs/results/generalization_gap/ablations/threshold_0.99/ccppo_seed30,seed=30,train.num_threads=1
     id: ???
     num: ???
     config_name: config
