@@ -27,17 +27,9 @@ from ccrl.training.levels import load_levels
 from ccrl.training.loop import make_curriculum, make_learner_for
 
 
-def workers_collector(config, maps, stage, learner, policy, native_autoreset: bool):
-    """The stage's collector on one in-process worker per level, on either reset route."""
-    env = make_parallel_env([maps[level] for level in stage.levels], stage.copies,
-                            config.env.settings(), num_workers=0, seed=0,
-                            native_autoreset=native_autoreset)
-    return Collector(with_transforms(env, learner.env_transforms(learner.agent)), policy,
-                     frames_per_batch=config.train.rollout_steps * env.batch_size.numel(),
-                     total_frames=-1, auto_register_policy_transforms=False)
-
-
-def main(stage_number: int, rounds: int, profile: bool) -> None:
+def paper_stage(stage_number: int):
+    """(config, maps, stage, learner, policy) of the paper preset's CCPPO stage, on one
+    torch thread."""
     torch.set_num_threads(1)
     config = load_config(["preset=paper", "algorithm=ccppo"])
     maps = load_levels(config.maps.train, num_obstacles=config.env.num_obstacles,
@@ -46,6 +38,46 @@ def main(stage_number: int, rounds: int, profile: bool) -> None:
     learner = make_learner_for(config, maps[0])
     policy = learner.acting_policy(learner.agent)
     stage = make_curriculum(config, len(maps)).stages[stage_number - 1]
+    return config, maps, stage, learner, policy
+
+
+def collector(env, config, learner, policy) -> Collector:
+    """A rollout of ``train.rollout_steps`` vectorised steps of ``env``, as training's."""
+    env = with_transforms(env, learner.env_transforms(learner.agent))
+    return Collector(env, policy,
+                     frames_per_batch=config.train.rollout_steps * env.batch_size.numel(),
+                     total_frames=-1, auto_register_policy_transforms=False)
+
+
+def workers_collector(config, maps, stage, learner, policy, native_autoreset: bool = False):
+    """The stage's collector on one in-process worker per level, on either reset route."""
+    env = make_parallel_env([maps[level] for level in stage.levels], stage.copies,
+                            config.env.settings(), num_workers=0, seed=0,
+                            native_autoreset=native_autoreset)
+    return collector(env, config, learner, policy)
+
+
+def time_rounds(routes: dict, rounds: int) -> dict[str, list[float]]:
+    """Seconds of each route's next rollout, ``rounds`` times in turn; printed per route."""
+    seconds = {name: [] for name in routes}
+    for _ in range(rounds):
+        for name, rollouts in routes.items():
+            start = time.perf_counter()
+            next(rollouts)
+            seconds[name].append(time.perf_counter() - start)
+    for name, times in seconds.items():
+        print(name, [round(t, 3) for t in times])
+    return seconds
+
+
+def print_ratios(seconds: dict[str, list[float]], over: str, under: str) -> None:
+    ratios = [a / b for a, b in zip(seconds[over], seconds[under])]
+    print(f"{over} / {under} per round", [round(r, 3) for r in ratios],
+          "median", round(statistics.median(ratios), 3))
+
+
+def main(stage_number: int, rounds: int, profile: bool) -> None:
+    config, maps, stage, learner, policy = paper_stage(stage_number)
     routes = {name: iter(workers_collector(config, maps, stage, learner, policy, native))
               for name, native in (("masked", False), ("native", True))}
     firsts = {}
@@ -55,17 +87,7 @@ def main(stage_number: int, rounds: int, profile: bool) -> None:
     same = (firsts["masked"] == firsts["native"]).all()
     print(f"stage {stage_number}: {stage.levels} x {stage.copies} copies; first rollouts "
           f"equal: {bool(same)}")
-    seconds = {name: [] for name in routes}
-    for _ in range(rounds):
-        for name, rollouts in routes.items():
-            start = time.perf_counter()
-            next(rollouts)
-            seconds[name].append(time.perf_counter() - start)
-    for name, times in seconds.items():
-        print(name, [round(t, 3) for t in times])
-    ratios = [m / n for m, n in zip(seconds["masked"], seconds["native"])]
-    print("masked / native per round", [round(r, 3) for r in ratios],
-          "median", round(statistics.median(ratios), 3))
+    print_ratios(time_rounds(routes, rounds), "masked", "native")
     if profile:
         profiler = cProfile.Profile()
         profiler.runcall(next, routes["masked"])
