@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
+from ccrl.agent.learner import learner_node
 from ccrl.agent.models import make_agent
 from ccrl.cli.report import main
 from ccrl.env.video import write_episode_videos
@@ -265,6 +266,24 @@ def test_runs_that_differ_in_more_than_the_seed_are_groups_named_by_the_differen
     assert "| PPO | " in table
     with (tmp_path / "report" / "sample_efficiency.csv").open(newline="") as file:
         assert {row["runs"] for row in csv.DictReader(file) if row["algorithm"] != "ppo"} == {"2"}
+
+
+def test_a_learner_of_ccrls_config_groups_is_named_by_its_option_another_by_its_target(
+        tmp_path):
+    for name, target in (("one", "ccrl.agent.ppo.PPODrAC"), ("team", "ccrl.agent.mappo.MAPPO"),
+                         ("mine", "my_module.MyLearner")):
+        config_file = make_run(tmp_path, "ccppo", 1, name=f"{name}_seed1") / ".hydra" / "config.yaml"
+        config = yaml.safe_load(config_file.read_text())
+        # a run writes every key of its learner; MyLearner here has PPO + DrAC's
+        config["algorithm"]["learner"] = {**learner_node({"_target_": "ccrl.agent.ppo.PPODrAC"}),
+                                          "_target_": target}
+        config_file.write_text(yaml.safe_dump(config))
+    assert sorted(run.group for run in find_runs(tmp_path)) == [
+        "ccppo algorithm.learner._target_=my_module.MyLearner",
+        "ccppo algorithm/learner=mappo", "ccppo algorithm/learner=ppo"]
+    assert main([str(tmp_path), "--no-mapping"]) == 0
+    assert "| CCPPO algorithm/learner=mappo | " in (
+        tmp_path / "report" / "sample_efficiency.md").read_text()
 
 
 def test_a_report_over_mixed_runs_keeps_experiments_apart_and_leaves_out_the_copy(

@@ -61,6 +61,8 @@ import sys
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from functools import cache
+from importlib import resources
 from itertools import pairwise
 from pathlib import Path
 
@@ -335,13 +337,45 @@ def _override_text(value) -> str:
     return "null" if value is None else str(value)
 
 
+@cache
+def config_group_choices() -> dict[tuple[str, str], str]:
+    """``{("algorithm.learner", "ccrl.agent.mappo.MAPPO"): "mappo", ...}``: the option of
+    each of ccrl's config groups whose file names a ``_target_``, by the group's key and
+    that target, so that a report names a learner as one chooses it."""
+    root = resources.files("ccrl.conf")
+    choices = {}
+
+    def visit(folder, group: tuple[str, ...]) -> None:
+        for entry in folder.iterdir():
+            if entry.is_dir():
+                visit(entry, (*group, entry.name))
+            elif entry.name.endswith(".yaml") and group:
+                target = (OmegaConf.create(entry.read_text()) or {}).get("_target_")
+                if target is not None:
+                    choices[(".".join(group), str(target))] = entry.name.removesuffix(".yaml")
+
+    visit(root, ())
+    return choices
+
+
+def override_text(key: str, value) -> str:
+    """``key=value`` as one writes it on the command line; a ``_target_`` that one of
+    ccrl's config groups names by an option as that choice (``algorithm/learner=mappo``)."""
+    group = key.removesuffix("._target_")
+    choice = config_group_choices().get((group, value)) if group != key else None
+    if choice is not None:
+        return f"{group.replace('.', '/')}={choice}"
+    return f"{key}={_override_text(value)}"
+
+
 def group_runs(runs: list[Run]) -> tuple[list[Run], list[LeftOut]]:
     """Sets each run's ``group`` to its experiment's name and leaves out all but one run of
     each (experiment, seed): the one with the most transitions (then the first by path).
 
     A group is named by its algorithm, followed by the keys in which it differs from the
-    other groups of that algorithm (``ccppo algorithm.learner.drac_coeff=0.0``); an algorithm with one
-    group keeps its plain name."""
+    other groups of that algorithm (``ccppo algorithm.learner.drac_coeff=0.0``; a learner
+    or schedule of ccrl's config groups by its option, ``ccppo algorithm/learner=mappo``);
+    an algorithm with one group keeps its plain name."""
     experiments: dict[tuple, list[Run]] = defaultdict(list)
     for run in runs:
         experiments[experiment(run)].append(run)
@@ -354,7 +388,7 @@ def group_runs(runs: list[Run]) -> tuple[list[Run], list[LeftOut]]:
         differing = sorted(k for k in set().union(*configs)
                            if len({_override_text(c.get(k, "-")) for c in configs}) > 1)
         for key, config in zip(keys, configs):
-            name = " ".join([algorithm, *(f"{k}={_override_text(config.get(k, '-'))}"
+            name = " ".join([algorithm, *(override_text(k, config.get(k, "-"))
                                           for k in differing)])
             by_seed: dict[int, list[Run]] = defaultdict(list)
             for run in experiments[key]:
