@@ -15,6 +15,7 @@ from ccrl.experiments.claims import (
     level_names,
     passed_level_rates,
     sample_efficiency_comparisons,
+    team_comparisons,
     verdict,
 )
 from ccrl.experiments.report import LevelCurve, Run
@@ -141,3 +142,48 @@ def test_a_level_trained_on_other_maps_names_each_of_them():
                       box.explore_rate)
     runs = [Run(Path("a"), "ccppo", 1, {1: box}, []), Run(Path("b"), "ccppo", 1, {1: loop}, [])]
     assert level_names(runs) == {1: "L1 (l1 / l1_loop)"}
+
+
+def _arm(group, robots, seed, l2_first, algorithm="ccppo"):
+    run = _two_stage_run(algorithm, seed, [0.99, 0.99, 0.99])
+    run.levels[2] = _curve(2, [4, 5, 6], [l2_first, 0.95, 0.99])
+    run.group, run.config = group, {"env.num_robots": robots}
+    return run
+
+
+def test_a_team_is_compared_with_one_robot_of_its_algorithm_on_steps_and_transfer():
+    team, one = "ccppo algorithm/learner=mappo env.num_robots=2", "ccppo env.num_robots=1"
+    runs = ([_arm(team, 2, s, 0.90 + 0.01 * s) for s in (1, 2, 3)]
+            + [_arm(one, 1, s, 0.80 + 0.01 * s) for s in (1, 2, 3)]
+            + [_arm("ppo", 1, 1, 0.5, algorithm="ppo")])  # another algorithm: not compared with the team
+    # the team's seed s takes 24 + s steps where it reaches 0.95; one robot 50 + 2 s
+    episodes = [
+        {"algorithm": group, "seed": s, "map": "paper/t1", "explore_rate": 0.99,
+         "steps_95": steps if reached else float("nan")}
+        for s in (1, 2, 3) for group, steps in ((team, 24.0 + s), (one, 50.0 + 2 * s))
+        for reached in (True, True, False)
+    ] + [{"algorithm": "frontier env.num_robots=2", "seed": "", "map": "paper/t1",
+          "explore_rate": 1.0, "steps_95": 20.0}]
+    rows = {(c.measure, c.where): c.row() for c in team_comparisons(runs, episodes)}
+    assert {row["algorithm"] for row in rows.values()} == {team}
+    assert {row["other"] for row in rows.values()} == {one}
+    steps = rows[("steps to 0.95", "paper/t1")]
+    assert (steps["mean"], steps["other_mean"]) == (pytest.approx(26.0), pytest.approx(54.0))
+    assert steps["seeds"] == 3 and steps["verdict"] == "holds"  # the NaN episodes left out
+    halved = rows[("steps to 0.95 x robots (2 against 1)", "paper/ (1 maps)")]
+    assert halved["difference"] == pytest.approx(52.0 - 54.0) and halved["verdict"] == "no claim"
+    transfer = rows[("rate at its first evaluation", "L2 (l2)")]
+    assert transfer["mean"] == pytest.approx(0.92) and transfer["other_mean"] == pytest.approx(0.82)
+    assert ("rate at its first evaluation", "L1 (l1)") not in rows  # no earlier stage
+    assert {row["claim"] for row in claims_table(runs, episodes)} == {"Team"}
+
+
+def test_a_seed_that_never_reached_the_threshold_has_no_steps_to_compare():
+    runs = [_arm("team", 2, 1, 0.9), _arm("one", 1, 1, 0.8), _arm("one", 1, 2, 0.8)]
+    episodes = [{"algorithm": group, "seed": seed, "map": "paper/t1", "explore_rate": 0.9,
+                 "steps_95": steps} for group, seed, steps in
+                (("team", 1, float("nan")), ("one", 1, 60.0), ("one", 2, float("nan")))]
+    steps = {c.measure: c.row() for c in team_comparisons(runs, episodes)
+             if c.where == "paper/t1"}["steps to 0.95"]
+    assert (steps["seeds"], steps["other_seeds"]) == (0, 1)
+    assert steps["other_mean"] == 60.0 and steps["verdict"] == "could not tell"

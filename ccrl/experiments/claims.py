@@ -5,6 +5,12 @@
   passed better once the curriculum has moved on;
 - Fig. 5: CCPPO generalises best to the unseen test maps.
 
+Beside them, where the runs hold a team (``env.num_robots`` above 1) and one robot of the
+same algorithm, the team against the robot (:func:`team_comparisons`): steps to 0.95 on
+the test maps, those steps times the robots (0 difference: the team exactly halves them,
+for two), and each level's rate at its first evaluation (what the earlier stages
+transferred to it).
+
 The paper states them from means over five seeds. Here each becomes a difference of means
 over seeds, ``mean(CCPPO) - mean(other)``, with a 95 % bootstrap interval (the seeds of
 each algorithm resampled with replacement, independently), and a verdict: ``holds`` when
@@ -173,11 +179,7 @@ def generalization_comparisons(episodes: list[dict], ours: str = "ccppo",
     """Fig. 5: per trained policy (algorithm and seed), the mean of each measure over its
     episodes on each test map, and over each set of maps (``paper/``, ``test/``: the map's
     folder) the mean of its per-map means."""
-    maps = list(dict.fromkeys(row["map"] for row in episodes))
-    places = [(f"{folder}/ ({len(chosen)} maps)", chosen) for folder, chosen in (
-        (folder, [m for m in maps if str(Path(m).parent) == folder])
-        for folder in dict.fromkeys(str(Path(m).parent) for m in maps))]
-    places += [(name, [name]) for name in maps]
+    places = _map_places(episodes)
     comparisons = []
     for measure, value in EPISODE_MEASURES.items():
         means = _policy_map_means(episodes, value)
@@ -188,29 +190,78 @@ def generalization_comparisons(episodes: list[dict], ours: str = "ccppo",
     return comparisons
 
 
+def _map_places(episodes: list[dict]) -> list[tuple[str, list[str]]]:
+    """Each folder of the episodes' maps (``paper/ (5 maps)``), then each map alone."""
+    maps = list(dict.fromkeys(row["map"] for row in episodes))
+    places = [(f"{folder}/ ({len(chosen)} maps)", chosen) for folder, chosen in (
+        (folder, [m for m in maps if str(Path(m).parent) == folder])
+        for folder in dict.fromkeys(str(Path(m).parent) for m in maps))]
+    return places + [(name, [name]) for name in maps]
+
+
 def _policy_map_means(episodes: list[dict], value) -> dict[tuple[str, str], dict[str, float]]:
     """``{(algorithm, seed): {map: mean of value(episode)}}`` over the trained policies
-    (a baseline has no seed to compare over)."""
+    (a baseline has no seed to compare over); NaN values (a measure an episode has not
+    got) are left out, and a map where every episode's is NaN has a NaN mean."""
     values: dict[tuple[str, str], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for row in episodes:
         if row.get("seed", "") != "":
             values[(row["algorithm"], str(row["seed"]))][row["map"]].append(value(row))
-    return {policy: {name: float(np.mean(v)) for name, v in by_map.items()}
+    return {policy: {name: _mean(np.array([x for x in v if not math.isnan(x)]))
+                     for name, v in by_map.items()}
             for policy, by_map in sorted(values.items())}
 
 
 def _seed_values(means: dict[tuple[str, str], dict[str, float]], algorithm: str,
                  chosen: list[str]) -> tuple[float, ...]:
-    """One value per seed of ``algorithm`` that was evaluated on every map of ``chosen``."""
-    return tuple(float(np.mean([by_map[name] for name in chosen]))
-                 for (policy, _), by_map in means.items()
-                 if policy == algorithm and all(name in by_map for name in chosen))
+    """One value per seed of ``algorithm`` that was evaluated on every map of ``chosen``
+    and has a value on each."""
+    per_seed = (float(np.mean([by_map[name] for name in chosen]))
+                for (policy, _), by_map in means.items()
+                if policy == algorithm and all(name in by_map for name in chosen))
+    return tuple(value for value in per_seed if not math.isnan(value))
+
+
+def _robots(run) -> int:
+    return int(run.config.get("env.num_robots", 1) or 1)
+
+
+def team_comparisons(runs, episodes: list[dict]) -> list[Comparison]:
+    """Each team's group (``env.num_robots`` above 1) against each one-robot group of the
+    same algorithm: on the test maps, each seed's mean steps to 0.95 over its episodes
+    that reached it (``lower``), the same times the robots (no claim: for two robots a
+    difference of 0 is a team that exactly halves the steps, below 0 more than halves
+    them), and on each level after the first, its rate at its first evaluation (no claim:
+    whether the earlier stages' transfer holds for the team)."""
+    robots = {run.group: _robots(run) for run in runs}
+    algorithm = {run.group: run.algorithm for run in runs}
+    pairs = [(team, one) for team, count in robots.items() if count > 1
+             for one, single in robots.items() if single == 1 and algorithm[one] == algorithm[team]]
+    names = level_names(runs)
+    steps = _policy_map_means(episodes, lambda row: float(row["steps_95"]))
+    comparisons = []
+    for team, one in pairs:
+        for where, chosen in _map_places(episodes):
+            ours, other = _seed_values(steps, team, chosen), _seed_values(steps, one, chosen)
+            comparisons.append(Comparison("Team", "steps to 0.95", where, team, one,
+                                          "lower", ours, other))
+            comparisons.append(Comparison(
+                "Team", f"steps to 0.95 x robots ({robots[team]} against 1)", where, team, one,
+                "none", tuple(value * robots[team] for value in ours), other))
+        for level, name in list(names.items())[1:]:
+            first = {group: tuple(float(run.levels[level].explore_rate[0]) for run in runs
+                                  if run.group == group and level in run.levels)
+                     for group in (team, one)}
+            comparisons.append(Comparison("Team", "rate at its first evaluation", name,
+                                          team, one, "none", first[team], first[one]))
+    return comparisons
 
 
 def claims_table(runs, episodes: list[dict], threshold: float = SAMPLE_EFFICIENCY_THRESHOLD,
                  tau: float = EMA_TAU) -> list[dict]:
     """Every comparison the runs and episodes allow: Table I and forgetting where both
-    algorithms have training runs, Fig. 5 where both have evaluated seeds. An algorithm is
+    algorithms have training runs, Fig. 5 where both have evaluated seeds, a team against
+    one robot (:func:`team_comparisons`) where the runs hold both. An algorithm is
     a run's group (``ccrl.experiments.report.group_runs``): where an algorithm has several,
     their names carry the keys that tell them apart, and none is compared."""
     trained = {run.group for run in runs}
@@ -223,5 +274,6 @@ def claims_table(runs, episodes: list[dict], threshold: float = SAMPLE_EFFICIENC
     if "ccppo" in evaluated:
         comparisons += generalization_comparisons(
             episodes, others=[name for name in ("cppo", "ppo") if name in evaluated])
+    comparisons += team_comparisons(runs, episodes)
     return [comparison.row() for comparison in comparisons
             if comparison.ours_values or comparison.other_values]

@@ -801,7 +801,9 @@ def plot_generalization(episodes: list[dict], out: Path) -> Figure:
 def _claim_number(row: dict, value: float) -> str:
     if math.isnan(value):
         return "-"
-    return f"{value / 1e3:.1f}" if row["claim"] == "Table I" else f"{value:.3f}"
+    if row["claim"] == "Table I":
+        return f"{value / 1e3:.1f}"
+    return f"{value:.1f}" if row["measure"].startswith("steps") else f"{value:.3f}"
 
 
 def _claim_cells(row: dict) -> list[str]:
@@ -822,12 +824,17 @@ def write_claims(table: list[dict], out_dir: Path) -> None:
         "difference of the means and its 95 % bootstrap interval (each algorithm's seeds "
         f"resampled on their own, {BOOTSTRAP_RESAMPLES} times). \"holds\": the interval lies "
         "wholly on the side the paper claims; \"reversed\": wholly on the other; \"could not "
-        f"tell\": it holds 0, or a side has fewer than {MIN_SEEDS} seeds; \"no claim\": the "
-        "paper claims nothing there (Table I's first level). Table I counts "
+        f"tell\": it holds 0, or a side has fewer than {MIN_SEEDS} seeds; \"no claim\": "
+        "nothing is claimed there (Table I's first level; a team's rows but its steps to "
+        "0.95). Table I counts "
         "x10^3 transitions over the seeds that reached the threshold (lower is better); "
         "Fig. 4(a) takes every evaluation of a level after its own stage ended; Fig. 5 "
         "takes each seed's mean over its episodes on a map (of the final exploration rate, "
-        "and of whether it reached 0.95), and per set of maps the mean of those.", "",
+        "and of whether it reached 0.95), and per set of maps the mean of those. \"Team\" "
+        "compares a team with one robot of the same algorithm: each seed's mean steps to "
+        "0.95 over its episodes that reached it, the same times the team's robots (for two, "
+        "a difference of 0 is a team that exactly halves the steps, below 0 more than "
+        "halves them), and each level's rate at its first evaluation.", "",
         *markdown_table(["claim", "measure", "where", "algorithm (seeds)", "other (seeds)",
                          "difference [95 % interval]", "verdict"],
                         (_claim_cells(row) for row in table)),
