@@ -864,8 +864,9 @@ def plot_mapping(subject, map_spec: str, out: Path, *, seed: int, max_steps: int
             "paths " + " + ".join(str(int(metrics[f"{ROBOT_PATH_LENGTH}{robot}"][0]))
                                   for robot in range(robots)) + " cells, overlap "
             f"{metrics['overlap'][0]:.3f}")
+    # A team's paths and overlap take a line of their own: one line would outrun the figure.
     ax.set_title(f"Fig. 6: {who} on {map_spec}\nexploration rate {rate:.3f} at the "
-                 f"end of the episode ({ended}, {path})")
+                 f"end of the episode ({ended}" + (f", {path})" if robots == 1 else f")\n{path}"))
     trajectories = ([Patch(facecolor=np.array(TRAIL_COLOUR) / 255, label="trajectory")]
                     if robots == 1 else
                     [Patch(facecolor=np.array(TRAIL_COLOURS[robot % len(TRAIL_COLOURS)]) / 255,
@@ -883,8 +884,9 @@ def plot_mapping(subject, map_spec: str, out: Path, *, seed: int, max_steps: int
               "robots (framed in their trajectory's colour; yellow tick: heading)"),
         Patch(facecolor=np.array(UNSEEN_COLOURS[128]) / 255, label="outside the building"),
     ]
-    figure.legend(handles=swatches, loc="outside lower center", ncols=4, fontsize="small")
-    figure.savefig(out, dpi=110)
+    figure.legend(handles=swatches, loc="outside lower center", ncols=4 if robots == 1 else 3,
+                  fontsize="small")
+    figure.savefig(out, dpi=110, bbox_inches="tight")  # nothing of a long legend cut off
     return rate
 
 
