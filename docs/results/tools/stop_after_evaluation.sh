@@ -14,6 +14,7 @@
 set -euo pipefail
 [ $# -gt 0 ] || { echo "usage: stop_after_evaluation.sh STUDY_DIR [STUDY_DIR ...]" >&2; exit 2; }
 CHECKPOINT_WAIT=${CHECKPOINT_WAIT:-60}
+POLL=${POLL:-0.2}  # seconds between looks at every run
 declare -A size pid grown
 for study in "$@"; do
     while IFS= read -r metrics; do
@@ -49,5 +50,7 @@ while [ ${#pid[@]} -gt 0 ]; do
         fi
         unset "pid[$run]"
     done
-    sleep 0.02  # the checkpoint follows the row within a second; the next rollout, seconds
+    # the checkpoint follows the row within a second, the next rollout's end takes seconds
+    # or more; a shorter poll costs a core's worth of stat calls over a whole study
+    sleep "$POLL"
 done
