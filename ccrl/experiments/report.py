@@ -328,10 +328,10 @@ def experiment(run: Run) -> tuple:
                         if not any(key == k or key.startswith(k + ".") for k in RUN_ONLY_KEYS)))
 
 
-def _override_text(value) -> str:
+def _command_line_value(value) -> str:
     """A config value as one writes it on the command line."""
     if isinstance(value, tuple):
-        return "[" + ",".join(map(_override_text, value)) + "]"
+        return "[" + ",".join(map(_command_line_value, value)) + "]"
     if isinstance(value, bool):
         return str(value).lower()
     return "null" if value is None else str(value)
@@ -365,7 +365,7 @@ def override_text(key: str, value) -> str:
     choice = config_group_choices().get((group, value)) if group != key else None
     if choice is not None:
         return f"{group.replace('.', '/')}={choice}"
-    return f"{key}={_override_text(value)}"
+    return f"{key}={_command_line_value(value)}"
 
 
 def group_runs(runs: list[Run]) -> tuple[list[Run], list[LeftOut]]:
@@ -386,7 +386,7 @@ def group_runs(runs: list[Run]) -> tuple[list[Run], list[LeftOut]]:
     for algorithm, keys in by_algorithm.items():
         configs = [dict(key) for key in keys]
         differing = sorted(k for k in set().union(*configs)
-                           if len({_override_text(c.get(k, "-")) for c in configs}) > 1)
+                           if len({_command_line_value(c.get(k, "-")) for c in configs}) > 1)
         for key, config in zip(keys, configs):
             name = " ".join([algorithm, *(override_text(k, config.get(k, "-"))
                                           for k in differing)])
