@@ -14,6 +14,8 @@
 # phase-1 run is never resumed: 9e118df would train a converged run for one more evaluation
 # interval before stopping again.
 #
+# ONLY=RUN_DIR starts that run alone (queue.sh's way to run a few at a time).
+#
 # Install first (about 3 minutes):
 #   mkdir -p /tmp/ccrl_9e118df && git archive 9e118df | tar -x -C /tmp/ccrl_9e118df
 #   python3 -m venv /tmp/venv_sweep && /tmp/venv_sweep/bin/pip install torch==2.13.0 /tmp/ccrl_9e118df
@@ -22,9 +24,11 @@ TRAIN=${TRAIN:-/tmp/venv_sweep/bin/ccrl-train}
 SWEEP=docs/results/paper_sweep
 BUDGET=docs/results/paper_sweep_budget
 LOGS=${LOGS:-/tmp/sweeplogs}
+ONLY=${ONLY:-}
 mkdir -p "$LOGS" "$BUDGET"
 
 start() {  # run_dir algorithm seed stop_when_converged niceness
+    [ -z "$ONLY" ] || [ "$ONLY" = "$1" ] || return 0
     # 9e118df has no run-directory lock: never start a second job on a run that trains.
     if pgrep -f "ccrl-train .*hydra.run.dir=$1\$" > /dev/null; then
         echo "already training: $1"
