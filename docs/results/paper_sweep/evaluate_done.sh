@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Evaluates every done run of the paper sweep (both phases, see continue.sh) that has no
+# Evaluates every done run of the paper sweep (both phases, see continue.sh) and of the
+# generalisation ablations (docs/results/generalization_gap/ablations/queue.sh) that has no
 # evaluation yet, with evaluate_command.txt's protocol, from the same install of 9e118df.
 # With --watch it looks again every two minutes until killed. Run from the repository root
 # (copy it outside the work tree first if you may edit it while it watches: bash reads a
@@ -9,7 +10,8 @@ EVALUATE=${EVALUATE:-/tmp/venv_sweep/bin/ccrl-evaluate}
 MAPS='maps.test=[paper/t1,paper/t2,paper/t3,paper/t4,paper/t5,test/t1_small_office,test/t2_warehouse,test/t3_maze,test/t4_large_hall,test/t5_irregular]'
 
 evaluate_done() {
-    for run in docs/results/paper_sweep/*_seed* docs/results/paper_sweep_budget/*_seed*; do
+    for run in docs/results/paper_sweep/*_seed* docs/results/paper_sweep_budget/*_seed* \
+               docs/results/generalization_gap/ablations/*/*_seed*; do
         [ -f "$run/summary.json" ] && [ ! -f "$run/evaluation.csv" ] || continue
         sleep 30  # let the job's process exit
         echo "$(date +%H:%M:%S) evaluating $run"
