@@ -14,7 +14,7 @@ import yaml
 from ccrl.agent.models import make_agent
 from ccrl.env.builders import make_parallel_env
 from ccrl.threads import FreeCoreChunks, ThreadPlan
-from ccrl.training import loop
+from ccrl.training import loop, stage_envs
 from ccrl.training.checkpoint import load_checkpoint, save_checkpoint
 from ccrl.training.config import ConfigError, load_config, plain_config
 from ccrl.training.loop import evaluate, train
@@ -443,6 +443,76 @@ def test_a_killed_env_worker_is_one_line_naming_it_and_its_map(tmp_path):
     last = stderr.strip().splitlines()[-1]
     assert re.search(r"env worker \d \(map tiny/(box|corridor)\) died", last), stderr[-2000:]
     assert "Traceback" not in stderr
+
+
+FAILING_UPDATE = """
+import sys
+from ccrl.training import loop, stage_envs
+learn, calls = loop._learn, []
+def failing_learn(*args, **kwargs):  # a fault of the run's own, its workers all alive
+    calls.append(1)
+    if len(calls) == 3:
+        raise RuntimeError("the third update fails")
+    return learn(*args, **kwargs)
+loop._learn = failing_learn
+if __name__ == "__main__":  # the env workers import this file too
+    from ccrl.cli.train import main
+    sys.argv[0] = "ccrl-train"
+    main()
+"""
+
+
+@pytest.mark.slow
+def test_a_run_failing_beside_live_env_workers_exits_and_ends_them(tmp_path):
+    script = tmp_path / "failing_update.py"
+    script.write_text(FAILING_UPDATE)
+    process = subprocess.Popen(
+        [sys.executable, str(script), *TINY, "logger=none", "algorithm=ppo",
+         "maps.train=[tiny/box,tiny/corridor]", "env.num_workers=2",
+         "train.max_steps=100000", f"hydra.run.dir={tmp_path / 'run'}"],
+        stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        _, stderr = process.communicate(timeout=180)
+    finally:
+        process.kill()
+        subprocess.run(["pkill", "-KILL", "-f", str(script)])
+    assert process.returncode == 1, stderr[-2000:]
+    assert "RuntimeError: the third update fails" in stderr
+    assert "EOFError" not in stderr  # the workers were ended, not left to find the pipe shut
+    assert subprocess.run(["pgrep", "-f", str(script)]).returncode == 1  # none left
+
+
+class _ReapedLate:
+    """A worker process that the parent sees dead only at the ``n``-th look."""
+
+    def __init__(self, looks_alive: int):
+        self.looks, self.looks_alive, self.exitcode = 0, looks_alive, -9
+
+    def is_alive(self):
+        self.looks += 1
+        return self.looks <= self.looks_alive
+
+
+def _stage_envs_with_workers(*workers):
+    envs = object.__new__(stage_envs.StageEnvs)
+    envs.collector = type("Collector", (), {"env": type("Env", (), {"_workers": workers})})
+    envs.map_names = [f"map{index}" for index in range(len(workers))]
+    return envs
+
+
+def test_a_broken_pipe_waits_for_its_worker_to_be_reaped_and_names_it():
+    late = _ReapedLate(looks_alive=5)
+    envs = _stage_envs_with_workers(_ReapedLate(looks_alive=10**9), late)
+    assert envs._dead_worker(EOFError()) == (1, -9)
+    assert late.looks == 6
+
+
+def test_another_error_with_every_worker_alive_is_not_a_dead_worker():
+    envs = _stage_envs_with_workers(_ReapedLate(looks_alive=10**9))
+    assert envs._dead_worker(RuntimeError("a fault of its own")) is None
+    with pytest.raises(RuntimeError, match="a fault of its own"):
+        with envs._workers_checked():
+            raise RuntimeError("a fault of its own")
 
 
 @pytest.mark.slow

@@ -216,54 +216,61 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
 
     envs, saved_step = None, counters["vector_step"]
     ahead: EvaluationAhead | None = None  # running beside the next rollout and update
-    while True:
-        if should_stop(config, counters, curriculum, signals):
+    try:
+        while True:
+            if should_stop(config, counters, curriculum, signals):
+                if ahead is not None:
+                    settle(ahead, went_ahead=False)
+                break
+            if envs is None:
+                envs = _open_stage(config, maps, curriculum, learner, policy, counters, report)
+                if saved_rng is not None:  # resumed: every generator as the checkpoint left it
+                    set_rng_states(saved_rng)
+                    saved_rng = None
+            threads.step()
+            try:
+                with report.timed("collect"):
+                    data = envs.collect()
+                threads.learn(data.numel())
+                stats = _learn(learner, data, report,
+                               counters["vector_step"] + config.train.rollout_steps)
+            except Exception:
+                if ahead is not None:  # its checkpoint first, as had it run in between
+                    settle(ahead, went_ahead=True)
+                raise
             if ahead is not None:
-                settle(ahead, went_ahead=False)
-            break
-        if envs is None:
-            envs = _open_stage(config, maps, curriculum, learner, policy, counters, report)
-            if saved_rng is not None:  # resumed: every generator as the checkpoint left it
-                set_rng_states(saved_rng)
-                saved_rng = None
-        threads.step()
-        try:
-            with report.timed("collect"):
-                data = envs.collect()
-            threads.learn(data.numel())
-            stats = _learn(learner, data, report,
-                           counters["vector_step"] + config.train.rollout_steps)
-        except Exception:
-            if ahead is not None:  # its checkpoint first, as had it run in between
-                settle(ahead, went_ahead=True)
-            raise
-        if ahead is not None:
-            stands, ahead = settle(ahead, went_ahead=True), None
-            if not stands:
-                continue
-        _count(config, counters, curriculum, data)
-        _check_finite(stats, learner.agent, counters["vector_step"])
-        report.trained(stats, config.train.rollout_steps, counters["vector_step"])
-        if counters["vector_step"] // config.eval.every == counters["eval_mark"]:
-            continue  # no evaluation due
+                stands, ahead = settle(ahead, went_ahead=True), None
+                if not stands:
+                    continue
+            _count(config, counters, curriculum, data)
+            _check_finite(stats, learner.agent, counters["vector_step"])
+            report.trained(stats, config.train.rollout_steps, counters["vector_step"])
+            if counters["vector_step"] // config.eval.every == counters["eval_mark"]:
+                continue  # no evaluation due
 
-        threads.step()
-        begin_evaluation(config, envs.eval_env, counters)
-        if config.eval.concurrent and counters["vector_step"] < config.train.max_steps:
-            ahead = EvaluationAhead(
-                functools.partial(sample_episodes, envs.eval_env,
-                                  max_steps=config.env.max_episode_steps,
-                                  video=config.eval.video),
-                policy, evaluation_draws(envs.eval_env), config.env.max_episode_steps,
-                learner)
-            if config.train.restart_envs_at_eval:  # the stage goes on, unless it switches
+            threads.step()
+            begin_evaluation(config, envs.eval_env, counters)
+            if config.eval.concurrent and counters["vector_step"] < config.train.max_steps:
+                ahead = EvaluationAhead(
+                    functools.partial(sample_episodes, envs.eval_env,
+                                      max_steps=config.env.max_episode_steps,
+                                      video=config.eval.video),
+                    policy, evaluation_draws(envs.eval_env), config.env.max_episode_steps,
+                    learner)
+                if config.train.restart_envs_at_eval:  # the stage goes on, unless it switches
+                    envs.restart(derive_seed(config.seed, TRAIN_STREAM, counters["evaluations"]))
+                continue
+            with report.timed("evaluate"):
+                result = evaluate(envs.eval_env, policy, config.env.max_episode_steps,
+                                  config.eval.video)
+            if not record(result) and config.train.restart_envs_at_eval:
                 envs.restart(derive_seed(config.seed, TRAIN_STREAM, counters["evaluations"]))
-            continue
-        with report.timed("evaluate"):
-            result = evaluate(envs.eval_env, policy, config.env.max_episode_steps,
-                              config.eval.video)
-        if not record(result) and config.train.restart_envs_at_eval:
-            envs.restart(derive_seed(config.seed, TRAIN_STREAM, counters["evaluations"]))
+    except BaseException:
+        # Python joins every child process at exit, and the workers ignore SIGTERM:
+        # a run failing with its workers alive would never exit.
+        if envs is not None:
+            envs.abandon()
+        raise
 
     if counters["vector_step"] != saved_step:
         # Updates since the last evaluation: kept, though resuming from here starts new

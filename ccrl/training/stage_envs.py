@@ -9,6 +9,7 @@ has ``N * i`` copies of level ``i``, CCPPO's ``N`` of each level met so far).
 from __future__ import annotations
 
 import re
+import time
 from contextlib import contextmanager
 
 import torch
@@ -24,6 +25,8 @@ from ccrl.training.config import Config, ConfigError
 from ccrl.training.curriculum import Stage
 from ccrl.training.levels import Level
 from ccrl.training.rundir import TrainingError
+
+REAP_SECONDS = 5.0  # the longest wait for a worker whose pipe broke to show as dead
 
 
 class StageEnvs:
@@ -73,13 +76,20 @@ class StageEnvs:
         named = re.search(r"worker (\d+) \(exit code (-?\d+)\)", str(error))
         if named:
             return int(named.group(1)), int(named.group(2))
-        for index, process in enumerate(getattr(self.collector.env, "_workers", [])):
-            try:
-                if not process.is_alive():
-                    return index, process.exitcode
-            except ValueError:  # closed by TorchRL after a fault it did not name
-                return index, None
-        return None
+        # A broken pipe means its far end is going: the kernel closes a dying process's
+        # files before its parent can reap it, so give the reaping a moment.
+        patience = REAP_SECONDS if isinstance(error, (EOFError, OSError)) else 0.0
+        deadline = time.monotonic() + patience
+        while True:
+            for index, process in enumerate(getattr(self.collector.env, "_workers", [])):
+                try:
+                    if not process.is_alive():
+                        return index, process.exitcode
+                except ValueError:  # closed by TorchRL after a fault it did not name
+                    return index, None
+            if time.monotonic() >= deadline:
+                return None
+            time.sleep(0.05)
 
     def _end_workers(self) -> None:
         """Ends the workers that are still alive, now: the run stops on the dead one, and
@@ -93,6 +103,12 @@ class StageEnvs:
                     process.join(timeout=5)
             except ValueError:  # closed by TorchRL already
                 pass
+
+    def abandon(self) -> None:
+        """Ends the workers without a word to them, for a run that stops on an error:
+        Python joins every child process at exit, and a worker that ignores SIGTERM and
+        waits on its pipe would keep the failed run from ever exiting."""
+        self._end_workers()
 
     def restart(self, seed: int) -> None:
         """Fresh training episodes, seeded with ``seed``, from the next rollout on (none
