@@ -1,0 +1,7 @@
+- train.num_threads=1
+- progress=false
+- logger=none
+- preset=paper
+- algorithm=ccppo
+- curriculum.stop_when_converged=false
+- seed=2
