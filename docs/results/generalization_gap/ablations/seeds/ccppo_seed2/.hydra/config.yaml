@@ -67,5 +67,5 @@ curriculum:
   threshold: 0.95
   stop_when_converged: false
 logger: none
-resume: null
+resume: docs/results/generalization_gap/ablations/seeds/ccppo_seed2
 progress: false

@@ -120,10 +120,11 @@ hydra:
     - algorithm=ccppo
     - curriculum.stop_when_converged=false
     - seed=2
+    - resume=docs/results/generalization_gap/ablations/seeds/ccppo_seed2
   job:
     name: train
     chdir: null
-    override_dirname: algorithm=ccppo,curriculum.stop_when_converged=false,logger=none,preset=paper,progress=false,seed=2,train.num_threads=1
+    override_dirname: algorithm=ccppo,curriculum.stop_when_converged=false,logger=none,preset=paper,progress=false,resume=docs/results/generalization_gap/ablations/seeds/ccppo_seed2,seed=2,train.num_threads=1
     id: ???
     num: ???
     config_name: config

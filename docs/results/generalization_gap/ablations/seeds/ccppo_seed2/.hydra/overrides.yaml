@@ -5,3 +5,4 @@
 - algorithm=ccppo
 - curriculum.stop_when_converged=false
 - seed=2
+- resume=docs/results/generalization_gap/ablations/seeds/ccppo_seed2
