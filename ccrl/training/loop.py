@@ -269,7 +269,7 @@ def _run(config: Config, run_dir: Path, state: dict | None, signals: StopSignals
         # Python joins every child process at exit, and the workers ignore SIGTERM:
         # a run failing with its workers alive would never exit.
         if envs is not None:
-            envs.abandon()
+            envs.end_workers()
         raise
 
     if counters["vector_step"] != saved_step:

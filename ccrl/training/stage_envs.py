@@ -64,7 +64,7 @@ class StageEnvs:
             if dead is None:
                 raise
             index, exit_code = dead
-            self._end_workers()
+            self.end_workers()
             raise TrainingError(
                 f"env worker {index} (map {self.map_names[index]}) died with exit code "
                 f"{exit_code}; resume= continues from the last checkpoint") from error
@@ -91,11 +91,12 @@ class StageEnvs:
                 return None
             time.sleep(0.05)
 
-    def _end_workers(self) -> None:
-        """Ends the workers that are still alive, now: the run stops on the dead one, and
-        the others ignore SIGTERM (:func:`ccrl.env.builders.make_parallel_env`), so
-        TorchRL's shutdown would first close their pipes and leave each to print an
-        EOFError before its SIGKILL."""
+    def end_workers(self) -> None:
+        """Ends the workers that are still alive, now, without a word to them: the run
+        stops on a dead one or on an error of its own. The others ignore SIGTERM
+        (:func:`ccrl.env.builders.make_parallel_env`): Python, which joins every child
+        process at exit, would wait on them forever, and TorchRL's shutdown would first
+        close their pipes and leave each to print an EOFError before its SIGKILL."""
         for process in getattr(self.collector.env, "_workers", []):
             try:
                 if process.is_alive():
@@ -103,12 +104,6 @@ class StageEnvs:
                     process.join(timeout=5)
             except ValueError:  # closed by TorchRL already
                 pass
-
-    def abandon(self) -> None:
-        """Ends the workers without a word to them, for a run that stops on an error:
-        Python joins every child process at exit, and a worker that ignores SIGTERM and
-        waits on its pipe would keep the failed run from ever exiting."""
-        self._end_workers()
 
     def restart(self, seed: int) -> None:
         """Fresh training episodes, seeded with ``seed``, from the next rollout on (none
